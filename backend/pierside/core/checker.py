@@ -1,0 +1,178 @@
+"""The rule checker: does a plan obey the contract's rules for its mission?
+
+It reads only the mission and the plan document (never an engine's internals), so it judges
+every engine alike. Tolerances match the contract's reading: 1 ms on times, 2 m on places,
+1 m for two names being one place, 99 % swath coverage of a survey's polygon.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+from shapely.geometry import LineString, Point
+
+from ..models.mission import Mission, SampleTask, SurveyTask
+from ..models.plan import CheckReport, PlanDocument, PlanStep
+from .geo import LocalFrame, distance_m, path_length_m
+
+EPS_T = 1e-3
+NEAR_M = 2.0
+SAME_PLACE_M = 1.0
+MIN_COVERAGE = 0.99
+
+
+def survey_coverage(frame: LocalFrame, task: SurveyTask, path: list[tuple[float, float]], swath_m: float) -> float:
+    poly = frame.geom_to_xy(task.area.to_shapely())
+    geom = LineString([frame.to_xy(p) for p in path]) if len(path) > 1 else Point(frame.to_xy(path[0]))
+    return float(geom.buffer(swath_m / 2.0, cap_style="flat").intersection(poly).area / poly.area)
+
+
+class _Checker:
+    def __init__(self, mission: Mission, plan: PlanDocument) -> None:
+        self.m, self.plan = mission, plan
+        self.problems: list[str] = []
+        self.catalogue = mission.catalogue()
+        self.frame = LocalFrame.around(v.depot for v in mission.vehicles)
+
+    def err(self, msg: str) -> None:
+        self.problems.append(msg)
+
+    def run(self) -> list[str]:
+        plan, m = self.plan, self.m
+        if plan.status != "solved":
+            return [f"plan status is {plan.status}, not solved"]
+        vehicles = {v.id: v for v in m.vehicles}
+        tasks = {t.id: t for t in m.tasks}
+        clock = {v.id: 0.0 for v in m.vehicles}
+        where = {v.id: tuple(v.start) for v in m.vehicles}
+        battery = {v.id: float(v.battery_wh) for v in m.vehicles}
+        arrived: dict[str, tuple[str | None, float]] = {v.id: (None, 0.0) for v in m.vehicles}
+        stays: dict[str, list[tuple[str, float, float]]] = defaultdict(list)
+        held: dict[str, tuple[str, float]] = {}
+        delivered: set[str] = set()
+        surveying: dict[str, list[tuple[str, float, float]]] = defaultdict(list)
+        end = 0.0
+        for i, s in enumerate(sorted(plan.steps, key=lambda s: (s.start_s, s.vehicle))):
+            tag = f"step {i} ({s.vehicle} {s.action} {s.task or ''})".replace(" )", ")")
+            v = vehicles.get(s.vehicle)
+            if v is None:
+                self.err(f"{tag}: no such vehicle")
+                continue
+            if not v.available:
+                self.err(f"{tag}: vehicle is marked unavailable")
+            if s.duration_s < 0:
+                self.err(f"{tag}: negative duration")
+            if s.start_s < clock[v.id] - EPS_T:
+                self.err(f"{tag}: overlaps the vehicle's previous action (ends {clock[v.id]:.3f} s)")
+            a, b = plan.locations.get(s.from_), plan.locations.get(s.to)
+            if a is None or b is None:
+                self.err(f"{tag}: 'from'/'to' is not a key of locations")
+                continue
+            if distance_m(a, where[v.id]) > NEAR_M:
+                self.err(f"{tag}: starts at {s.from_} but the vehicle is {distance_m(a, where[v.id]):.1f} m away")
+            want_wh = self._energy_and_rules(tag, s, v, tasks, a, b, held, delivered, surveying)
+            if want_wh is None:
+                continue
+            if abs(s.energy_wh - want_wh) > 1e-6 + 1e-6 * want_wh:
+                self.err(f"{tag}: energy_wh {s.energy_wh:.6f} but the energy model gives {want_wh:.6f}")
+            battery[v.id] -= want_wh
+            if battery[v.id] < -1e-6:
+                self.err(f"{tag}: battery goes to {battery[v.id]:.3f} Wh")
+            if s.action in ("move", "survey"):
+                place, since = arrived[v.id]
+                stays[s.from_].append((v.id, since, s.start_s))
+                arrived[v.id] = (s.to, s.end_s)
+            clock[v.id] = s.end_s
+            where[v.id] = tuple(b)
+            end = max(end, s.end_s)
+        for vid, (place, since) in arrived.items():
+            if place is not None:
+                stays[place].append((vid, since, float("inf")))
+        self._collisions(stays)
+        missing = sorted(set(tasks) - delivered)
+        if missing:
+            shown = ", ".join(missing[:10]) + (" …" if len(missing) > 10 else "")
+            self.err(f"no data delivered for: {shown}")
+        if plan.makespan_s is None or abs(plan.makespan_s - end) > 1.0:
+            self.err(f"makespan_s is {plan.makespan_s} but the last action ends at {end:.1f} s")
+        return self.problems
+
+    def _energy_and_rules(self, tag, s: PlanStep, v, tasks, a, b, held, delivered, surveying) -> float | None:
+        if s.action in ("move", "survey"):
+            path = s.path or [a, b]
+            if distance_m(path[0], a) > NEAR_M or distance_m(path[-1], b) > NEAR_M:
+                self.err(f"{tag}: path does not run from 'from' to 'to'")
+            need = max(path_length_m(path), distance_m(a, b)) / v.speed_mps
+            if s.duration_s < need * 0.99 - EPS_T:
+                self.err(f"{tag}: lasts {s.duration_s:.1f} s, its path needs {need:.1f} s")
+            wh = v.move_w * s.duration_s / 3600.0
+            if s.action == "move":
+                return wh
+            t = tasks.get(s.task or "")
+            if not isinstance(t, SurveyTask):
+                self.err(f"{tag}: survey of something that is not a survey task")
+                return None
+            spec = self.catalogue[t.payload]
+            if t.payload not in v.payloads:
+                self.err(f"{tag}: vehicle does not carry {t.payload}")
+            cov = survey_coverage(self.frame, t, list(path), spec.swath_m)
+            if cov < MIN_COVERAGE:
+                self.err(f"{tag}: path covers {cov:.1%} of the area, needs {MIN_COVERAGE:.0%}")
+            for other, t0, t1 in surveying[t.id]:
+                if other != v.id and t0 < s.end_s - EPS_T and s.start_s < t1 - EPS_T:
+                    self.err(f"{tag}: {other} surveys the same area at the same time")
+            surveying[t.id].append((v.id, s.start_s, s.end_s))
+            held[t.id] = (v.id, s.end_s)
+            return wh + spec.power_w * s.duration_s / 3600.0
+        if s.action not in ("sample", "communicate"):
+            self.err(f"{tag}: unknown action")
+            return None
+        if s.from_ != s.to:
+            self.err(f"{tag}: {s.action} must stay in place")
+        t = tasks.get(s.task or "")
+        if t is None:
+            self.err(f"{tag}: no such task")
+            return None
+        if s.action == "sample":
+            if not isinstance(t, SampleTask):
+                self.err(f"{tag}: sample of a task that is not a sample task")
+                return None
+            if distance_m(a, t.point) > NEAR_M:
+                self.err(f"{tag}: {distance_m(a, t.point):.1f} m from the task's point")
+            if t.payload not in v.payloads:
+                self.err(f"{tag}: vehicle does not carry {t.payload}")
+            need = float(t.duration_s or self.m.settings.sample_s)
+            if s.duration_s < need - EPS_T:
+                self.err(f"{tag}: lasts {s.duration_s:.1f} s, the task needs {need:.1f} s")
+            held[t.id] = (v.id, s.end_s)
+            return self.catalogue[t.payload].power_w * s.duration_s / 3600.0
+        if distance_m(a, v.depot) > NEAR_M:
+            self.err(f"{tag}: communicate away from the vehicle's depot")
+        if s.duration_s < self.m.settings.communicate_s - EPS_T:
+            self.err(f"{tag}: communicate lasts {s.duration_s:.1f} s, needs {self.m.settings.communicate_s:g}")
+        h = held.get(t.id)
+        if h is None or h[0] != v.id or h[1] > s.start_s + EPS_T:
+            self.err(f"{tag}: communicates data the vehicle had not gathered before")
+        else:
+            delivered.add(t.id)
+        return 0.0
+
+    def _collisions(self, stays: dict[str, list[tuple[str, float, float]]]) -> None:
+        locs = self.plan.locations
+        place: dict[str, str] = {}
+        for name, xy in locs.items():
+            place[name] = next((p for p in set(place.values()) if distance_m(locs[p], xy) < SAME_PLACE_M), name)
+        merged: dict[str, list[tuple[str, float, float]]] = defaultdict(list)
+        for name, occ in stays.items():
+            merged[place.get(name, name)].extend(occ)
+        for name, occ in merged.items():
+            occ.sort(key=lambda o: o[1])
+            for i, (v1, a1, d1) in enumerate(occ):
+                for v2, a2, d2 in occ[i + 1 :]:
+                    if v1 != v2 and a2 < d1 - EPS_T and a1 < d2 - EPS_T:
+                        self.err(f"collision: {v1} and {v2} are both at {name} ({max(a1, a2):.1f} s)")
+
+
+def check_plan(mission: Mission, plan: PlanDocument) -> CheckReport:
+    problems = _Checker(mission, plan).run()
+    return CheckReport(valid=not problems, problems=problems[:50])

@@ -1,0 +1,235 @@
+"""The mission document: what the operator or a script submits (contract v1).
+
+Validation here is the single gate for bad input: the API answers 422 from these errors and the
+CLI prints them. Geometry checks that need shapely live in the validators so a mission object
+that exists is always plannable in form (it may still be unsolvable in substance).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+from shapely.geometry import Polygon as ShapelyPolygon
+from shapely.validation import explain_validity
+
+from ..core.catalogue import BUILTIN_PAYLOADS, PayloadSpec
+
+Identifier = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$",
+        description="Letters, digits, '_', '.', '-'; starts with a letter or digit.",
+    ),
+]
+
+
+def _check_lonlat(v: list[float] | tuple[float, ...]) -> tuple[float, float]:
+    if len(v) != 2:
+        raise ValueError("a position is [lon, lat]")
+    lon, lat = float(v[0]), float(v[1])
+    if not (math.isfinite(lon) and math.isfinite(lat)):
+        raise ValueError("coordinates must be finite numbers")
+    if not -180.0 <= lon <= 180.0:
+        raise ValueError(f"longitude {lon} is outside [-180, 180]")
+    if not -85.0 <= lat <= 85.0:
+        raise ValueError(f"latitude {lat} is outside [-85, 85]")
+    return (lon, lat)
+
+
+LonLat = Annotated[
+    tuple[float, float],
+    Field(description="WGS84 degrees, GeoJSON order [lon, lat]"),
+]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+
+class Vehicle(_Strict):
+    id: Identifier
+    depot: LonLat = Field(description="Where the vehicle delivers data (communicate), [lon, lat]")
+    position: LonLat | None = Field(None, description="Where it is now; default: the depot")
+    speed_mps: float = Field(gt=0, le=10, description="Cruise speed, m/s")
+    battery_wh: float = Field(ge=0, le=1_000_000, description="Energy the vehicle has now, Wh")
+    move_w: float = Field(14.0, ge=0, le=100_000, description="Propulsion power while moving, W")
+    payloads: list[str] = Field(default_factory=list, max_length=32)
+    available: bool = Field(True, description="False keeps the vehicle out of planning")
+
+    @field_validator("depot", "position", mode="before")
+    @classmethod
+    def _pos(cls, v: object) -> object:
+        if v is None:
+            return v
+        if not isinstance(v, list | tuple):
+            raise ValueError("a position is [lon, lat]")
+        return _check_lonlat(v)  # type: ignore[arg-type]
+
+    @field_validator("payloads")
+    @classmethod
+    def _unique_payloads(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("a payload is listed twice")
+        return v
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return self.position if self.position is not None else self.depot
+
+
+class PolygonGeometry(_Strict):
+    type: Literal["Polygon"]
+    coordinates: list[list[LonLat]] = Field(min_length=1, max_length=20)
+
+    @field_validator("coordinates", mode="before")
+    @classmethod
+    def _rings(cls, v: object) -> object:
+        if not isinstance(v, list) or not v:
+            raise ValueError("coordinates is a list of linear rings")
+        out = []
+        for ring in v:
+            if not isinstance(ring, list):
+                raise ValueError("each ring is a list of [lon, lat]")
+            if len(ring) < 4:
+                raise ValueError("a ring needs at least 4 positions (closed, 3 distinct)")
+            if len(ring) > 2000:
+                raise ValueError("a ring has more than 2000 positions")
+            pts = []
+            for p in ring:
+                if not isinstance(p, list | tuple):
+                    raise ValueError("each position is [lon, lat]")
+                pts.append(_check_lonlat(p))
+            if pts[0] != pts[-1]:
+                raise ValueError("a ring must be closed (first position = last)")
+            out.append(pts)
+        return out
+
+    @model_validator(mode="after")
+    def _valid_shape(self) -> PolygonGeometry:
+        poly = self.to_shapely()
+        if not poly.is_valid:
+            raise ValueError(f"polygon is not valid: {explain_validity(poly)}")
+        minx, miny, maxx, maxy = poly.bounds
+        if maxx - minx > 0.5 or maxy - miny > 0.5:
+            raise ValueError("polygon spans more than 0.5 degrees; split it into smaller areas")
+        # about 1 m² near the equator; catches collinear / zero-area rings
+        if poly.area < 1e-10:
+            raise ValueError("polygon is degenerate (zero area)")
+        return self
+
+    def to_shapely(self) -> ShapelyPolygon:
+        shell, *holes = self.coordinates
+        return ShapelyPolygon(shell, holes)
+
+
+class SurveyTask(_Strict):
+    id: Identifier
+    type: Literal["survey"]
+    payload: str
+    area: PolygonGeometry
+
+
+class SampleTask(_Strict):
+    id: Identifier
+    type: Literal["sample"]
+    payload: str
+    point: LonLat
+    duration_s: float | None = Field(None, gt=0, le=86_400, description="Default: settings.sample_s")
+
+    @field_validator("point", mode="before")
+    @classmethod
+    def _pt(cls, v: object) -> object:
+        if not isinstance(v, list | tuple):
+            raise ValueError("a position is [lon, lat]")
+        return _check_lonlat(v)  # type: ignore[arg-type]
+
+
+Task = Annotated[SurveyTask | SampleTask, Field(discriminator="type")]
+
+
+class Settings(_Strict):
+    communicate_s: float = Field(60.0, gt=0, le=3600)
+    sample_s: float = Field(60.0, gt=0, le=86_400)
+
+
+class Mission(_Strict):
+    name: str = Field(min_length=1, max_length=200)
+    # payloads before vehicles and tasks: their validators look names up in it
+    payloads: dict[str, PayloadSpec] | None = Field(
+        None, description="Overrides or extends the built-in payload catalogue"
+    )
+    vehicles: list[Vehicle] = Field(min_length=1, max_length=64)
+    tasks: list[Task] = Field(default_factory=list, max_length=1000)
+    settings: Settings = Field(default_factory=Settings)
+
+    @field_validator("payloads")
+    @classmethod
+    def _payload_names(cls, v: dict[str, PayloadSpec] | None) -> dict[str, PayloadSpec] | None:
+        if v:
+            for name in v:
+                if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_\-]{0,63}", name):
+                    raise ValueError(f"payload name {name!r} must be letters, digits, '-' or '_'")
+        return v
+
+    @field_validator("vehicles")
+    @classmethod
+    def _vehicles(cls, v: list[Vehicle], info: ValidationInfo) -> list[Vehicle]:
+        catalogue = _catalogue(info.data.get("payloads"))
+        seen: set[str] = set()
+        for i, veh in enumerate(v):
+            if veh.id.lower() in seen:
+                raise ValueError(f"vehicles[{i}].id: duplicate id {veh.id!r} (ids are case-insensitive)")
+            seen.add(veh.id.lower())
+            for p in veh.payloads:
+                if p not in catalogue:
+                    raise ValueError(f"vehicles[{i}].payloads: {p!r} is not in the payload catalogue")
+        return v
+
+    @field_validator("tasks")
+    @classmethod
+    def _tasks(cls, v: list[SurveyTask | SampleTask], info: ValidationInfo) -> list[SurveyTask | SampleTask]:
+        catalogue = _catalogue(info.data.get("payloads"))
+        seen = {veh.id.lower() for veh in info.data.get("vehicles") or []}
+        for i, t in enumerate(v):
+            if t.id.lower() in seen:
+                raise ValueError(
+                    f"tasks[{i}].id: duplicate id {t.id!r} (ids are case-insensitive and shared with vehicles)"
+                )
+            seen.add(t.id.lower())
+            if t.payload not in catalogue:
+                raise ValueError(f"tasks[{i}].payload: {t.payload!r} is not in the payload catalogue")
+        return v
+
+    def catalogue(self) -> dict[str, PayloadSpec]:
+        return _catalogue(self.payloads)
+
+    def task(self, task_id: str) -> SurveyTask | SampleTask:
+        for t in self.tasks:
+            if t.id == task_id:
+                return t
+        raise KeyError(task_id)
+
+    def vehicle(self, vehicle_id: str) -> Vehicle:
+        for v in self.vehicles:
+            if v.id == vehicle_id:
+                return v
+        raise KeyError(vehicle_id)
+
+
+def _catalogue(extra: dict[str, PayloadSpec] | None) -> dict[str, PayloadSpec]:
+    cat = dict(BUILTIN_PAYLOADS)
+    if extra:
+        cat.update(extra)
+    return cat

@@ -1,0 +1,97 @@
+"""The plan document: what planning returns (contract v1), plus additive fields."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .mission import LonLat
+
+PlanStatus = Literal["solved", "unsolvable", "timeout", "error"]
+ActionName = Literal["move", "survey", "sample", "communicate"]
+
+
+class PlanStep(BaseModel):
+    model_config = ConfigDict(populate_by_name=True, allow_inf_nan=False)
+
+    vehicle: str
+    action: ActionName
+    task: str | None = None
+    from_: str = Field(alias="from", description="A key of the plan's locations")
+    to: str = Field(description="A key of the plan's locations")
+    start_s: float = Field(description="Seconds from dispatch")
+    duration_s: float
+    energy_wh: float
+    path: list[LonLat] | None = Field(None, description="Move and survey: the polyline followed")
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.duration_s
+
+
+class DiagnosisIssue(BaseModel):
+    """One reason the mission cannot be done as stated."""
+
+    kind: Literal[
+        "no_vehicle_with_payload",
+        "not_enough_energy",
+        "vehicle_unavailable",
+        "shared_start",
+        "too_large_for_engine",
+        "jointly_infeasible",
+        "engine_failure",
+        "no_plan_found",
+    ]
+    task: str | None = None
+    vehicle: str | None = None
+    message: str
+    need_wh: float | None = Field(None, description="Energy the task needs on its best vehicle, Wh")
+    have_wh: float | None = Field(None, description="Energy that vehicle has, Wh")
+
+
+class Relaxation(BaseModel):
+    """A change to the mission that makes it solvable (or more likely so), one click away."""
+
+    kind: Literal["drop_task", "change_payload", "raise_battery", "enable_vehicle", "add_payload"]
+    task: str | None = None
+    vehicle: str | None = None
+    payload: str | None = None
+    battery_wh: float | None = Field(None, description="raise_battery: the battery to set, Wh")
+    message: str
+    verified: bool = Field(False, description="True when the relaxed mission was planned and solved")
+
+
+class Diagnosis(BaseModel):
+    summary: str
+    issues: list[DiagnosisIssue] = Field(default_factory=list)
+    relaxations: list[Relaxation] = Field(default_factory=list)
+    infeasible_tasks: list[str] = Field(default_factory=list)
+
+
+class CheckReport(BaseModel):
+    valid: bool
+    problems: list[str] = Field(default_factory=list)
+
+
+class PlanDocument(BaseModel):
+    model_config = ConfigDict(populate_by_name=True, allow_inf_nan=False)
+
+    id: str
+    mission_id: str
+    status: PlanStatus
+    engine: str
+    makespan_s: float | None = None
+    solve_time_s: float
+    locations: dict[str, LonLat] = Field(default_factory=dict)
+    steps: list[PlanStep] = Field(default_factory=list)
+    diagnosis: Diagnosis | None = None
+    # additive fields
+    message: str | None = Field(None, description="What happened, in words (engine errors, time-outs)")
+    lower_bound_s: float | None = Field(None, description="A proven lower bound on the makespan")
+    first_plan_s: float | None = Field(None, description="Seconds until the engine's first valid plan")
+    created_at: str | None = None
+    check: CheckReport | None = Field(None, description="The rule checker's verdict on this plan")
+    improvements: list[dict[str, float]] = Field(
+        default_factory=list, description="Anytime progress: [{t_s, makespan_s}] as better plans were found"
+    )

@@ -1,0 +1,213 @@
+// HTTP client for the Pierside API (same origin). Every call is relative to the page, so the
+// console never talks to anything but the server that served it.
+import type {
+  Catalogue,
+  CoverageRequest,
+  CoverageResult,
+  DispatchRequest,
+  EngineInfo,
+  EngineList,
+  ExecutionDoc,
+  ExecutionEvent,
+  Mission,
+  MissionSummary,
+  PddlTexts,
+  PlanDocument,
+  PlanSummary,
+  ReplanRequest,
+  Role,
+  StoredMission,
+  ValidationDetail,
+} from './types';
+
+export class ApiError extends Error {
+  readonly status: number;
+  readonly detail: string;
+  readonly fields: ValidationDetail[];
+  readonly retryAfterS: number | null;
+
+  constructor(status: number, detail: string, fields: ValidationDetail[] = [], retryAfterS: number | null = null) {
+    super(detail);
+    this.name = 'ApiError';
+    this.status = status;
+    this.detail = detail;
+    this.fields = fields;
+    this.retryAfterS = retryAfterS;
+  }
+}
+
+/** Turns a FastAPI `loc` into words: ["body","tasks",0,"payload"] -> "tasks[0].payload". */
+export function formatLoc(loc: (string | number)[]): string {
+  const parts = loc[0] === 'body' ? loc.slice(1) : loc;
+  let out = '';
+  for (const p of parts) {
+    if (typeof p === 'number') out += `[${p}]`;
+    else out += out ? `.${p}` : p;
+  }
+  return out || '(request)';
+}
+
+/** Reads an error body of any of the shapes the server uses into an ApiError. */
+export function parseErrorBody(status: number, body: unknown, retryAfter: string | null): ApiError {
+  const retry = retryAfter !== null && retryAfter !== '' && Number.isFinite(Number(retryAfter)) ? Number(retryAfter) : null;
+  let detail = `HTTP ${status}`;
+  let fields: ValidationDetail[] = [];
+  if (body && typeof body === 'object' && 'detail' in body) {
+    const d = (body as { detail: unknown }).detail;
+    if (typeof d === 'string') detail = d;
+    else if (Array.isArray(d)) {
+      fields = d
+        .filter((x): x is ValidationDetail => !!x && typeof x === 'object' && 'msg' in x)
+        .map((x) => ({ loc: Array.isArray(x.loc) ? x.loc : [], msg: String(x.msg), type: x.type }));
+      detail = fields.map((f) => `${formatLoc(f.loc)}: ${f.msg}`).join('; ') || detail;
+    } else if (d && typeof d === 'object') {
+      detail = JSON.stringify(d);
+    }
+  } else if (typeof body === 'string' && body.trim()) {
+    detail = body.trim().slice(0, 300);
+  }
+  return new ApiError(status, detail, fields, retry);
+}
+
+type TokenProvider = () => string | null;
+let tokenProvider: TokenProvider = () => null;
+export function setTokenProvider(p: TokenProvider): void {
+  tokenProvider = p;
+}
+
+export interface RequestOptions {
+  body?: unknown;
+  token?: string | null;
+  signal?: AbortSignal;
+}
+
+async function request<T>(method: string, path: string, opts: RequestOptions = {}): Promise<T> {
+  const headers: Record<string, string> = { Accept: 'application/json' };
+  const token = opts.token !== undefined ? opts.token : tokenProvider();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  let body: string | undefined;
+  if (opts.body !== undefined) {
+    headers['Content-Type'] = 'application/json';
+    body = JSON.stringify(opts.body);
+  }
+  let res: Response;
+  try {
+    res = await fetch(path, { method, headers, body, signal: opts.signal, cache: 'no-store' });
+  } catch (e) {
+    if (e instanceof DOMException && e.name === 'AbortError') throw e;
+    throw new ApiError(0, `cannot reach the server (${(e as Error).message})`);
+  }
+  const text = await res.text();
+  let parsed: unknown = undefined;
+  if (text) {
+    try {
+      parsed = JSON.parse(text);
+    } catch {
+      parsed = text;
+    }
+  }
+  if (!res.ok) throw parseErrorBody(res.status, parsed, res.headers.get('Retry-After'));
+  return parsed as T;
+}
+
+async function requestBlob(path: string): Promise<Blob> {
+  const headers: Record<string, string> = {};
+  const token = tokenProvider();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  const res = await fetch(path, { headers, cache: 'no-store' });
+  if (!res.ok) {
+    const text = await res.text();
+    let parsed: unknown = text;
+    try {
+      parsed = JSON.parse(text);
+    } catch {
+      /* plain text */
+    }
+    throw parseErrorBody(res.status, parsed, res.headers.get('Retry-After'));
+  }
+  return res.blob();
+}
+
+const enc = encodeURIComponent;
+
+/** Accepts the shapes GET /api/engines may take and returns one. */
+export function normaliseEngines(raw: unknown): EngineList {
+  const engines: EngineInfo[] = [];
+  let auto: string | null = null;
+  const push = (name: string, info: unknown) => {
+    const o = (info && typeof info === 'object' ? info : {}) as Record<string, unknown>;
+    const available = o.available === undefined ? true : Boolean(o.available);
+    const description = typeof o.description === 'string' ? o.description : undefined;
+    if (!engines.some((e) => e.name === name)) engines.push({ name, available, description });
+  };
+  const fromList = (list: unknown[]) => {
+    for (const item of list) {
+      if (typeof item === 'string') push(item, {});
+      else if (item && typeof item === 'object') {
+        const o = item as Record<string, unknown>;
+        const name = (o.name ?? o.id ?? o.engine) as string | undefined;
+        if (typeof name === 'string') push(name, o);
+        if (o.auto === true || o.default === true) auto = String(name);
+      }
+    }
+  };
+  if (Array.isArray(raw)) fromList(raw);
+  else if (raw && typeof raw === 'object') {
+    const o = raw as Record<string, unknown>;
+    if (typeof o.auto === 'string') auto = o.auto;
+    else if (typeof o.default === 'string') auto = o.default;
+    if (Array.isArray(o.engines)) fromList(o.engines);
+    else if (o.engines && typeof o.engines === 'object') {
+      for (const [k, v] of Object.entries(o.engines as Record<string, unknown>)) push(k, v);
+    } else {
+      for (const [k, v] of Object.entries(o)) {
+        if (k === 'auto' || k === 'default') continue;
+        if (v && typeof v === 'object') push(k, v);
+      }
+    }
+  }
+  return { engines: engines.filter((e) => e.name !== 'auto'), auto };
+}
+
+export const api = {
+  health: () => request<unknown>('GET', 'api/health'),
+  whoami: (token: string | null) => request<{ role: Role }>('GET', 'api/auth/whoami', { token }),
+  payloads: () => request<Catalogue>('GET', 'api/payloads'),
+  engines: async () => normaliseEngines(await request<unknown>('GET', 'api/engines')),
+
+  listMissions: () => request<MissionSummary[]>('GET', 'api/missions'),
+  getMission: (id: string) => request<StoredMission>('GET', `api/missions/${enc(id)}`),
+  createMission: (m: Mission) => request<StoredMission & { id: string }>('POST', 'api/missions', { body: m }),
+  updateMission: (id: string, m: Mission) => request<StoredMission>('PUT', `api/missions/${enc(id)}`, { body: m }),
+  deleteMission: (id: string) => request<unknown>('DELETE', `api/missions/${enc(id)}`),
+
+  listPlans: (missionId: string) => request<PlanSummary[]>('GET', `api/missions/${enc(missionId)}/plans`),
+  plan: (missionId: string, engine: string, timeLimitS: number) =>
+    request<PlanDocument>('POST', `api/missions/${enc(missionId)}/plans`, {
+      body: { engine, time_limit_s: timeLimitS },
+    }),
+  getPlan: (id: string) => request<PlanDocument>('GET', `api/plans/${enc(id)}`),
+  pddl: (id: string) => request<PddlTexts>('GET', `api/plans/${enc(id)}/pddl`),
+  imcUrl: (planId: string, vehicle: string) => `api/plans/${enc(planId)}/vehicles/${enc(vehicle)}/imc`,
+  imc: (planId: string, vehicle: string) => requestBlob(`api/plans/${enc(planId)}/vehicles/${enc(vehicle)}/imc`),
+
+  coverage: (req: CoverageRequest, signal?: AbortSignal) =>
+    request<CoverageResult>('POST', 'api/coverage', { body: req, signal }),
+
+  dispatch: (planId: string, body: DispatchRequest) =>
+    request<{ id: string; [k: string]: unknown }>('POST', `api/plans/${enc(planId)}/executions`, { body }),
+  getExecution: (id: string) => request<ExecutionDoc>('GET', `api/executions/${enc(id)}`),
+  executionEvents: (id: string) => request<ExecutionEvent[]>('GET', `api/executions/${enc(id)}/events`),
+  abort: (id: string) => request<unknown>('POST', `api/executions/${enc(id)}/abort`),
+  replan: (id: string, body: ReplanRequest) =>
+    request<PlanDocument>('POST', `api/executions/${enc(id)}/replan`, { body }),
+};
+
+/** ws(s)://host/<path> for the page's own origin, with the token as ?token= when given. */
+export function wsUrl(path: string, token: string | null): string {
+  const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
+  // resolve relative to the page so a console served under a prefix still works
+  const base = new URL(path, location.href);
+  const url = `${proto}//${base.host}${base.pathname}`;
+  return token ? `${url}?token=${enc(token)}` : url;
+}

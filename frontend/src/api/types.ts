@@ -1,0 +1,268 @@
+// Typed models of the Pierside public contract (v1) and of the additive routes the console uses.
+// Mirrors backend/pierside/models/mission.py and plan.py; keep field names identical.
+
+export type LonLat = [number, number];
+
+export interface PayloadSpec {
+  power_w: number;
+  swath_m: number;
+  altitude_m?: number | null;
+}
+export type Catalogue = Record<string, PayloadSpec>;
+
+export interface Vehicle {
+  id: string;
+  depot: LonLat;
+  position?: LonLat | null;
+  speed_mps: number;
+  battery_wh: number;
+  move_w: number;
+  payloads: string[];
+  available?: boolean;
+}
+
+export interface PolygonGeometry {
+  type: 'Polygon';
+  coordinates: LonLat[][];
+}
+
+export interface SurveyTask {
+  id: string;
+  type: 'survey';
+  payload: string;
+  area: PolygonGeometry;
+}
+
+export interface SampleTask {
+  id: string;
+  type: 'sample';
+  payload: string;
+  point: LonLat;
+  duration_s?: number | null;
+}
+
+export type Task = SurveyTask | SampleTask;
+
+export interface Settings {
+  communicate_s: number;
+  sample_s: number;
+}
+
+export interface Mission {
+  name: string;
+  payloads?: Catalogue | null;
+  vehicles: Vehicle[];
+  tasks: Task[];
+  settings?: Settings;
+}
+
+export interface StoredMission {
+  id: string;
+  mission: Mission;
+  created_at?: string;
+  updated_at?: string;
+}
+
+export interface MissionSummary {
+  id: string;
+  name: string;
+  created_at?: string;
+  updated_at?: string;
+  [extra: string]: unknown;
+}
+
+export type PlanStatus = 'solved' | 'unsolvable' | 'timeout' | 'error';
+export type ActionName = 'move' | 'survey' | 'sample' | 'communicate';
+
+export interface PlanStep {
+  vehicle: string;
+  action: ActionName;
+  task: string | null;
+  from: string;
+  to: string;
+  start_s: number;
+  duration_s: number;
+  energy_wh: number;
+  path?: LonLat[] | null;
+}
+
+export type IssueKind =
+  | 'no_vehicle_with_payload'
+  | 'not_enough_energy'
+  | 'vehicle_unavailable'
+  | 'shared_start'
+  | 'too_large_for_engine'
+  | 'jointly_infeasible'
+  | 'engine_failure'
+  | 'no_plan_found'
+  | string;
+
+export interface DiagnosisIssue {
+  kind: IssueKind;
+  task?: string | null;
+  vehicle?: string | null;
+  message: string;
+  need_wh?: number | null;
+  have_wh?: number | null;
+}
+
+export type RelaxationKind = 'drop_task' | 'change_payload' | 'raise_battery' | 'enable_vehicle' | 'add_payload';
+
+export interface Relaxation {
+  kind: RelaxationKind | string;
+  task?: string | null;
+  vehicle?: string | null;
+  payload?: string | null;
+  battery_wh?: number | null;
+  message: string;
+  verified?: boolean;
+}
+
+export interface Diagnosis {
+  summary: string;
+  issues: DiagnosisIssue[];
+  relaxations: Relaxation[];
+  infeasible_tasks: string[];
+}
+
+export interface CheckReport {
+  valid: boolean;
+  problems: string[];
+}
+
+export interface PlanDocument {
+  id: string;
+  mission_id: string;
+  status: PlanStatus;
+  engine: string;
+  makespan_s: number | null;
+  solve_time_s: number;
+  locations: Record<string, LonLat>;
+  steps: PlanStep[];
+  diagnosis: Diagnosis | null;
+  message?: string | null;
+  lower_bound_s?: number | null;
+  first_plan_s?: number | null;
+  created_at?: string | null;
+  check?: CheckReport | null;
+  improvements?: { t_s: number; makespan_s: number }[];
+}
+
+export interface PlanSummary {
+  id: string;
+  status: PlanStatus;
+  engine: string;
+  makespan_s: number | null;
+  created_at?: string | null;
+  lower_bound_s?: number | null;
+  solve_time_s?: number | null;
+  [extra: string]: unknown;
+}
+
+export interface EngineInfo {
+  name: string;
+  available: boolean;
+  description?: string;
+}
+
+export interface EngineList {
+  engines: EngineInfo[];
+  auto: string | null;
+}
+
+export interface CoverageRequest {
+  area: PolygonGeometry;
+  payload: string;
+  speed_mps: number;
+  payloads?: Catalogue;
+}
+
+export interface CoverageResult {
+  area_m2: number;
+  path_length_m: number;
+  spacing_m: number;
+  lines: number;
+  duration_s: number;
+  path: LonLat[];
+}
+
+export interface PddlTexts {
+  domain: string;
+  problem: string;
+  plan: string;
+}
+
+export type Role = 'operator' | 'observer' | 'anonymous';
+
+export type SeaState = 'calm' | 'realistic' | 'rough';
+
+export interface DispatchRequest {
+  time_scale: number;
+  seed: number;
+  sea: SeaState;
+}
+
+export interface VehicleState {
+  position: LonLat;
+  depth_m?: number | null;
+  battery_wh?: number | null;
+  action?: string | null;
+  task?: string | null;
+  heading_deg?: number | null;
+}
+
+export interface DiscrepancyRow {
+  vehicle: string;
+  action: string;
+  count: number;
+  mean_s: number;
+  std_s: number;
+}
+
+export type ExecutionStatus = 'running' | 'done' | 'aborted' | string;
+
+export interface ExecutionDoc {
+  id: string;
+  plan_id: string;
+  status: ExecutionStatus;
+  sim_time_s: number;
+  vehicles: Record<string, VehicleState>;
+  discrepancy: DiscrepancyRow[];
+  [extra: string]: unknown;
+}
+
+export interface ExecutionEvent {
+  type?: 'event';
+  vehicle: string;
+  action: string;
+  task?: string | null;
+  phase: 'start' | 'end';
+  planned_start_s?: number | null;
+  planned_end_s?: number | null;
+  actual_s: number;
+  plan_id?: string | null;
+}
+
+export interface ReplanRequest {
+  engine: string;
+  time_limit_s: number;
+  tasks?: Task[];
+}
+
+export type ExecutionMessage =
+  | { type: 'state'; sim_time_s: number; vehicles: Record<string, VehicleState> }
+  | ({ type: 'event' } & ExecutionEvent)
+  | { type: 'alert'; message: string; predicted_delay_s?: number | null; vehicle?: string | null }
+  | { type: 'done'; status: ExecutionStatus }
+  | { type: 'plan'; plan_id: string; [k: string]: unknown };
+
+export type ProgressMessage =
+  | { type: 'progress'; engine: string; t_s: number; makespan_s: number }
+  | { type: 'done'; plan_id: string }
+  | { type: 'error'; message: string };
+
+export interface ValidationDetail {
+  loc: (string | number)[];
+  msg: string;
+  type?: string;
+}

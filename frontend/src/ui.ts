@@ -1,0 +1,133 @@
+// Small DOM helpers: element builder, toasts, file pick and download. No framework.
+import { ApiError } from './api/client';
+
+type Child = Node | string | number | null | undefined | false;
+type Attrs = Record<string, string | number | boolean | null | undefined | EventListener>;
+
+export function h<K extends keyof HTMLElementTagNameMap>(tag: K, attrs: Attrs = {}, ...children: (Child | Child[])[]): HTMLElementTagNameMap[K] {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (v === null || v === undefined || v === false) continue;
+    if (k.startsWith('on') && typeof v === 'function') {
+      el.addEventListener(k.slice(2).toLowerCase(), v as EventListener);
+    } else if (k === 'class') {
+      el.className = String(v);
+    } else if (k === 'text') {
+      el.textContent = String(v);
+    } else if (k === 'value' && 'value' in el) {
+      (el as HTMLInputElement).value = String(v);
+    } else if (k === 'checked' && 'checked' in el) {
+      (el as HTMLInputElement).checked = Boolean(v);
+    } else if (v === true) {
+      el.setAttribute(k, '');
+    } else {
+      el.setAttribute(k, String(v));
+    }
+  }
+  append(el, children);
+  return el;
+}
+
+function append(el: HTMLElement, children: (Child | Child[])[]): void {
+  for (const c of children) {
+    if (Array.isArray(c)) append(el, c);
+    else if (c === null || c === undefined || c === false) continue;
+    else el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+}
+
+export function clear(el: HTMLElement): void {
+  while (el.firstChild) el.removeChild(el.firstChild);
+}
+
+export function $(sel: string, root: ParentNode = document): HTMLElement {
+  const el = root.querySelector(sel);
+  if (!el) throw new Error(`missing element ${sel}`);
+  return el as HTMLElement;
+}
+
+let toastBox: HTMLElement | null = null;
+export type ToastKind = 'info' | 'ok' | 'warn' | 'error';
+
+export function toast(message: string, kind: ToastKind = 'info', ms = kind === 'error' ? 9000 : 4500): void {
+  if (!toastBox) {
+    toastBox = h('div', { class: 'toasts', 'data-testid': 'toasts', role: 'status', 'aria-live': 'polite' });
+    document.body.append(toastBox);
+  }
+  const t = h('div', { class: `toast toast-${kind}`, 'data-testid': `toast-${kind}` }, message);
+  t.addEventListener('click', () => t.remove());
+  toastBox.append(t);
+  window.setTimeout(() => t.remove(), ms);
+}
+
+/** Shows an error in words: validation problems field by field, auth problems as such. */
+export function reportError(e: unknown, what: string): void {
+  if (e instanceof ApiError) {
+    if (e.status === 401) toast(`${what}: the server refused the token (401). Log in again with the operator token.`, 'error');
+    else if (e.status === 503) toast(`${what}: the planner is busy${e.retryAfterS ? `, try again in ${e.retryAfterS} s` : ''}.`, 'warn');
+    else if (e.status === 0) toast(`${what}: ${e.detail}`, 'error');
+    else toast(`${what}: ${e.detail}`, 'error');
+  } else if (e instanceof DOMException && e.name === 'AbortError') {
+    /* cancelled on purpose */
+  } else {
+    toast(`${what}: ${(e as Error)?.message ?? String(e)}`, 'error');
+  }
+  console.warn(what, e);
+}
+
+export function download(filename: string, data: Blob | string, type = 'application/octet-stream'): void {
+  const blob = typeof data === 'string' ? new Blob([data], { type }) : data;
+  const url = URL.createObjectURL(blob);
+  const a = h('a', { href: url, download: filename, style: 'display:none' });
+  document.body.append(a);
+  a.click();
+  window.setTimeout(() => {
+    URL.revokeObjectURL(url);
+    a.remove();
+  }, 1000);
+}
+
+/** Opens the file chooser; resolves with the file's text, or null when cancelled. */
+export function pickFile(accept: string, testid: string): Promise<{ name: string; text: string } | null> {
+  return new Promise((resolve) => {
+    const input = h('input', { type: 'file', accept, style: 'display:none', 'data-testid': testid });
+    document.body.append(input);
+    input.addEventListener('change', async () => {
+      const f = input.files?.[0];
+      input.remove();
+      if (!f) return resolve(null);
+      resolve({ name: f.name, text: await f.text() });
+    });
+    input.addEventListener('cancel', () => {
+      input.remove();
+      resolve(null);
+    });
+    input.click();
+  });
+}
+
+export function numberInput(attrs: Attrs & { value: number | string }, onCommit: (v: number) => void): HTMLInputElement {
+  const el = h('input', { type: 'number', inputmode: 'decimal', ...attrs }) as HTMLInputElement;
+  el.addEventListener('change', () => {
+    const v = Number(el.value);
+    if (el.value.trim() === '' || !Number.isFinite(v)) {
+      el.classList.add('invalid');
+      return;
+    }
+    el.classList.remove('invalid');
+    onCommit(v);
+  });
+  return el;
+}
+
+export function section(id: string, title: string, ...body: (Child | Child[])[]): HTMLElement {
+  return h('section', { class: 'panel', id: `panel-${id}`, 'data-testid': `panel-${id}` }, h('h2', {}, title), ...body);
+}
+
+/** Enables or disables all operator controls inside root (those marked with .op). */
+export function setOperatorControls(root: ParentNode, enabled: boolean): void {
+  root.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>('.op').forEach((el) => {
+    el.disabled = !enabled || el.dataset.blocked === '1';
+    if (!enabled) el.title = el.title || 'read-only: log in with the operator token';
+  });
+}
