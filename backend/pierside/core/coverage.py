@@ -9,11 +9,13 @@ a frame rotated so the sweep lines are horizontal ("a" along the lines, "b" acro
 2. Cells: a boustrophedon cell decomposition. The polygon is cut into slabs at the b of every
    vertex where the boundary is not strictly monotone in b; inside a slab every horizontal line
    meets each piece in one interval, so no line crosses land. Slab pieces that connect one-to-one
-   across a slab boundary are stacked into one cell; splits and merges (bays, islands, the arms
-   of a U) start new cells.
+   across a cut are stacked into one cell; splits and merges (bays, islands, the arms of a U)
+   start new cells.
 3. Lines per cell: evenly spaced (spacing <= swath * (1 - overlap) <= swath); each line spans the
    extent along "a" of cell ∩ its band, so the flat-capped strip reaches the boundary even where
-   an edge is slanted. That is the only place a path may leave the water, by at most half a band.
+   an edge is slanted. That is where a path leaves the water: by at most half a band, beyond a
+   slanted shore. Where a cell's width jumps (an edge parallel to the lines lies on a cut), band
+   boundaries are put on that cut so no line overshoots across the step.
 4. Cells are ordered greedily and their entry/exit variants chosen by dynamic programming; a
    connector is straight when it stays on the water, else a shortest path through the polygon's
    reflex vertices (visibility graph + Floyd-Warshall).
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -69,7 +71,7 @@ class CoveragePlan:
         return replace(self, path=list(reversed(self.path)))
 
 
-# ----------------------------------------------------------------------------- public helpers
+# ----------------------------------------------------------------------------- public API
 
 
 def coverage_fraction(path: Sequence[Sequence[float]], poly: Polygon, swath_m: float) -> float:
@@ -92,7 +94,7 @@ def plan_coverage(
     """Plan a boustrophedon path covering ``poly`` with a payload of swath ``swath_m`` metres.
 
     The entry is chosen near ``start_hint`` and the exit near ``end_hint`` (both default to the
-    polygon's centroid): among the entry/exit variants of the cells, the plan minimises
+    polygon's centroid): among the cells' entry/exit variants the plan minimises
     dist(start_hint, entry) + path length + dist(exit, end_hint).
     """
     _validate_polygon(poly)
@@ -115,31 +117,34 @@ def plan_coverage(
     tol = _tolerance(rot)
     margin = END_MARGIN_FRAC * swath
     # Narrower than a swath: one line along the long axis covers it all, whatever its shape.
-    cell_geoms = [rot] if width <= swath else _decompose(rot, tol)
-
-    cells: list[_Cell] = []
-    for g in cell_geoms:
-        lines, spacing = _cell_lines(g, nominal, swath, margin)
-        if len(lines):
-            cells.append(_Cell(lines, spacing))
-    total = sum(len(c.lines) for c in cells)
+    parts = _Cells([rot], [[]], set()) if width <= swath else _decompose(rot, tol, nominal)
+    cell_lines = [
+        _cell_lines(g, st, nominal, swath, margin) for g, st in zip(parts.geoms, parts.steps, strict=True)
+    ]
+    if any(len(c[0]) == 0 for c in cell_lines):  # keep indices aligned with the adjacency pairs
+        keep = [i for i, c in enumerate(cell_lines) if len(c[0])]
+        renum = {old: new for new, old in enumerate(keep)}
+        adjacent = {(renum[a], renum[b]) for a, b in parts.adjacent if a in renum and b in renum}
+        cell_lines = [cell_lines[i] for i in keep]
+    else:
+        adjacent = parts.adjacent
+    total = sum(len(lines) for lines, _ in cell_lines)
     if total > MAX_LINES:
         raise ValueError(f"area too large for the swath: {total} lines")
-    if not cells:
+    if not cell_lines:
         raise ValueError("polygon produced no sweep lines (degenerate geometry?)")
 
-    s_ab, e_ab = _to_ab(np.array([start, end]), u, v)
     router = _Router(rot, tol + ROUTE_TOL_FRAC * swath, swath / 2.0 + margin + ROUTE_TOL_FRAC * swath)
-    path_ab = _tour(cells, router, s_ab, e_ab)
-    pts = _dedupe(_to_xy(path_ab, u, v), tol)
+    cells = [_variants(lines, router) for lines, _ in cell_lines]
+    s_ab, e_ab = _to_ab(np.array([start, end]), u, v)
+    pts = _dedupe(_to_xy(_tour(cells, adjacent, router, s_ab, e_ab), u, v), tol)
     if len(pts) < 2:
         raise ValueError("polygon produced a degenerate path")
-    path = [(float(x), float(y)) for x, y in pts]
-    multi = [c.spacing for c in cells if len(c.lines) > 1]
+    used = [s for lines, s in cell_lines if s > 0]
     return CoveragePlan(
-        path=path,
+        path=[(float(x), float(y)) for x, y in pts],
         length_m=_length(pts),
-        spacing_m=max(multi) if multi else nominal,
+        spacing_m=max(used) if used else nominal,
         heading_deg=math.degrees(math.atan2(u[0], u[1])) % 180.0,
         lines=total,
         cells=len(cells),
@@ -152,10 +157,10 @@ def split_area(poly: Polygon, parts: int) -> list[Polygon]:
 
     Cut direction: parallel to the polygon's own sweep lines (offsets along the sweep advance).
     Each piece then keeps full-length lines and the same heading, so equal area means about equal
-    line-km and an equal share of the turns; cutting across the lines instead would give every
-    piece a turn per line of the whole area, and stubby pieces whose best heading flips. If those
-    cuts leave a piece in several parts (e.g. across the arms of a U), cuts across the lines are
-    tried; if both fail, ValueError.
+    line-km and an equal share of the turns, i.e. about equal survey time. Cutting across the
+    lines instead would give every piece one turn per line of the whole area, and stubby pieces
+    whose best heading flips. If those cuts leave a piece in several parts (e.g. across the arms
+    of a U), cuts across the lines are tried; if both fail, ValueError.
     """
     _validate_polygon(poly)
     if isinstance(parts, bool) or not isinstance(parts, int) or parts < 1:
@@ -203,17 +208,15 @@ def _min_width_axes(poly: Polygon) -> tuple[np.ndarray, np.ndarray, float]:
     lens = np.hypot(edges[:, 0], edges[:, 1])
     dirs = edges[lens > 0] / lens[lens > 0, None]
     normals = np.column_stack([-dirs[:, 1], dirs[:, 0]])
-    best_w, best_i = math.inf, 0
-    for k in range(0, len(normals), 1024):  # chunked so huge hulls stay O(n) in memory
+    widths = np.empty(len(normals))
+    for k in range(0, len(normals), 1024):  # chunked so huge hulls stay bounded in memory
         proj = pts @ normals[k : k + 1024].T
-        widths = proj.max(axis=0) - proj.min(axis=0)
-        i = int(np.argmin(widths))
-        if widths[i] < best_w - 1e-9 * max(1.0, best_w if math.isfinite(best_w) else 1.0):
-            best_w, best_i = float(widths[i]), k + i
-    u = dirs[best_i]
+        widths[k : k + 1024] = proj.max(axis=0) - proj.min(axis=0)
+    best = int(np.argmin(widths))
+    u = dirs[best]
     if u[0] < 0 or (u[0] == 0 and u[1] < 0):
         u = -u
-    return u, np.array([-u[1], u[0]]), best_w
+    return u, np.array([-u[1], u[0]]), float(widths[best])
 
 
 def _to_ab(pts: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -245,15 +248,26 @@ def _segments(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return shapely.linestrings(np.stack([p, q], axis=1))
 
 
+def _polygonal_bounds(geoms: np.ndarray) -> np.ndarray:
+    """Bounds of each geometry's polygonal parts (clips also return touching lines and points)."""
+    parts, idx = shapely.get_parts(geoms, return_index=True)
+    keep = (shapely.get_type_id(parts) == 3) & (shapely.area(parts) > 0)
+    out = np.full((len(geoms), 4), np.nan)
+    b = shapely.bounds(parts[keep])
+    for col, fn in ((0, np.fmin), (1, np.fmin), (2, np.fmax), (3, np.fmax)):
+        fn.at(out[:, col], idx[keep], b[:, col])
+    return out
+
+
 # ----------------------------------------------------------------------------- splitting
 
 
 def _equal_slices(poly: Polygon, normal: np.ndarray, parts: int) -> list[Polygon] | None:
     """Cut ``poly`` by lines perpendicular to ``normal`` into ``parts`` equal areas.
 
-    Cut offsets are found together by bisection (the area below an offset is monotone in it).
-    The slabs are built in the caller's frame so the pieces share the original's coordinates.
-    None when a piece falls apart into several polygons.
+    All cut offsets are bisected together (the area below an offset is monotone in it). Slabs
+    are built in the caller's frame so the pieces keep the original's coordinates. None when a
+    piece falls apart into several polygons.
     """
     tangent = np.array([-normal[1], normal[0]])
     xy = np.asarray(poly.exterior.coords)
@@ -262,26 +276,20 @@ def _equal_slices(poly: Polygon, normal: np.ndarray, parts: int) -> list[Polygon
 
     def slabs(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         corners = [(lo, w_lo), (hi, w_lo), (hi, w_hi), (lo, w_hi)]
-        ring = np.stack(
-            [t[:, None] * normal + np.full_like(t, w)[:, None] * tangent for t, w in corners], axis=1
-        )
+        ring = np.stack([t[:, None] * normal + w * tangent for t, w in corners], axis=1)
         return shapely.polygons(ring)
 
     area = poly.area
     target = area * np.arange(1, parts) / parts
     lo, hi = np.full(parts - 1, t_lo), np.full(parts - 1, t_hi)
     floor = np.full(parts - 1, t_lo - 1.0)
-    for _ in range(200):
-        if (hi - lo).max() <= 1e-9 * max(1.0, t_hi - t_lo):
-            break
+    while (hi - lo).max() > 1e-9 * max(1.0, t_hi - t_lo):
         mid = (lo + hi) / 2
-        below = shapely.area(shapely.intersection(poly, slabs(floor, mid)))
-        small = below < target
+        small = shapely.area(shapely.intersection(poly, slabs(floor, mid))) < target
         lo, hi = np.where(small, mid, lo), np.where(small, hi, mid)
     cuts = np.concatenate([[t_lo - 1.0], (lo + hi) / 2, [t_hi + 1.0]])
-    pieces = shapely.intersection(poly, slabs(cuts[:-1], cuts[1:]))
     out = []
-    for g in pieces:
+    for g in shapely.intersection(poly, slabs(cuts[:-1], cuts[1:])):
         polys = [p for p in shapely.get_parts(g) if isinstance(p, Polygon) and p.area > 1e-9 * area]
         if len(polys) != 1 or not polys[0].is_valid:
             return None
@@ -292,37 +300,61 @@ def _equal_slices(poly: Polygon, normal: np.ndarray, parts: int) -> list[Polygon
 # ----------------------------------------------------------------------------- cell decomposition
 
 
-def _decompose(rot: Polygon, tol: float) -> list[BaseGeometry]:
-    """Boustrophedon cells of ``rot`` (sweep lines horizontal), bottom to top by first slab."""
+@dataclass(frozen=True)
+class _Cells:
+    """A decomposition: per cell its geometry and width-step levels; adjacent cell pairs."""
+
+    geoms: list[BaseGeometry]
+    steps: list[list[float]]
+    adjacent: set[tuple[int, int]]
+
+
+def _decompose(rot: Polygon, tol: float, minor: float) -> _Cells:
+    """Boustrophedon cells of ``rot`` (sweep lines horizontal), stacked from slab pieces.
+
+    A piece continues the cell below when the two are each other's widest link across the cut
+    and every other link of either is narrower than ``minor`` (a pocket off a rough shore): the
+    stack stays monotone, and the pocket gets its own cell instead of chopping the main body.
+    A step level is a cut inside a cell where its width jumps (part of the cut is shore).
+    """
     cuts = _event_levels(rot, tol)
+    rot = _snap_levels(rot, cuts, tol)
     a0, _, a1, _ = rot.bounds
     lo, hi = cuts[:-1].copy(), cuts[1:].copy()
     lo[0] -= 1.0  # the outer slabs reach past the polygon: no vertex falls outside by round-off
     hi[-1] += 1.0
-    pieces, slab = shapely.get_parts(
-        shapely.intersection(rot, shapely.box(a0 - 1, lo, a1 + 1, hi)), return_index=True
-    )
+    clips = shapely.intersection(rot, shapely.box(a0 - 1, lo, a1 + 1, hi))
+    pieces, slab = shapely.get_parts(clips, return_index=True)
     keep = (shapely.get_type_id(pieces) == 3) & (shapely.area(pieces) > tol * tol)
     pieces, slab = pieces[keep], slab[keep]
-    up: dict[int, set[int]] = defaultdict(set)
-    down: dict[int, set[int]] = defaultdict(set)
-    for a, b in _touching(pieces, slab, cuts, tol):
-        up[a].add(b)
-        down[b].add(a)
-    # A piece continues the cell below only when the two see each other and nothing else.
+    shared, steps = _touching(pieces, slab, cuts, tol)
+    up: dict[int, dict[int, float]] = defaultdict(dict)
+    down: dict[int, dict[int, float]] = defaultdict(dict)
+    for (a, b), w in shared.items():
+        up[a][b] = w
+        down[b][a] = w
+
+    def main_branch(links: dict[int, float]) -> int:
+        best = max(links, key=links.__getitem__)
+        return best if all(w < minor for k, w in links.items() if k != best) else -1
+
     cell_of: list[int] = []
     groups: list[list[int]] = []
-    for i in range(len(pieces)):
-        below = down.get(i, set())
-        if len(below) == 1:
-            (a,) = below
-            if len(up[a]) == 1:
-                cell_of.append(cell_of[a])
-                groups[cell_of[a]].append(i)
-                continue
+    levels: list[list[float]] = []
+    for i in range(len(pieces)):  # get_parts keeps slab order, so pieces go bottom to top
+        a = main_branch(down[i]) if down.get(i) else -1
+        if a >= 0 and main_branch(up[a]) == i:
+            cell_of.append(cell_of[a])
+            groups[cell_of[a]].append(i)
+            if (a, i) in steps:
+                levels[cell_of[a]].append(float(cuts[slab[i]]))
+            continue
         cell_of.append(len(groups))
         groups.append([i])
-    return [pieces[g[0]] if len(g) == 1 else shapely.union_all(pieces[g]) for g in groups]
+        levels.append([])
+    geoms = [pieces[g[0]] if len(g) == 1 else shapely.union_all(pieces[g]) for g in groups]
+    adjacent = {tuple(sorted((cell_of[a], cell_of[b]))) for a, b in shared if cell_of[a] != cell_of[b]}
+    return _Cells(geoms, levels, adjacent)  # type: ignore[arg-type]
 
 
 def _event_levels(rot: Polygon, tol: float) -> np.ndarray:
@@ -339,20 +371,37 @@ def _event_levels(rot: Polygon, tol: float) -> np.ndarray:
         through = ((prev < b) & (b < nxt)) | ((prev > b) & (b > nxt))
         levels.append(b[~through])
     lv = np.unique(np.concatenate(levels))
-    keep = np.concatenate([[True], np.diff(lv) > tol])
-    lv = lv[keep]
-    if len(lv) < 2:  # cannot happen for a polygon with area, but never build an empty slab list
-        _, b0, _, b1 = rot.bounds
-        lv = np.array([b0, b1])
-    return lv
+    return lv[np.concatenate([[True], np.diff(lv) > tol])]
 
 
-def _touching(pieces: np.ndarray, slab: np.ndarray, cuts: np.ndarray, tol: float) -> list[tuple[int, int]]:
-    """Pairs (lower, upper) of pieces in adjacent slabs sharing a stretch of their common cut.
+def _snap_levels(rot: Polygon, cuts: np.ndarray, tol: float) -> Polygon:
+    """Put vertices within ``tol`` of a cut exactly on it.
 
-    Uses the pieces' horizontal edges lying on the cut, not a geometric intersection, so shared
-    edges computed separately by two clips still match, and touching at a single vertex (a pinch)
-    does not count as connected.
+    After rotation two "level" vertices often differ by an ulp; left 1e-14 above the cut, one
+    would tie two pieces of a slab together through a sliver and break monotonicity.
+    """
+
+    def snap(xy: np.ndarray) -> np.ndarray:
+        i = np.clip(np.searchsorted(cuts, xy[:, 1]), 1, len(cuts) - 1)
+        near = np.where(xy[:, 1] - cuts[i - 1] < cuts[i] - xy[:, 1], cuts[i - 1], cuts[i])
+        out = xy.copy()
+        hit = np.abs(xy[:, 1] - near) <= tol
+        out[hit, 1] = near[hit]
+        return out
+
+    snapped = shapely.transform(rot, snap)
+    return snapped if snapped.is_valid else rot
+
+
+def _touching(
+    pieces: np.ndarray, slab: np.ndarray, cuts: np.ndarray, tol: float
+) -> tuple[dict[tuple[int, int], float], set[tuple[int, int]]]:
+    """Links (lower, upper) -> shared length, between pieces of adjacent slabs sharing a stretch
+    of their cut; and the links where that stretch is not all of either piece's edge on the cut
+    (a width step).
+
+    Uses the pieces' edges lying on the cut rather than a geometric intersection, so shared edges
+    clipped separately still match, and meeting at a single vertex (a pinch) is no link.
     """
     rings, ring_piece = shapely.get_rings(pieces, return_index=True)
     xy, ring_of = shapely.get_coordinates(rings, return_index=True)
@@ -360,86 +409,129 @@ def _touching(pieces: np.ndarray, slab: np.ndarray, cuts: np.ndarray, tol: float
     p0, p1 = xy[:-1][same], xy[1:][same]
     piece = ring_piece[ring_of[:-1][same]]
     s = slab[piece]
-    horizontal = np.abs(p0[:, 1] - p1[:, 1]) <= tol
+    flat = np.abs(p0[:, 1] - p1[:, 1]) <= tol
     lo_a, hi_a = np.minimum(p0[:, 0], p1[:, 0]), np.maximum(p0[:, 0], p1[:, 0])
-    on_top = (
-        horizontal
-        & (np.abs(p0[:, 1] - cuts[np.minimum(s + 1, len(cuts) - 1)]) <= tol)
-        & (s + 1 < len(cuts) - 1)
-    )
-    on_bottom = horizontal & (np.abs(p0[:, 1] - cuts[s]) <= tol) & (s > 0)
+    top_cut = np.minimum(s + 1, len(cuts) - 1)
+    on_top = flat & (s + 1 < len(cuts) - 1) & (np.abs(p0[:, 1] - cuts[top_cut]) <= tol)
+    on_bottom = flat & (s > 0) & (np.abs(p0[:, 1] - cuts[s]) <= tol)
     tops: dict[int, list[tuple[int, float, float]]] = defaultdict(list)
     bottoms: dict[int, list[tuple[int, float, float]]] = defaultdict(list)
+    top_len: dict[int, float] = defaultdict(float)
+    bottom_len: dict[int, float] = defaultdict(float)
     for i in np.flatnonzero(on_top):
         tops[int(s[i]) + 1].append((int(piece[i]), lo_a[i], hi_a[i]))
+        top_len[int(piece[i])] += hi_a[i] - lo_a[i]
     for i in np.flatnonzero(on_bottom):
         bottoms[int(s[i])].append((int(piece[i]), lo_a[i], hi_a[i]))
+        bottom_len[int(piece[i])] += hi_a[i] - lo_a[i]
     shared: dict[tuple[int, int], float] = defaultdict(float)
     for cut, below in tops.items():
         for pa, la, ha in below:
             for pb, lb, hb in bottoms.get(cut, ()):
                 shared[(pa, pb)] += max(0.0, min(ha, hb) - max(la, lb))
-    return [pair for pair, length in shared.items() if length > 10 * tol]
+    eps = 10 * tol
+    links = {pair: length for pair, length in shared.items() if length > eps}
+    steps = {
+        (a, b)
+        for (a, b), length in links.items()
+        if length < max(top_len[a], bottom_len[b]) - eps or abs(top_len[a] - bottom_len[b]) > eps
+    }
+    return links, steps
 
 
 # ----------------------------------------------------------------------------- lines in a cell
 
 
-@dataclass(frozen=True)
-class _Cell:
-    lines: np.ndarray  # (m, 3): a_lo, a_hi, b, ordered by b
-    spacing: float
+def _cell_lines(
+    cell: BaseGeometry, steps: list[float], nominal: float, swath: float, margin: float
+) -> tuple[np.ndarray, float]:
+    """Sweep lines (a_lo, a_hi, b) of one monotone cell, bottom to top, and the widest spacing.
 
-    def variants(self) -> list[np.ndarray]:
-        """The four ways to fly the cell: bottom-up or top-down, first line left- or right-first."""
-        out = []
-        for lines in (self.lines, self.lines[::-1]):
-            k = np.arange(len(lines))
-            for left_first in (True, False):
-                lr = (k % 2 == 0) == left_first
-                pts = np.empty((2 * len(lines), 2))
-                pts[0::2, 0] = np.where(lr, lines[:, 0], lines[:, 1])
-                pts[1::2, 0] = np.where(lr, lines[:, 1], lines[:, 0])
-                pts[:, 1] = np.repeat(lines[:, 2], 2)
-                out.append(pts)
-        return out
-
-
-def _cell_lines(cell: BaseGeometry, nominal: float, swath: float, margin: float) -> tuple[np.ndarray, float]:
-    """Sweep lines of one monotone cell and the spacing used.
-
-    Lines are spread evenly over the cell's height (spacing <= nominal); line k serves the band
-    of width `spacing` around it and spans that band's extent of the cell, so its swath rectangle
-    contains the whole band even under slanted edges.
+    The cell's height is split at its width steps (when both sides keep at least a spacing),
+    and lines are spread evenly over each stretch (spacing <= nominal). Line k serves the band of
+    width `spacing` around it and spans that band's extent of the cell, so its swath rectangle
+    contains the whole band even under slanted edges. Spacing 0 means only single lines.
     """
     a0, b0, a1, b1 = cell.bounds
-    h = b1 - b0
-    n = 1 if h <= swath else math.ceil(h / nominal - 1e-9)
-    spacing = h / n
-    edges = b0 + spacing * np.arange(n + 1)
-    edges[0], edges[-1] = b0 - 1.0, b1 + 1.0
-    centres = b0 + spacing * (np.arange(n) + 0.5)
-    bands = shapely.intersection(cell, shapely.box(a0 - 1, edges[:-1], a1 + 1, edges[1:]))
-    bounds = shapely.bounds(bands)
-    ok = ~np.isnan(bounds[:, 0]) & (bounds[:, 2] > bounds[:, 0])
-    lines = np.column_stack([bounds[ok, 0] - margin, bounds[ok, 2] + margin, centres[ok]])
-    return lines, spacing
+    stops = [b0]
+    for level in sorted(steps):
+        if level - stops[-1] >= nominal and b1 - level >= nominal:
+            stops.append(level)
+    stops.append(b1)
+    edges, centres, widest = [], [], 0.0
+    for lo, hi in zip(stops, stops[1:], strict=False):
+        h = hi - lo
+        n = 1 if h <= swath else math.ceil(h / nominal - 1e-9)
+        spacing = h / n
+        if n > 1:
+            widest = max(widest, spacing)
+        k = np.arange(n)
+        edges.append(np.column_stack([lo + spacing * k, lo + spacing * (k + 1)]))
+        centres.append(lo + spacing * (k + 0.5))
+    band = np.concatenate(edges)
+    band[0, 0], band[-1, 1] = b0 - 1.0, b1 + 1.0  # outer bands reach past the cell
+    bounds = _polygonal_bounds(
+        shapely.intersection(cell, shapely.box(a0 - 1, band[:, 0], a1 + 1, band[:, 1]))
+    )
+    ok = ~np.isnan(bounds[:, 0])
+    lines = np.column_stack([bounds[ok, 0] - margin, bounds[ok, 2] + margin, np.concatenate(centres)[ok]])
+    return lines, widest
+
+
+def _variants(lines: np.ndarray, router: _Router) -> list[np.ndarray]:
+    """The four ways to fly a cell: bottom-up or top-down, first line started at either end.
+
+    Each next line starts at its end nearer the last one's exit: plain alternation on uniform
+    lines, and the short way round where the cell's width jumps. A leg between lines that would
+    cross land is routed around it.
+    """
+    out = []
+    for seq in (lines, lines[::-1]):
+        for left_first in (True, False):
+            pts = np.empty((2 * len(seq), 2))
+            pts[:, 1] = np.repeat(seq[:, 2], 2)
+            x = seq[0, 0] if left_first else seq[0, 1]
+            for i, (lo, hi, b) in enumerate(seq):
+                prev_y = seq[i - 1, 2] if i else b
+                left = abs(lo - x) ** 2 + (b - prev_y) ** 2 <= abs(hi - x) ** 2 + (b - prev_y) ** 2
+                pts[2 * i, 0], pts[2 * i + 1, 0] = (lo, hi) if left else (hi, lo)
+                x = pts[2 * i + 1, 0]
+            out.append(_fix_legs(pts, router))
+    return out
+
+
+def _fix_legs(pts: np.ndarray, router: _Router) -> np.ndarray:
+    """Route the between-line legs (odd -> even points) that the router rejects."""
+    if len(pts) <= 2 or not router.has_corners:  # no corner to go round: every route is straight
+        return pts
+    ok = router.legal(pts[1:-1:2], pts[2::2])
+    if ok.all():
+        return pts
+    chunks = []
+    for i in range(0, len(pts), 2):
+        chunks.append(pts[i : i + 2])
+        j = i // 2
+        if i + 2 < len(pts) and not ok[j]:
+            chunks.append(np.array(router.connect(pts[i + 1], pts[i + 2])[1:-1]).reshape(-1, 2))
+    return np.concatenate(chunks)
 
 
 # ----------------------------------------------------------------------------- connectors
 
 
 class _Router:
-    """Shortest connectors between points near the polygon, not crossing land.
+    """Connectors between points near the polygon that do not cross land.
 
-    A leg is allowed when it stays within ``reach`` of the water and meets the water (grown by
-    ``tol``) in a single stretch: it may start or end off the water (line ends overshoot a
-    slanted shore by up to half a band) but never crosses land in its middle. Longer routes bend
-    at the polygon's reflex vertices (shortest paths in a polygon only bend there).
+    A leg is legal when it stays within ``reach`` of the water and meets the water (grown by
+    ``tol``) in at most one stretch: it may start or end off the water (line ends overshoot a
+    slanted shore by up to half a band, and so do the legs between them) but never leaves the
+    water and comes back, i.e. never crosses land in its middle. Longer routes bend at the
+    polygon's reflex vertices (shortest paths inside a polygon only bend there).
     """
 
     def __init__(self, rot: Polygon, tol: float, reach: float) -> None:
         self.rot = rot
+        self.has_corners = len(_reflex_vertices(rot)) > 0
         self.water = rot.buffer(tol)
         self.near = rot.buffer(reach)
         shapely.prepare(self.water)
@@ -447,22 +539,23 @@ class _Router:
         self._graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def legal(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Vectorised leg test for segment arrays p[i] -> q[i]."""
+        """Vectorised leg test for segments p[i] -> q[i]."""
         ok = np.ones(len(p), dtype=bool)
         real = np.hypot(*(q - p).T) > 0
         if not real.any():
             return ok
         segs = _segments(p[real], q[real])
         good = shapely.covers(self.near, segs)
-        unsure = good & ~shapely.covers(self.water, segs)
-        if unsure.any():
-            wet = shapely.intersection(segs[unsure], self.water)
-            good[unsure] = (shapely.get_type_id(wet) == 1) & ~shapely.is_empty(wet)
+        unsure = np.flatnonzero(good & ~shapely.covers(self.water, segs))
+        if len(unsure):
+            parts, idx = shapely.get_parts(shapely.intersection(segs[unsure], self.water), return_index=True)
+            stretches = np.bincount(idx[shapely.get_type_id(parts) == 1], minlength=len(unsure))
+            good[unsure] = stretches <= 1
         ok[real] = good
         return ok
 
     def graph(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(nodes, all-pairs distances, next hop) over the reflex vertices."""
+        """(nodes, all-pairs distances, next hop) over the reflex vertices, built once."""
         if self._graph is None:
             nodes = _reflex_vertices(self.rot)
             r = len(nodes)
@@ -483,64 +576,54 @@ class _Router:
             self._graph = (nodes, dist, hop)
         return self._graph
 
-    def plan(self, pts: np.ndarray) -> tuple[np.ndarray, Callable[[int, int], list[np.ndarray]]]:
-        """Connector lengths between all pairs of ``pts`` and a function giving the route p -> q."""
-        n = len(pts)
-        i, j = np.triu_indices(n, 1)
-        direct = np.full((n, n), np.inf)
-        vis = self.legal(pts[i], pts[j])
-        direct[i[vis], j[vis]] = np.hypot(*(pts[j[vis]] - pts[i[vis]]).T)
-        direct = np.minimum(direct, direct.T)
-        np.fill_diagonal(direct, 0.0)
-        if np.isfinite(direct).all():
-            return direct, lambda a, b: [pts[a], pts[b]]
+    def connect(self, p: np.ndarray, q: np.ndarray) -> list[np.ndarray]:
+        """Route p -> q: straight when legal, else through reflex vertices; straight as a last
+        resort when no route exists (it never happened in tests, and flying beats failing)."""
+        if self.legal(p[None], q[None])[0]:
+            return [p, q]
         nodes, dist, hop = self.graph()
         r = len(nodes)
-        proxy, offset = pts.copy(), np.zeros(n)
-        leg = np.full((n, r), np.inf)
-        via = np.full((n, n), np.inf)
-        if r:
-            seen = self.legal(np.repeat(pts, r, axis=0), np.tile(nodes, (n, 1))).reshape(n, r)
-            # A point that sees neither a node nor another point steps onto the shore first.
-            for p in np.flatnonzero(~seen.any(axis=1) & (np.isfinite(direct).sum(axis=1) == 1)):
-                proxy[p] = nearest_points(self.rot.boundary, Point(pts[p]))[0].coords[0]
-                offset[p] = float(np.hypot(*(proxy[p] - pts[p])))
-                seen[p] = self.legal(np.repeat(proxy[p : p + 1], r, axis=0), nodes)
-            span = np.hypot(proxy[:, None, 0] - nodes[None, :, 0], proxy[:, None, 1] - nodes[None, :, 1])
-            leg = np.where(seen, span + offset[:, None], np.inf)
-            for p in range(n):
-                to_node = (leg[p][:, None] + dist).min(axis=0)  # p -> ... -> node v
-                via[p] = (to_node[None, :] + leg).min(axis=1)  # ... -> v -> q
-        total = np.minimum(direct, via)
-
-        def route(a: int, b: int) -> list[np.ndarray]:
-            if direct[a, b] <= via[a, b] or not np.isfinite(via[a, b]):
-                return [pts[a], pts[b]]  # straight, also the last resort if no route exists
-            cost = leg[a][:, None] + dist + leg[b][None, :]
-            s, t = (int(x) for x in np.unravel_index(int(np.argmin(cost)), cost.shape))
-            hops = [s]
-            while hops[-1] != t:
-                hops.append(int(hop[hops[-1], t]))
-            out = [pts[a]] + ([proxy[a]] if offset[a] else []) + [nodes[h] for h in hops]
-            return out + ([proxy[b]] if offset[b] else []) + [pts[b]]
-
-        return total, route
+        if not r:
+            return [p, q]
+        ends = [p, q]
+        via = [[], []]  # a point that sees no node steps onto the shore first
+        legs = []
+        for k, x in enumerate(ends):
+            seen = self.legal(np.repeat(x[None], r, axis=0), nodes)
+            extra = 0.0
+            if not seen.any():
+                shore = np.asarray(nearest_points(self.rot.boundary, Point(x))[0].coords[0])
+                extra = float(np.hypot(*(shore - x)))
+                seen = self.legal(np.repeat(shore[None], r, axis=0), nodes)
+                via[k], x = [shore], shore
+            legs.append(np.where(seen, np.hypot(*(nodes - x).T) + extra, np.inf))
+        cost = legs[0][:, None] + dist + legs[1][None, :]
+        s, t = (int(x) for x in np.unravel_index(int(np.argmin(cost)), cost.shape))
+        if not np.isfinite(cost[s, t]):
+            return [p, q]
+        hops = [s]
+        while hops[-1] != t:
+            hops.append(int(hop[hops[-1], t]))
+        return [p, *via[0], *(nodes[h] for h in hops), *via[1], q]
 
 
 def _reflex_vertices(rot: Polygon) -> np.ndarray:
-    """Vertices where the water turns clockwise (exterior CCW, holes CW): corners of land."""
+    """Vertices where the water turns clockwise (exterior CCW, holes CW): the corners of land."""
     g = orient(rot, sign=1.0)
     out = []
     for ring in [g.exterior, *g.interiors]:
         c = np.asarray(ring.coords)[:-1]
         d0, d1 = c - np.roll(c, 1, axis=0), np.roll(c, -1, axis=0) - c
         cross = d0[:, 0] * d1[:, 1] - d0[:, 1] * d1[:, 0]
-        scale = np.hypot(*d0.T) * np.hypot(*d1.T)
-        out.append(c[cross < -1e-12 * scale])
-    return np.concatenate(out) if out else np.zeros((0, 2))
+        out.append(c[cross < -1e-12 * np.hypot(*d0.T) * np.hypot(*d1.T)])
+    return np.concatenate(out)
 
 
 # ----------------------------------------------------------------------------- touring the cells
+
+# Above this many cell corners, connector estimates are straight-line (all-pairs over the
+# corner graph is cubic); routes themselves are still found for the connectors flown.
+_MAX_GRAPH_CORNERS = 1000
 
 
 @dataclass(frozen=True)
@@ -550,16 +633,22 @@ class _Costs:
     first: np.ndarray  # dist(start_hint, entry of k)
     own: np.ndarray  # length flown inside state k
     last: np.ndarray  # dist(exit of k, end_hint)
-    trans: np.ndarray  # connector from the exit of state i to the entry of state j
+    trans: np.ndarray  # connector estimate from the exit of state i to the entry of state j
 
     def total(self, states: list[int]) -> float:
         cost = self.first[states[0]] + self.own[states].sum() + self.last[states[-1]]
         return float(cost + sum(self.trans[a, b] for a, b in zip(states, states[1:], strict=False)))
 
 
-def _tour(cells: list[_Cell], router: _Router, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """Order cells and pick each one's variant; return the whole path in the rotated frame."""
-    flat = [p for c in cells for p in c.variants()]
+def _tour(
+    cells: list[list[np.ndarray]],
+    adjacent: set[tuple[int, int]],
+    router: _Router,
+    start: np.ndarray,
+    end: np.ndarray,
+) -> np.ndarray:
+    """Order the cells and pick each one's variant; the whole path in the rotated frame."""
+    flat = [p for variants in cells for p in variants]
     entry = np.array([p[0] for p in flat])
     exit_ = np.array([p[-1] for p in flat])
     own = np.array([_length(p) for p in flat])
@@ -567,18 +656,52 @@ def _tour(cells: list[_Cell], router: _Router, start: np.ndarray, end: np.ndarra
     last = np.hypot(*(exit_ - end).T)
     if len(cells) == 1:
         return flat[int(np.argmin(first + own + last))]
-    # Every entry/exit is one of a cell's four corners: route between distinct corners only.
     k = len(flat)
     corners, corner_of = np.unique(np.concatenate([entry, exit_]), axis=0, return_inverse=True)
     corner_of = corner_of.ravel()
-    dist, route = router.plan(corners)
+    corner_cell = np.zeros(len(corners), dtype=int)
+    corner_cell[corner_of] = np.concatenate([np.arange(k) // 4] * 2)
+    dist = _corner_distances(corners, corner_cell, adjacent, router)
     costs = _Costs(first, own, last, dist[np.ix_(corner_of[k:], corner_of[:k])])
     states = min((_best_variants(o, costs) for o in _greedy_orders(len(cells), costs)), key=costs.total)
     parts = [flat[states[0]]]
     for a, b in zip(states, states[1:], strict=False):
-        parts.append(np.array(route(int(corner_of[k + a]), int(corner_of[b]))[1:-1]).reshape(-1, 2))
+        parts.append(np.array(router.connect(exit_[a], entry[b])[1:-1]).reshape(-1, 2))
         parts.append(flat[b])
     return np.concatenate(parts)
+
+
+def _corner_distances(
+    corners: np.ndarray, cell: np.ndarray, adjacent: set[tuple[int, int]], router: _Router
+) -> np.ndarray:
+    """Estimated water distances between all cell corners.
+
+    Shortest paths over a sparse graph: corners of one cell are joined straight (the cell is
+    water), corners of adjacent cells by legal straight legs (or, if none is legal, the routed
+    length of the closest pair). Unreachable pairs fall back to three times the straight line.
+    """
+    n = len(corners)
+    straight = np.hypot(corners[:, None, 0] - corners[None, :, 0], corners[:, None, 1] - corners[None, :, 1])
+    if n > _MAX_GRAPH_CORNERS:
+        return straight
+    d = np.where(cell[:, None] == cell[None, :], straight, np.inf)
+    pairs = [
+        (i, j) for ci, cj in adjacent for i in np.flatnonzero(cell == ci) for j in np.flatnonzero(cell == cj)
+    ]
+    if pairs:
+        i, j = np.array(pairs).T
+        ok = router.legal(corners[i], corners[j])
+        d[i[ok], j[ok]] = d[j[ok], i[ok]] = straight[i[ok], j[ok]]
+        for ci, cj in adjacent:
+            sel = (cell[i] == ci) & (cell[j] == cj)
+            if sel.any() and not ok[sel].any():
+                m = int(np.argmin(np.where(sel, straight[i, j], np.inf)))
+                d[i[m], j[m]] = d[j[m], i[m]] = _length(
+                    np.array(router.connect(corners[i[m]], corners[j[m]]))
+                )
+    for via in range(n):  # Floyd-Warshall, one vectorised relaxation per pivot
+        d = np.minimum(d, d[:, via, None] + d[None, via, :])
+    return np.where(np.isfinite(d), d, 3 * straight)
 
 
 def _greedy_orders(n: int, c: _Costs) -> list[list[int]]:

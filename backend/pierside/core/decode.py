@@ -131,8 +131,8 @@ def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
                 task=r.task,
                 **{"from": r.frm},
                 to=r.to,
-                start_s=round(st.start, 6),
-                duration_s=round(st.duration, 6),
+                start_s=st.start,
+                duration_s=st.duration,
                 energy_wh=round(energy, 9),
                 path=path,
             )

@@ -122,13 +122,21 @@ def post_diagnose(mission: Mission, solve: Solver, budget_s: float, reason: str)
                     kind="raise_battery", vehicle=v.id, battery_wh=_round_up(v.battery_wh * factor), verified=True,
                     message=f"Raise {v.id}'s battery to {_round_up(v.battery_wh * factor):g} Wh (all batteries ×{factor:.2f})",
                 ))
+    # a task only one vehicle can do is that vehicle's for sure; among the tasks whose removal
+    # helps, the ones with a choice of vehicle are those that "cannot be allocated" (the paper)
+    capable = {t.id: [v.id for v in mission.vehicles if v.available and t.payload in v.payloads]
+               for t in mission.tasks}
+    flexible = [t for t in droppable if len(capable[t]) > 1] or droppable
     parts = [f"No plan found ({reason}), though every task is feasible on its own."]
+    if flexible:
+        parts.append(f"{', '.join(flexible)} cannot be allocated with the energy left.")
     if droppable:
         parts.append(f"Dropping any one of {', '.join(droppable)} makes it solvable.")
     if factor is not None:
         parts.append(f"Batteries {factor:.2f}× larger make it solvable.")
     issues = [DiagnosisIssue(kind="jointly_infeasible", message=" ".join(parts))]
-    return Diagnosis(summary=" ".join(parts), issues=issues, relaxations=relax, infeasible_tasks=droppable)
+    relax.sort(key=lambda r: (r.kind != "drop_task", r.task not in flexible))
+    return Diagnosis(summary=" ".join(parts), issues=issues, relaxations=relax, infeasible_tasks=flexible)
 
 
 def _battery_factor(mission: Mission, solve: Solver, per_try: float, t_end: float) -> float | None:

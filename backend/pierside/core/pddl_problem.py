@@ -62,13 +62,9 @@ class Encoding:
 
 
 def _num(x: float) -> Fraction:
-    # planners read decimals; 1e-6 keeps the written problem short and exactly representable
-    return Fraction(f"{float(x):.6f}")
-
-
-def _dec(x: float) -> Fraction:
-    # a rate like 1/360 has no finite decimal; 12 significant digits, written exactly
-    return Fraction(f"{float(x):.12g}")
+    # planners read decimals, and UP's writer prints 10 significant digits: round to what it can
+    # write exactly (a rate like 1/360 has no finite decimal at all)
+    return Fraction(f"{float(x):.10g}")
 
 
 class _Namer:
@@ -119,12 +115,12 @@ def encode(inst: Instance, *, tasks: list[str] | None = None, metric: bool = Tru
         init(F["base"](vo, loc_obj[info.depot]), True)
         init(F["speed"](vo), _num(info.speed))
         init(F["battery-level"](vo), _num(info.battery_wh))
-        init(F["move-wh-per-m"](vo), _dec(info.move_wh_per_m))
+        init(F["move-wh-per-m"](vo), _num(info.move_wh_per_m))
         for pl in info.payloads & set(pay_obj):
             init(F["has"](vo, pay_obj[pl]), True)
     for pl, po in pay_obj.items():
         power = next(inst.tasks[t].power_w for t in task_ids if inst.tasks[t].payload == pl)
-        init(F["payload-wh-per-s"](po), _dec(power / 3600.0))
+        init(F["payload-wh-per-s"](po), _num(power / 3600.0))
     for t in task_ids:
         info, to, xo = inst.tasks[t], task_obj[t], phen_obj[t]
         init(F["task-desc"](to, xo, pay_obj[info.payload]), True)

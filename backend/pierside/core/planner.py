@@ -6,6 +6,7 @@ a plan reaches the caller as `solved` only after the rule checker passed it.
 
 from __future__ import annotations
 
+import math
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -49,6 +50,25 @@ def plan_mission(
 ) -> PlanOutcome:
     t0 = time.monotonic()
     pid = plan_id or new_plan_id()
+    try:
+        return _plan(mission, engine, time_limit_s, mission_id, pid, on_progress, diagnose, t0)
+    except Exception as e:  # the last line of defence: a bug here is an error plan, not a crash
+        doc = PlanDocument(id=pid, mission_id=mission_id, status="error", engine=engine,
+                           message=f"internal error while planning: {type(e).__name__}: {e}",
+                           solve_time_s=round(time.monotonic() - t0, 4), created_at=_now())
+        return PlanOutcome(doc, {})
+
+
+def _plan(
+    mission: Mission,
+    engine: str,
+    time_limit_s: float,
+    mission_id: str,
+    pid: str,
+    on_progress: ProgressFn | None,
+    diagnose: bool,
+    t0: float,
+) -> PlanOutcome:
 
     def finish(status: str, name: str, message: str | None = None, **kw) -> PlanOutcome:
         doc = PlanDocument(
@@ -84,7 +104,10 @@ def plan_mission(
     except Exception as e:  # an engine bug must not escape the core
         result = EngineResult("error", message=f"engine {name} failed: {type(e).__name__}: {e}")
     pddl = dict(result.pddl)
-    if result.lower_bound_s is not None:
+    if "plan" in pddl:
+        # the engine's own text keeps its clock; "plan" is written from the re-timed steps on demand
+        pddl["engine_plan"] = pddl.pop("plan")
+    if result.lower_bound_s is not None and math.isfinite(result.lower_bound_s):
         bound = max(bound or 0.0, result.lower_bound_s)
     common = {"locations": locations, "lower_bound_s": bound, "first_plan_s": result.first_plan_s,
               "improvements": [{"t_s": round(i.t_s, 4), "makespan_s": round(i.makespan_s, 3)}
@@ -113,9 +136,10 @@ def _lower_bound(inst: Instance) -> float | None:
     except ImportError:
         return None
     try:
-        return float(lower_bound(inst))
+        b = float(lower_bound(inst))
     except Exception:
         return None
+    return b if math.isfinite(b) else None
 
 
 def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, time_limit_s: float) -> Diagnosis:

@@ -8,6 +8,7 @@ memory, and turn a crash, a hang or garbage output into an answer instead of an 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import resource
@@ -193,7 +194,7 @@ def _run(cmd: list[str], cwd: str, wall_s: float, cpu_s: int) -> tuple[int, str,
         raw, _ = proc.communicate(timeout=wall_s)
     except subprocess.TimeoutExpired:
         timed_out = True
-        with_suppress_kill(proc.pid)
+        _kill_group(proc.pid)
         raw, _ = proc.communicate()
     log = raw.decode(errors="replace")[-20000:]
     rc = proc.returncode
@@ -202,8 +203,6 @@ def _run(cmd: list[str], cwd: str, wall_s: float, cpu_s: int) -> tuple[int, str,
     return rc, log, timed_out
 
 
-def with_suppress_kill(pid: int) -> None:
-    try:
+def _kill_group(pid: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass

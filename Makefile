@@ -1,0 +1,44 @@
+# Pierside: `make run` serves the console, `make test` runs every test. Both set up what is missing.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
+
+.PHONY: setup run test test-fast lint bench frontend clean
+
+setup: $(VENV)/.installed frontend/dist/index.html
+
+$(VENV)/.installed: backend/pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -q --upgrade pip
+	$(VENV)/bin/pip install -q -e "backend[test]"
+	touch $@
+
+frontend/node_modules/.installed: frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund
+	touch $@
+
+frontend/dist/index.html: frontend/node_modules/.installed $(FRONTEND_SRC)
+	cd frontend && npm run build
+
+frontend: frontend/dist/index.html
+
+run: setup
+	$(PY) -m pierside.api
+
+test: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/pytest -q -p no:cacheprovider tests
+
+test-fast: $(VENV)/.installed
+	$(VENV)/bin/pytest -q -p no:cacheprovider tests --ignore=tests/e2e
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
+
+bench: $(VENV)/.installed
+	$(PY) bench/run.py --out docs/benchmarks.md
+
+clean:
+	rm -rf $(VENV) frontend/node_modules frontend/dist

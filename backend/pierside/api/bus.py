@@ -1,0 +1,51 @@
+"""In-process publish/subscribe between producers (solver pool, simulator) and WebSockets.
+
+Topics are strings (`execution:<id>`, `progress:<mission id>`). A slow subscriber loses its
+oldest messages rather than slowing the producer: a console that lags sees fewer frames.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import defaultdict
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager, suppress
+from typing import Any
+
+QUEUE_SIZE = 256
+
+
+class EventBus:
+    def __init__(self) -> None:
+        self._subs: dict[str, set[asyncio.Queue[dict[str, Any]]]] = defaultdict(set)
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+
+    def publish(self, topic: str, message: dict[str, Any]) -> None:
+        """Call from the event loop's thread."""
+        for q in list(self._subs.get(topic, ())):
+            if q.full():
+                with suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+            q.put_nowait(message)
+
+    def publish_threadsafe(self, topic: str, message: dict[str, Any]) -> None:
+        """Call from any thread (worker threads, the solver pool's reader)."""
+        if self._loop is not None and not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self.publish, topic, message)
+
+    def subscribers(self, topic: str) -> int:
+        return len(self._subs.get(topic, ()))
+
+    @asynccontextmanager
+    async def subscribe(self, topic: str) -> AsyncIterator[asyncio.Queue[dict[str, Any]]]:
+        q: asyncio.Queue[dict[str, Any]] = asyncio.Queue(QUEUE_SIZE)
+        self._subs[topic].add(q)
+        try:
+            yield q
+        finally:
+            self._subs[topic].discard(q)
+            if not self._subs[topic]:
+                self._subs.pop(topic, None)

@@ -1,0 +1,187 @@
+"""Planning off the event loop: each solve in its own process, bounded, killable.
+
+A forkserver with the planning core preloaded starts a child in milliseconds; the child gets CPU,
+memory and output limits, streams its anytime progress back over a pipe, and is killed at its
+deadline. Whatever happens to it (crash, hang, garbage), the caller gets a plan document that
+says so, and the server carries on. More requests than slots plus queue are refused at once
+(`Busy`, which the routes answer with 503 + Retry-After) instead of piling up.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import os
+import resource
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from ..core.planner import DIAGNOSIS_BUDGET_S, PlanOutcome, _now
+from ..models.mission import Mission
+from ..models.plan import PlanDocument
+
+CHILD_MEMORY_BYTES = 4 * 1024**3
+GRACE_S = 5.0  # start-up, decoding, checking after the engine's own limit
+
+
+class Busy(Exception):
+    def __init__(self, retry_after_s: int) -> None:
+        super().__init__(f"the planner is busy; retry in {retry_after_s} s")
+        self.retry_after_s = retry_after_s
+
+
+@dataclass
+class _Running:
+    proc: mp.process.BaseProcess
+    cancelled: bool = False
+
+
+def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, mission_id: str, plan_id: str) -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (CHILD_MEMORY_BYTES, CHILD_MEMORY_BYTES))
+    from ..core.engines.base import Improvement
+    from ..core.planner import plan_mission
+
+    def progress(imp: Improvement) -> None:
+        conn.send(("progress", imp.t_s, imp.makespan_s))
+
+    mission = Mission.model_validate_json(mission_json)
+    out = plan_mission(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
+                       plan_id=plan_id, on_progress=progress)
+    conn.send(("done", out.plan.model_dump_json(by_alias=True), out.pddl))
+    conn.close()
+
+
+_ctx: Any = None
+_ctx_lock = threading.Lock()
+
+
+def _context() -> Any:
+    global _ctx
+    with _ctx_lock:
+        if _ctx is None:
+            _ctx = mp.get_context("forkserver")
+            _ctx.set_forkserver_preload(["pierside.core.planner", "pierside.core.engines.lpg"])
+        return _ctx
+
+
+def solve_in_child(
+    mission: Mission,
+    *,
+    engine: str,
+    time_limit_s: float,
+    mission_id: str,
+    plan_id: str,
+    on_progress: Callable[[float, float], None] | None = None,
+    register: Callable[[_Running], None] | None = None,
+) -> PlanOutcome:
+    """Blocking: run one solve in a child process and always come back with a plan document."""
+    t0 = time.monotonic()
+    ctx = _context()
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(child, mission.model_dump_json(), engine, time_limit_s,
+                                            mission_id, plan_id), daemon=True)
+    proc.start()
+    child.close()
+    running = _Running(proc)
+    if register:
+        register(running)
+    deadline = t0 + time_limit_s + DIAGNOSIS_BUDGET_S + GRACE_S + 5.0
+    result: tuple[str, dict[str, str]] | None = None
+    try:
+        while time.monotonic() < deadline:
+            if not parent.poll(0.1):
+                if not proc.is_alive() and not parent.poll(0):
+                    break
+                continue
+            try:
+                msg = parent.recv()
+            except (EOFError, OSError):
+                break
+            if msg[0] == "progress" and on_progress:
+                on_progress(msg[1], msg[2])
+            elif msg[0] == "done":
+                result = (msg[1], msg[2])
+                break
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join(5)
+        parent.close()
+
+    def failed(status: str, message: str) -> PlanOutcome:
+        doc = PlanDocument(id=plan_id, mission_id=mission_id, status=status, engine=engine, message=message,
+                           solve_time_s=round(time.monotonic() - t0, 3), created_at=_now())
+        return PlanOutcome(doc, {})
+
+    if result is not None:
+        return PlanOutcome(PlanDocument.model_validate_json(result[0]), result[1])
+    if running.cancelled:
+        return failed("error", "cancelled by the operator")
+    if time.monotonic() >= deadline:
+        return failed("timeout", f"the planner did not answer within {deadline - t0:.0f} s and was stopped")
+    code = proc.exitcode
+    how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
+    return failed("error", f"the planner process {how} without a plan (out of memory or a crash)")
+
+
+class SolverPool:
+    def __init__(self, max_solves: int = 2, max_queue: int = 4) -> None:
+        self.max_solves = max(1, max_solves)
+        self.max_queue = max(0, max_queue)
+        self._sem = asyncio.Semaphore(self.max_solves)
+        self._pending = 0
+        self._running: dict[str, _Running] = {}
+
+    @property
+    def load(self) -> dict[str, int]:
+        return {"running": len(self._running), "pending": self._pending, "slots": self.max_solves,
+                "queue": self.max_queue}
+
+    def ensure_capacity(self, time_limit_s: float) -> None:
+        if self._pending >= self.max_solves + self.max_queue:
+            raise Busy(retry_after_s=max(1, int(time_limit_s)))
+
+    def cancel(self, plan_id: str) -> bool:
+        r = self._running.get(plan_id)
+        if r is None:
+            return False
+        r.cancelled = True
+        r.proc.kill()
+        return True
+
+    async def solve(
+        self,
+        mission: Mission,
+        *,
+        engine: str,
+        time_limit_s: float,
+        mission_id: str,
+        plan_id: str,
+        on_progress: Callable[[float, float], None] | None = None,
+    ) -> PlanOutcome:
+        self.ensure_capacity(time_limit_s)
+        self._pending += 1
+        try:
+            async with self._sem:
+                def register(r: _Running) -> None:
+                    self._running[plan_id] = r
+
+                try:
+                    return await asyncio.to_thread(
+                        solve_in_child, mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
+                        plan_id=plan_id, on_progress=on_progress, register=register)
+                finally:
+                    self._running.pop(plan_id, None)
+        finally:
+            self._pending -= 1
+
+
+def warm_up() -> None:
+    """Start the forkserver now so the first plan request does not pay for it."""
+    ctx = _context()
+    p = ctx.Process(target=os.getpid)
+    p.start()
+    p.join(30)

@@ -1,0 +1,339 @@
+"""Lower bounds on the makespan.
+
+Every plan is, per vehicle, one walk start -> tasks -> depot plus its `communicate`s (extra
+sorties never help, see `construct`); waits at shared places only add time. So for any plan,
+with S_v the tasks vehicle v does, k = |S_v| > 0:
+
+    makespan >= time_v = travel_v / speed_v + sum_{t in S_v} (task_s[v,t] + communicate_s)
+
+and the bounds below only under-estimate travel_v.
+
+1. Single task (`trivial_bound`): the vehicle that does t flies start -> t -> depot at least
+   (triangle inequality), so makespan >= min over capable v (whose battery allows that round
+   trip) of round_trip(v, t), for every t.
+
+2. Assignment relaxation (`assignment_bound`, a MIP solved by CP-SAT). Write the walk as edges
+   e_0 = start -> first, e_i = t_i -> t_{i+1}, e_k = last -> depot. Each node t has exactly one
+   incoming edge (from the start or another task v can do), and one outgoing edge (to another
+   task or the depot). With, per vehicle v and task t (minimised over t's orientations o):
+       in[v,t]  = min over predecessors p of dist(p, entry_o(t))
+       out[v,t] = min over successors q of dist(exit_o(t), q)
+       io[v,t]  = min over o of (in_o + out_o) / 2
+       ds[v] = min over t of dist(start, t),  dd[v] = min over t of dist(t, depot)
+   we have, for every v with k > 0:
+       travel_v >= sum in[v,t] + dd[v]                  (incoming edges, plus the last leg)
+       travel_v >= sum out[v,t] + ds[v]                 (outgoing edges, plus the first leg)
+       travel_v >= sum io[v,t] + (ds[v] + dd[v]) / 2    (each edge split half/half between its ends)
+   Binary x[v,t] (v does t; only capable v whose round trip fits the battery), y[v] >= x[v,t],
+   sum_v x[v,t] = 1, makespan M >= each of the three time bounds, M >= x[v,t] * round_trip(v,t),
+   and energy: wh_per_m[v] * (each travel bound) + sum task_wh[v,t] <= battery[v]. Every real
+   plan gives a feasible point of this MIP with M <= its makespan, so the MIP's optimum, and
+   any proven bound on it (CP-SAT's best objective bound when the time runs out), is a lower
+   bound. Coefficients are rounded in the safe direction (times down, energies down, batteries
+   up) so integer scaling cannot make the bound invalid. An infeasible MIP proves the mission
+   unsolvable: no assignment fits the batteries.
+
+`lower_bound` = max of both (the trivial one alone if OR-Tools is missing or the solver fails).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import weakref
+from typing import Any
+
+import numpy as np
+
+from .model import FleetModel
+
+TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
+ENERGY_SCALE = 1000.0  # and in mWh
+
+
+def trivial_bound(model: FleetModel) -> float:
+    """max over tasks of min over usable vehicles of the round trip (inf if some task has none)."""
+    if model.n_tasks == 0:
+        return 0.0
+    secs, _ = model.round_trips()
+    secs = np.where(model.usable(), secs, np.inf)
+    return float(secs.min(axis=0).max()) if model.n_vehicles else math.inf
+
+
+def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
+    """Per vehicle and task the minimal incoming / outgoing / half-half edge lengths (metres)."""
+    V, T = model.n_vehicles, model.n_tasks
+    ok = model.usable()
+    D = model.dist
+    nin, nout = model.node_in, model.node_out
+    big = np.inf
+    inn = np.full((V, T), big)
+    out = np.full((V, T), big)
+    io = np.full((V, T), big)
+    ds = np.zeros(V)
+    dd = np.zeros(V)
+    task_of_node = np.arange(2 * T) // 2
+    for v in range(V):
+        tasks = np.flatnonzero(ok[v])
+        if tasks.size == 0:
+            continue
+        nodes = np.stack((2 * tasks, 2 * tasks + 1), axis=1).reshape(-1)
+        # predecessors: start and every other usable task's exits; successors: entries and depot
+        pred = D[nout[nodes][:, None], nin[nodes][None, :]]  # (N, N): from node a's exit to node b's entry
+        same = task_of_node[nodes][:, None] == task_of_node[nodes][None, :]
+        pred = np.where(same, big, pred)
+        from_start = D[model.start[v], nin[nodes]]
+        to_depot = D[nout[nodes], model.depot[v]]
+        in_n = np.minimum(pred.min(axis=0), from_start)  # (N,) incoming per node
+        out_n = np.minimum(pred.min(axis=1), to_depot)  # (N,) outgoing per node
+        in_n2, out_n2 = in_n.reshape(-1, 2), out_n.reshape(-1, 2)
+        inn[v, tasks] = in_n2.min(axis=1)
+        out[v, tasks] = out_n2.min(axis=1)
+        io[v, tasks] = ((in_n2 + out_n2) / 2).min(axis=1)
+        ds[v] = from_start.min()
+        dd[v] = to_depot.min()
+    return {"in": inn, "out": out, "io": io, "ds": ds, "dd": dd}
+
+
+def exclusive_tasks(model: FleetModel) -> list[list[int]]:
+    """Per vehicle, the tasks no other vehicle can do (capability, or energy for the round trip)."""
+    ok = model.usable()
+    only = ok.sum(axis=0) == 1
+    return [[int(t) for t in np.flatnonzero(ok[v] & only)] for v in range(model.n_vehicles)]
+
+
+def path_bound(
+    model: FleetModel, v: int, tasks: list[int], time_limit_s: float = 0.5, stop: threading.Event | None = None
+) -> tuple[float, str]:
+    """A lower bound (metres) on the shortest walk start -> all of `tasks` -> depot for vehicle v.
+
+    An exact TSP path by CP-SAT (`add_circuit`; a survey is two optional nodes, one per
+    direction, exactly one visited); when time runs out, CP-SAT's proven bound. Coefficients are
+    rounded down, so the result never exceeds the true optimum.
+    """
+    if not tasks:
+        return 0.0, "empty"
+    try:
+        from ortools.sat.python import cp_model
+    except Exception as e:  # noqa: BLE001
+        return 0.0, f"no CP-SAT: {e}"
+    D = model.dist
+    s, d = int(model.start[v]), int(model.depot[v])
+    nodes: list[int] = []  # model node ids; graph node k+1 is nodes[k], graph node 0 the terminal
+    for t in tasks:
+        nodes.extend((2 * t, 2 * t + 1) if model.is_survey[t] else (2 * t,))
+    if len(tasks) == 1:
+        n0 = nodes
+        return min(float(D[s, model.node_in[n]] + D[model.node_out[n], d]) for n in n0), "OPTIMAL"
+    cm = cp_model.CpModel()
+    arcs = []
+    cost = []
+    lits: dict[tuple[int, int], Any] = {}
+    for i in range(len(nodes) + 1):
+        for j in range(len(nodes) + 1):
+            if i == j:
+                continue
+            if i and j and nodes[i - 1] >> 1 == nodes[j - 1] >> 1:
+                continue
+            a = s if i == 0 else int(model.node_out[nodes[i - 1]])
+            b = d if j == 0 else int(model.node_in[nodes[j - 1]])
+            lit = cm.new_bool_var(f"a{i}_{j}")
+            lits[i, j] = lit
+            arcs.append((i, j, lit))
+            cost.append(int(math.floor(float(D[a, b]) * TIME_SCALE)))
+    skip: dict[int, Any] = {}
+    for k, n in enumerate(nodes, start=1):
+        if model.is_survey[n >> 1]:
+            skip[k] = cm.new_bool_var(f"s{k}")
+            arcs.append((k, k, skip[k]))
+    for k, n in enumerate(nodes, start=1):
+        if model.is_survey[n >> 1] and n & 1 == 0:
+            cm.add(skip[k] + skip[k + 1] == 1)
+    cm.add_circuit(arcs)
+    cm.minimize(sum(c * lit for c, (_, _, lit) in zip(cost, arcs, strict=False)))
+    status, bnd = _run(cm, time_limit_s, stop)
+    if status == "INFEASIBLE":
+        return math.inf, status
+    return max(0.0, bnd / TIME_SCALE), status
+
+
+def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[str, float]:
+    from ortools.sat.python import cp_model
+
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = max(0.02, float(time_limit_s))
+    solver.parameters.num_workers = 1
+    solver.parameters.random_seed = 0
+    watcher = None
+    done = threading.Event()
+    if stop is not None:
+
+        def watch() -> None:
+            while not done.wait(0.05):
+                if stop.is_set():
+                    solver.stop_search()
+                    return
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
+    try:
+        status = solver.solve(cm)
+    finally:
+        done.set()
+    name = solver.status_name(status)
+    if status == cp_model.INFEASIBLE:
+        return name, math.inf
+    bnd = solver.best_objective_bound
+    return name, (bnd if math.isfinite(bnd) else 0.0)
+
+
+
+def assignment_bound(
+    model: FleetModel,
+    time_limit_s: float = 1.0,
+    stop: threading.Event | None = None,
+    exclusive_paths: list[float] | None = None,
+) -> tuple[float, str]:
+    """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
+
+    `exclusive_paths[v]`, when given, is a lower bound (metres) on v's walk through the tasks
+    only v can do; any route of v contains them, and adding tasks to a walk never shortens it
+    (triangle inequality), so it bounds v's travel whatever else v is assigned.
+    """
+    try:
+        from ortools.sat.python import cp_model
+    except Exception as e:  # noqa: BLE001
+        return 0.0, f"no CP-SAT: {e}"
+    V, T = model.n_vehicles, model.n_tasks
+    if T == 0:
+        return 0.0, "no tasks"
+    ok = model.usable()
+    if not ok.any(axis=0).all():
+        return math.inf, "INFEASIBLE"
+    em = edge_minima(model)
+    secs, _ = model.round_trips()
+    cm = cp_model.CpModel()
+    fl = math.floor
+
+    def tcoef(x: float) -> int:
+        return int(fl(x * TIME_SCALE))
+
+    # every per-task term is at most that task's round trip: one vehicle doing everything fits
+    rt = np.where(ok, secs, 0.0)
+    horizon = int(math.ceil((float(rt.max(axis=0).sum()) + float(rt.max())) * TIME_SCALE)) + 10
+    if exclusive_paths is not None:
+        horizon += int(math.ceil(max(p / float(model.speed[v]) for v, p in enumerate(exclusive_paths)) * TIME_SCALE))
+    M = cm.new_int_var(0, horizon, "M")
+    x: dict[tuple[int, int], Any] = {}
+    for v in range(V):
+        for t in np.flatnonzero(ok[v]):
+            x[v, int(t)] = cm.new_bool_var(f"x{v}_{t}")
+    for t in range(T):
+        cm.add_exactly_one([x[v, t] for v in range(V) if (v, t) in x])
+    for v in range(V):
+        ts = [t for t in range(T) if (v, t) in x]
+        if not ts:
+            continue
+        y = cm.new_bool_var(f"y{v}")
+        for t in ts:
+            cm.add_implication(x[v, t], y)
+            cm.add(M >= tcoef(secs[v, t]) * x[v, t])
+        sp = float(model.speed[v])
+        wpm = float(model.wh_per_m[v])
+        svc = {t: float(model.task_s[v, t]) + model.comm_s for t in ts}
+        forms = [
+            ({t: em["in"][v, t] for t in ts}, em["dd"][v]),
+            ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
+            ({t: em["io"][v, t] for t in ts}, (em["ds"][v] + em["dd"][v]) / 2),
+        ]
+        if exclusive_paths is not None and exclusive_paths[v] > 0:
+            forms.append(({t: 0.0 for t in ts}, exclusive_paths[v]))
+        cap = int(math.ceil(float(model.battery_wh[v]) * ENERGY_SCALE))
+        for per_task, fixed in forms:
+            cm.add(M >= sum(tcoef(per_task[t] / sp + svc[t]) * x[v, t] for t in ts) + tcoef(fixed / sp) * y)
+            cm.add(
+                sum(int(fl((per_task[t] * wpm + float(model.task_wh[v, t])) * ENERGY_SCALE)) * x[v, t] for t in ts)
+                + int(fl(fixed * wpm * ENERGY_SCALE)) * y
+                <= cap
+            )
+    cm.minimize(M)
+    name, bnd = _run(cm, time_limit_s, stop)
+    return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+
+
+def compute_bound(
+    model: FleetModel, time_limit_s: float = 1.0, stop: threading.Event | None = None
+) -> tuple[float, dict[str, Any]]:
+    """max(trivial, assignment relaxation with exclusive-task walks), and how it was obtained.
+
+    Half the time goes to the exclusive walks (shared by the vehicles that have some), the rest
+    to the assignment MIP. Any failure of the solver leaves the trivial bound.
+    """
+    t0 = time.perf_counter()
+    info: dict[str, Any] = {}
+    lb = trivial_bound(model)
+    info["trivial"] = lb
+    if not math.isfinite(lb) or model.n_tasks == 0:
+        info["status"] = "INFEASIBLE" if not math.isfinite(lb) else "no tasks"
+        return lb, info
+    try:
+        excl = exclusive_tasks(model)
+        who = [v for v in range(model.n_vehicles) if excl[v]]
+        paths = [0.0] * model.n_vehicles
+        for k, v in enumerate(who):
+            left = 0.5 * time_limit_s - (time.perf_counter() - t0)
+            if left <= 0.01 or (stop is not None and stop.is_set()):
+                break
+            paths[v], _ = path_bound(model, v, excl[v], left / (len(who) - k), stop)
+            if not math.isfinite(paths[v]):
+                info["status"] = "INFEASIBLE"
+                return math.inf, info
+            secs = paths[v] / float(model.speed[v]) + sum(
+                float(model.task_s[v, t]) + model.comm_s for t in excl[v]
+            )
+            lb = max(lb, secs)
+        info["exclusive"] = lb
+        left = max(0.05, time_limit_s - (time.perf_counter() - t0))
+        ab, status = assignment_bound(model, left, stop, paths)
+        info["assignment"], info["status"] = ab, status
+        lb = max(lb, ab)
+    except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
+        info["error"] = f"{type(e).__name__}: {e}"
+    return lb, info
+
+
+_CACHE: dict[int, tuple[weakref.ref, float]] = {}
+
+
+def cached_bound(inst: Any) -> float | None:
+    hit = _CACHE.get(id(inst))
+    if hit is not None and hit[0]() is inst:
+        return hit[1]
+    return None
+
+
+def remember_bound(inst: Any, lb: float) -> None:
+    try:
+        ref = weakref.ref(inst)
+    except TypeError:
+        return
+    for k in [k for k, v in _CACHE.items() if v[0]() is None]:
+        del _CACHE[k]
+    _CACHE[id(inst)] = (ref, lb)
+
+
+def lower_bound(inst_or_model: Any, time_limit_s: float = 1.0) -> float:
+    """The best makespan bound we can prove in `time_limit_s`. Accepts an Instance or a FleetModel.
+
+    Results for an Instance are remembered (keyed on the object), so the planner and the engine
+    do not solve the relaxation twice in one planning call.
+    """
+    if isinstance(inst_or_model, FleetModel):
+        return compute_bound(inst_or_model, time_limit_s)[0]
+    hit = cached_bound(inst_or_model)
+    if hit is not None:
+        return hit
+    lb = compute_bound(FleetModel.from_instance(inst_or_model), time_limit_s)[0]
+    remember_bound(inst_or_model, lb)
+    return lb

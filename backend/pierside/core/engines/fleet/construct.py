@@ -1,0 +1,349 @@
+"""Solutions, insertion and route polishing, and the first plan (regret-2 insertion).
+
+A solution is one open route per vehicle: start -> nodes -> depot, every `communicate` at the
+depot at the end. One sortie per vehicle is enough: batteries never recharge and data can be
+delivered any time after a task, so an intermediate visit home only adds travel (distances obey
+the triangle inequality); dropping it and delivering everything at the end never finishes later
+and never spends more energy.
+
+Insertion is vectorised per route with numpy: for a route with positions p = 0..k (between its
+start, its k nodes and its depot) and any set of nodes, `delta[p, n]` is the extra distance of
+putting n at p; the best position of a task on a route is a min over that matrix. Because a
+vehicle's time and energy are both its distance times a constant plus the tasks' own, the
+cheapest position in distance is also the cheapest in time and in energy.
+
+The insertion score for min-max is "slack first": with M the longest route now,
+`score = max(0, new_time - M) + alpha * (new_time - old_time)`, so a task goes where it lengthens
+no route beyond the makespan, and among those where it costs least. Regret-2 picks, at each step,
+the task whose best and second-best vehicles differ most (tasks with one option first).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .model import ENERGY_TOL_WH, FleetModel
+
+INF = float("inf")
+ALPHA = 0.05  # weight of the route's own growth in the insertion score (tie-break below the makespan)
+
+
+@dataclass
+class Solution:
+    model: FleetModel
+    routes: list[list[int]]
+    dist: list[float] = field(default_factory=list)
+    svc_s: list[float] = field(default_factory=list)
+    svc_wh: list[float] = field(default_factory=list)
+    unassigned: set[int] = field(default_factory=set)
+
+    @classmethod
+    def empty(cls, model: FleetModel) -> Solution:
+        V = model.n_vehicles
+        return cls(model, [[] for _ in range(V)], [0.0] * V, [0.0] * V, [0.0] * V, set(range(model.n_tasks)))
+
+    @classmethod
+    def from_routes(cls, model: FleetModel, routes: list[list[int]]) -> Solution:
+        s = cls(model, [list(r) for r in routes])
+        s.dist = [model.route_dist(v, r) for v, r in enumerate(s.routes)]
+        s.svc_s = [model.service_s(v, r) for v, r in enumerate(s.routes)]
+        s.svc_wh = [model.service_wh(v, r) for v, r in enumerate(s.routes)]
+        done = {n >> 1 for r in s.routes for n in r}
+        s.unassigned = set(range(model.n_tasks)) - done
+        return s
+
+    def copy(self) -> Solution:
+        return Solution(
+            self.model, [list(r) for r in self.routes], list(self.dist), list(self.svc_s), list(self.svc_wh),
+            set(self.unassigned),
+        )
+
+    def time(self, v: int) -> float:
+        if not self.routes[v]:
+            return 0.0
+        return self.dist[v] / float(self.model.speed[v]) + self.svc_s[v]
+
+    def energy(self, v: int) -> float:
+        if not self.routes[v]:
+            return 0.0
+        return self.dist[v] * float(self.model.wh_per_m[v]) + self.svc_wh[v]
+
+    def times(self) -> list[float]:
+        return [self.time(v) for v in range(len(self.routes))]
+
+    @property
+    def makespan(self) -> float:
+        return max(self.times(), default=0.0)
+
+    @property
+    def complete(self) -> bool:
+        return not self.unassigned
+
+    def refresh(self, v: int) -> None:
+        m, r = self.model, self.routes[v]
+        self.dist[v] = m.route_dist(v, r)
+        self.svc_s[v] = m.service_s(v, r)
+        self.svc_wh[v] = m.service_wh(v, r)
+
+    def set_route(self, v: int, nodes: list[int], dist: float | None = None) -> None:
+        self.routes[v] = nodes
+        if dist is None:
+            self.refresh(v)
+        else:
+            self.dist[v] = dist
+
+    def remove_tasks(self, tasks: set[int]) -> None:
+        for v, r in enumerate(self.routes):
+            if any((n >> 1) in tasks for n in r):
+                self.routes[v] = [n for n in r if (n >> 1) not in tasks]
+                self.refresh(v)
+        self.unassigned |= tasks
+
+    def insert(self, v: int, pos: int, node: int, ddist: float) -> None:
+        m, t = self.model, node >> 1
+        self.routes[v].insert(pos, node)
+        self.dist[v] += ddist
+        self.svc_s[v] += float(m.task_s[v, t]) + m.comm_s
+        self.svc_wh[v] += float(m.task_wh[v, t])
+        self.unassigned.discard(t)
+
+    def key(self, penalty: float) -> float:
+        """The search's objective: makespan + alpha * total route time + penalty per missing task."""
+        ts = self.times()
+        return max(ts, default=0.0) + ALPHA * sum(ts) + penalty * len(self.unassigned)
+
+
+# -- insertion ---------------------------------------------------------------------------------
+def route_positions(model: FleetModel, v: int, route: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(prev_out, next_in, base) location arrays of the k+1 insertion positions of a route."""
+    s, d = int(model.start[v]), int(model.depot[v])
+    if not route:
+        return np.array([s]), np.array([d]), np.zeros(1)
+    r = np.asarray(route, dtype=np.int64)
+    prev = np.concatenate(([s], model.node_out[r]))
+    nxt = np.concatenate((model.node_in[r], [d]))
+    return prev, nxt, model.dist[prev, nxt]
+
+
+def best_insertions(
+    model: FleetModel,
+    v: int,
+    route: list[int],
+    tasks: np.ndarray,
+    rng: np.random.Generator | None = None,
+    blink: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each task: (extra metres, position, node) of its cheapest insertion into v's route."""
+    prev, nxt, base = route_positions(model, v, route)
+    nodes = np.stack((2 * tasks, 2 * tasks + 1), axis=1).reshape(-1)  # (2K,)
+    dm = model.dist
+    delta = dm[prev[:, None], model.node_in[nodes][None, :]] + dm[model.node_out[nodes][None, :], nxt[:, None]]
+    delta -= base[:, None]
+    if blink > 0.0 and rng is not None and delta.shape[0] > 1:
+        delta = delta + (rng.random(delta.shape) < blink) * 1e9
+    P = delta.shape[0]
+    flat = delta.T.reshape(len(tasks), 2 * P)  # per task: orientation 0 positions, then orientation 1
+    j = flat.argmin(axis=1)
+    best = flat[np.arange(len(tasks)), j]
+    best = np.where(best >= 0.5e9, best - 1e9, best)  # everything blinked: the true delta
+    pos = j % P
+    node = 2 * tasks + j // P
+    return best, pos, node
+
+
+def insert_tasks(
+    sol: Solution,
+    tasks: list[int],
+    *,
+    mode: str = "regret",
+    usable: np.ndarray | None = None,
+    rng: np.random.Generator | None = None,
+    blink: float = 0.0,
+    alpha: float = ALPHA,
+) -> None:
+    """Insert `tasks` into `sol` one by one (regret-2 order, or in the given order when mode="order").
+
+    Tasks that fit nowhere (capability, energy) stay in `sol.unassigned`.
+    """
+    m = sol.model
+    if not tasks:
+        return
+    V = m.n_vehicles
+    ok = m.usable() if usable is None else usable
+    todo = np.asarray(tasks, dtype=np.int64)
+    K = len(todo)
+    bd = np.full((K, V), INF)
+    bp = np.zeros((K, V), dtype=np.int64)
+    bn = np.zeros((K, V), dtype=np.int64)
+    for v in range(V):
+        if ok[v, todo].any():
+            bd[:, v], bp[:, v], bn[:, v] = best_insertions(m, v, sol.routes[v], todo, rng, blink)
+    alive = np.ones(K, dtype=bool)
+    speed, wpm, bat = m.speed, m.wh_per_m, m.battery_wh - ENERGY_TOL_WH
+    ts = m.task_s[:, todo].T + m.comm_s  # (K, V)
+    tw = m.task_wh[:, todo].T
+    okk = ok[:, todo].T
+    order_i = 0
+    for _ in range(K):
+        dist = np.asarray(sol.dist)
+        cur_t = np.array(sol.times())
+        M = cur_t.max() if V else 0.0
+        new_t = (dist[None, :] + bd) / speed[None, :] + np.asarray(sol.svc_s)[None, :] + ts
+        new_e = (dist[None, :] + bd) * wpm[None, :] + np.asarray(sol.svc_wh)[None, :] + tw
+        feas = okk & (new_e <= bat[None, :]) & alive[:, None] & np.isfinite(bd)
+        score = np.where(feas, np.maximum(new_t - M, 0.0) + alpha * (new_t - cur_t[None, :]), INF)
+        if mode == "regret":
+            if V > 1:
+                two = np.partition(score, 1, axis=1)[:, :2]
+                b1, b2 = two[:, 0], two[:, 1]
+            else:
+                b1 = score[:, 0]
+                b2 = np.full(K, INF)
+            fin1 = np.isfinite(b1)
+            if not fin1.any():
+                break
+            # one option left: most urgent; among those, the costliest first
+            with np.errstate(invalid="ignore"):
+                reg = np.where(np.isfinite(b2), b2 - b1, 1e12 + b1)
+            reg = np.where(fin1, reg, -INF)
+            k = int(reg.argmax())
+        else:
+            while order_i < K and not alive[order_i]:
+                order_i += 1
+            if order_i >= K:
+                break
+            k = order_i
+            order_i += 1
+            if not np.isfinite(score[k]).any():
+                alive[k] = False
+                continue
+        v = int(score[k].argmin())
+        sol.insert(v, int(bp[k, v]), int(bn[k, v]), float(bd[k, v]))
+        alive[k] = False
+        rest = np.flatnonzero(alive)
+        if rest.size:
+            bd[rest, v], bp[rest, v], bn[rest, v] = best_insertions(m, v, sol.routes[v], todo[rest], rng, blink)
+
+
+# -- route polishing (2-opt with orientation flips, or-opt) -------------------------------------
+def polish_route(model: FleetModel, v: int, route: list[int], max_passes: int = 50) -> tuple[list[int], float]:
+    """Shorten one route (start and depot fixed): 2-opt and or-opt until no move helps.
+
+    Reversing a stretch of a route flies each task in it the other way round (node ^ 1): for a
+    survey that flips its orientation, for a sample nothing changes. Distances are symmetric, so
+    only the two boundary edges change.
+    """
+    r = list(route)
+    n = len(r)
+    if n == 0:
+        return r, 0.0
+    D, nin, nout = model.D, model.node_in, model.node_out
+    s, dpt = int(model.start[v]), int(model.depot[v])
+    eps = 1e-9
+    for _ in range(max_passes):
+        improved = False
+        ins = [int(nin[x]) for x in r]
+        outs = [int(nout[x]) for x in r]
+        # 2-opt: reverse r[i..j]
+        for i in range(n):
+            a = s if i == 0 else outs[i - 1]
+            Da = D[a]
+            ii = ins[i]
+            for j in range(i, n):
+                b = dpt if j == n - 1 else ins[j + 1]
+                oj = outs[j]
+                d = Da[oj] + D[ii][b] - Da[ii] - D[oj][b]
+                if d < -eps:
+                    r[i : j + 1] = [x ^ 1 for x in reversed(r[i : j + 1])]
+                    improved = True
+                    break
+            if improved:
+                break
+        if improved:
+            continue
+        # or-opt: move r[i..i+L-1] elsewhere, either way round
+        for L in (1, 2, 3):
+            if L >= n:
+                break
+            for i in range(n - L + 1):
+                a = s if i == 0 else outs[i - 1]
+                b = dpt if i + L == n else ins[i + L]
+                fi, lo = ins[i], outs[i + L - 1]
+                gain = D[a][fi] + D[lo][b] - D[a][b]
+                if gain <= eps:
+                    continue
+                for p in range(n + 1):  # insert between p-1 and p of the original route
+                    if i <= p <= i + L:
+                        continue
+                    c = s if p == 0 else outs[p - 1]
+                    e = dpt if p == n else ins[p]
+                    base = D[c][e]
+                    fwd = D[c][fi] + D[lo][e] - base
+                    rev = D[c][lo] + D[fi][e] - base
+                    if fwd < gain - eps or rev < gain - eps:
+                        seg = r[i : i + L]
+                        if rev < fwd:
+                            seg = [x ^ 1 for x in reversed(seg)]
+                        rest = r[:i] + r[i + L :]
+                        q = p if p < i else p - L
+                        r = rest[:q] + seg + rest[q:]
+                        improved = True
+                        break
+                if improved:
+                    break
+            if improved:
+                break
+        if not improved:
+            break
+    return r, model.route_dist(v, r)
+
+
+def polish(sol: Solution, vehicles: list[int] | None = None) -> None:
+    for v in range(len(sol.routes)) if vehicles is None else vehicles:
+        if len(sol.routes[v]) > 1 or (sol.routes[v] and sol.model.is_survey[sol.routes[v][0] >> 1]):
+            r, d = polish_route(sol.model, v, sol.routes[v])
+            if d < sol.dist[v] - 1e-9:
+                sol.set_route(v, r, d)
+
+
+# -- the first plan ----------------------------------------------------------------------------
+def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15) -> Solution:
+    """A first solution: regret-2 insertion, polished; a few variants if the budget allows.
+
+    Returns the best by (missing tasks, makespan, total time). Deterministic for a seed; the
+    budget only limits how many variants are tried after the first.
+    """
+    t0 = time.perf_counter()
+    usable = model.usable()
+    tasks = [t for t in range(model.n_tasks)]
+    rng = np.random.default_rng(seed)
+    penalty = _penalty(model)
+    best: Solution | None = None
+    variants: list[tuple[str, float, list[int]]] = [("regret", ALPHA, tasks)]
+    # far-first order (by round trip), and regret variants that weigh route growth more or less
+    secs, _ = model.round_trips()
+    rt = np.where(np.isfinite(secs), secs, 0).max(axis=0) if model.n_vehicles else np.zeros(model.n_tasks)
+    variants.append(("order", ALPHA, [int(t) for t in np.argsort(-rt, kind="stable")]))
+    variants.append(("regret", 0.3, tasks))
+    variants.append(("regret", 1.0, tasks))
+    for k, (mode, alpha, order) in enumerate(variants):
+        if k > 0 and time.perf_counter() - t0 > time_budget_s:
+            break
+        sol = Solution.empty(model)
+        insert_tasks(sol, list(order), mode=mode, usable=usable, rng=rng, alpha=alpha)
+        polish(sol)
+        if sol.unassigned:  # retry the missing ones now that routes are shorter
+            insert_tasks(sol, sorted(sol.unassigned), mode="regret", usable=usable, rng=rng)
+        if best is None or sol.key(penalty) < best.key(penalty):
+            best = sol
+    assert best is not None
+    return best
+
+
+def _penalty(model: FleetModel) -> float:
+    secs, _ = model.round_trips()
+    fin = secs[np.isfinite(secs)]
+    return 10.0 * (float(fin.sum()) + 1.0) * (1.0 + ALPHA * model.n_vehicles)

@@ -1,0 +1,396 @@
+"""A compact numeric model of a mission for the fleet engine.
+
+Everything the search needs, as arrays indexed by small integers:
+
+- vehicles `v`: speed (m/s), battery (Wh), propulsion energy per metre (Wh/m), start and depot
+  location, payload set;
+- locations `l`: a symmetric geodesic distance matrix `dist` in metres;
+- tasks `t`: survey or sample, payload, payload power, survey path length or sample duration,
+  and its one (sample) or two (survey: entry, exit) locations;
+- nodes `n = 2*t + o`: a task flown in orientation `o`. A survey's node 0 enters at its entry
+  and leaves at its exit, node 1 the other way round; a sample's two nodes are the same point
+  (so every task has exactly two nodes and the search can flip orientations blindly).
+
+Because a vehicle's speed is constant, both its travel time and its propulsion energy are its
+travel distance times a constant, so routes are scored in metres and converted per vehicle:
+`time = dist / speed + sum(task_s + communicate_s)`, `energy = dist * wh_per_m + sum(task_wh)`.
+
+`from_instance` reads a compiled `Instance`; `from_up_problem` rebuilds the same model from the
+unified-planning problem `pierside.core.pddl_problem.encode` produces (its initial state), so the
+engine can also run behind unified-planning's `OneshotPlanner`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ...instance import Instance
+
+ENERGY_TOL_WH = 1e-6  # keep this much in hand: the checker fails a battery below -1e-6 Wh
+
+
+@dataclass
+class FleetModel:
+    vehicle_ids: list[str]
+    speed: np.ndarray  # (V,) m/s
+    battery_wh: np.ndarray  # (V,)
+    wh_per_m: np.ndarray  # (V,) propulsion energy per metre
+    start: np.ndarray  # (V,) location index
+    depot: np.ndarray  # (V,) location index
+    payloads: list[frozenset[str]]
+    loc_names: list[str]
+    dist: np.ndarray  # (L, L) metres, symmetric, zero diagonal
+    task_ids: list[str]
+    is_survey: np.ndarray  # (T,) bool
+    task_payload: list[str]
+    power_w: np.ndarray  # (T,) payload power
+    length_m: np.ndarray  # (T,) survey path length (0 for samples)
+    sample_s: np.ndarray  # (T,) sample duration (0 for surveys)
+    task_locs: list[tuple[int, ...]]  # sample: (point,); survey: (entry, exit)
+    comm_s: float
+    blocked: frozenset[int] = frozenset()  # locations a parked (unavailable) vehicle occupies
+    # derived in __post_init__
+    capable: np.ndarray = field(init=False, repr=False)  # (V, T) bool
+    task_s: np.ndarray = field(init=False, repr=False)  # (V, T) seconds doing the task
+    task_wh: np.ndarray = field(init=False, repr=False)  # (V, T) energy doing the task
+    node_in: np.ndarray = field(init=False, repr=False)  # (2T,) location entered
+    node_out: np.ndarray = field(init=False, repr=False)  # (2T,) location left
+    D: list[list[float]] = field(init=False, repr=False)  # dist as nested lists (fast scalar reads)
+
+    def __post_init__(self) -> None:
+        V, T = len(self.vehicle_ids), len(self.task_ids)
+        self.speed = np.asarray(self.speed, dtype=float).reshape(V)
+        self.battery_wh = np.asarray(self.battery_wh, dtype=float).reshape(V)
+        self.wh_per_m = np.asarray(self.wh_per_m, dtype=float).reshape(V)
+        self.start = np.asarray(self.start, dtype=np.int64).reshape(V)
+        self.depot = np.asarray(self.depot, dtype=np.int64).reshape(V)
+        self.is_survey = np.asarray(self.is_survey, dtype=bool).reshape(T)
+        self.power_w = np.asarray(self.power_w, dtype=float).reshape(T)
+        self.length_m = np.asarray(self.length_m, dtype=float).reshape(T)
+        self.sample_s = np.asarray(self.sample_s, dtype=float).reshape(T)
+        L = len(self.loc_names)
+        self.dist = np.asarray(self.dist, dtype=float).reshape(L, L)
+        self.capable = np.array(
+            [[self.task_payload[t] in self.payloads[v] for t in range(T)] for v in range(V)], dtype=bool
+        ).reshape(V, T)
+        sv = self.speed[:, None]
+        surv = self.is_survey[None, :]
+        dur_survey = self.length_m[None, :] / sv
+        self.task_s = np.where(surv, dur_survey, self.sample_s[None, :] + 0 * sv)
+        wh_survey = self.wh_per_m[:, None] * self.length_m[None, :] + self.power_w[None, :] * dur_survey / 3600.0
+        wh_sample = self.power_w * self.sample_s / 3600.0
+        self.task_wh = np.where(surv, wh_survey, wh_sample[None, :] + 0 * sv)
+        node_in = np.empty(2 * T, dtype=np.int64)
+        node_out = np.empty(2 * T, dtype=np.int64)
+        for t, locs in enumerate(self.task_locs):
+            a, b = locs[0], locs[-1]
+            node_in[2 * t], node_out[2 * t] = a, b
+            node_in[2 * t + 1], node_out[2 * t + 1] = b, a
+        self.node_in, self.node_out = node_in, node_out
+        self.D = self.dist.tolist()
+
+    # -- sizes ---------------------------------------------------------------------------------
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicle_ids)
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.task_ids)
+
+    # -- single routes -------------------------------------------------------------------------
+    def route_dist(self, v: int, nodes: list[int]) -> float:
+        """Metres travelled (moves only) by vehicle v flying `nodes` from its start to its depot."""
+        if not nodes:
+            return 0.0
+        D, nin, nout = self.D, self.node_in, self.node_out
+        d = D[int(self.start[v])][int(nin[nodes[0]])]
+        for a, b in zip(nodes, nodes[1:], strict=False):
+            d += D[int(nout[a])][int(nin[b])]
+        return d + D[int(nout[nodes[-1]])][int(self.depot[v])]
+
+    def service_s(self, v: int, nodes: list[int]) -> float:
+        return float(sum(self.task_s[v, n >> 1] for n in nodes)) + self.comm_s * len(nodes)
+
+    def service_wh(self, v: int, nodes: list[int]) -> float:
+        return float(sum(self.task_wh[v, n >> 1] for n in nodes))
+
+    def route_time(self, v: int, nodes: list[int]) -> float:
+        if not nodes:
+            return 0.0
+        return self.route_dist(v, nodes) / float(self.speed[v]) + self.service_s(v, nodes)
+
+    def route_energy(self, v: int, nodes: list[int]) -> float:
+        if not nodes:
+            return 0.0
+        return self.route_dist(v, nodes) * float(self.wh_per_m[v]) + self.service_wh(v, nodes)
+
+    def makespan(self, routes: list[list[int]]) -> float:
+        return max((self.route_time(v, r) for v, r in enumerate(routes)), default=0.0)
+
+    def feasible(self, routes: list[list[int]]) -> list[str]:
+        """Problems with a full solution (each task once, capable vehicles, batteries)."""
+        errs: list[str] = []
+        seen: dict[int, int] = {}
+        for v, r in enumerate(routes):
+            for n in r:
+                t = n >> 1
+                if t in seen:
+                    errs.append(f"task {self.task_ids[t]} twice")
+                seen[t] = v
+                if not self.capable[v, t]:
+                    errs.append(f"task {self.task_ids[t]} on incapable {self.vehicle_ids[v]}")
+            e = self.route_energy(v, r)
+            if e > self.battery_wh[v] - ENERGY_TOL_WH:
+                errs.append(f"{self.vehicle_ids[v]} needs {e:.3f} Wh of {self.battery_wh[v]:.3f}")
+        for t in range(self.n_tasks):
+            if t not in seen:
+                errs.append(f"task {self.task_ids[t]} not done")
+        return errs
+
+    # -- single tasks --------------------------------------------------------------------------
+    def round_trip(self, v: int, t: int) -> tuple[float, float, int]:
+        """(seconds, Wh, node) for vehicle v doing task t alone: start -> task -> depot, communicate."""
+        s, dpt = int(self.start[v]), int(self.depot[v])
+        best = (float("inf"), float("inf"), 2 * t)
+        for n in (2 * t, 2 * t + 1):
+            d = self.D[s][int(self.node_in[n])] + self.D[int(self.node_out[n])][dpt]
+            secs = d / float(self.speed[v]) + float(self.task_s[v, t]) + self.comm_s
+            wh = d * float(self.wh_per_m[v]) + float(self.task_wh[v, t])
+            if wh < best[1]:
+                best = (secs, wh, n)
+        return best
+
+    def round_trips(self) -> tuple[np.ndarray, np.ndarray]:
+        """(V, T) arrays of round-trip seconds and Wh (inf where the vehicle is not capable)."""
+        d0 = self.dist[self.start[:, None], self.node_in[None, :]] + self.dist[
+            self.node_out[None, :], self.depot[:, None]
+        ]  # (V, 2T)
+        d = np.minimum(d0[:, 0::2], d0[:, 1::2])
+        secs = d / self.speed[:, None] + self.task_s + self.comm_s
+        wh = d * self.wh_per_m[:, None] + self.task_wh
+        secs = np.where(self.capable, secs, np.inf)
+        wh = np.where(self.capable, wh, np.inf)
+        return secs, wh
+
+    def usable(self) -> np.ndarray:
+        """(V, T) bool: capable, and the round trip alone fits the battery, and not blocked."""
+        _, wh = self.round_trips()
+        ok = self.capable & (wh <= self.battery_wh[:, None] - ENERGY_TOL_WH)
+        if self.blocked:
+            for t, locs in enumerate(self.task_locs):
+                if any(loc in self.blocked for loc in locs):
+                    ok[:, t] = False
+        return ok
+
+    def diagnose(self) -> list[tuple[str, str]]:
+        """(task id, why) for every task no single vehicle can do at all."""
+        out: list[tuple[str, str]] = []
+        _, wh = self.round_trips()
+        for t, tid in enumerate(self.task_ids):
+            caps = np.flatnonzero(self.capable[:, t])
+            if self.blocked and any(loc in self.blocked for loc in self.task_locs[t]):
+                out.append((tid, f"task {tid}: its location is occupied by a parked (unavailable) vehicle"))
+            elif caps.size == 0:
+                out.append(
+                    (tid, f"task {tid}: no available vehicle carries payload {self.task_payload[t]!r}")
+                )
+            else:
+                v = int(caps[np.argmin(wh[caps, t] - self.battery_wh[caps])])
+                if wh[v, t] > self.battery_wh[v] - ENERGY_TOL_WH:
+                    out.append(
+                        (
+                            tid,
+                            f"task {tid}: no capable vehicle has the energy (needs {wh[v, t]:.1f} Wh on "
+                            f"{self.vehicle_ids[v]}, which has {self.battery_wh[v]:.1f} Wh)",
+                        )
+                    )
+        return out
+
+    # -- comparison (tests) --------------------------------------------------------------------
+    def differences(self, other: FleetModel, rtol: float = 1e-6, atol: float = 1e-6) -> list[str]:
+        """What differs between two models (ids, capability, numbers beyond the tolerance)."""
+        diffs: list[str] = []
+        for name in ("vehicle_ids", "task_ids", "loc_names", "task_payload", "task_locs"):
+            if getattr(self, name) != getattr(other, name):
+                diffs.append(f"{name}: {getattr(self, name)} != {getattr(other, name)}")
+        if diffs:
+            return diffs
+        for name in (
+            "speed", "battery_wh", "wh_per_m", "start", "depot", "dist", "is_survey", "power_w",
+            "length_m", "sample_s", "capable", "task_s", "task_wh",
+        ):
+            a, b = getattr(self, name), getattr(other, name)
+            if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=atol):
+                diffs.append(f"{name} differs")
+        if abs(self.comm_s - other.comm_s) > atol:
+            diffs.append("comm_s differs")
+        if self.blocked != other.blocked:
+            diffs.append(f"blocked: {sorted(self.blocked)} != {sorted(other.blocked)}")
+        return diffs
+
+    # -- builders --------------------------------------------------------------------------------
+    @classmethod
+    def from_instance(cls, inst: Instance) -> FleetModel:
+        loc_names = list(inst.locations)
+        index = {name: i for i, name in enumerate(loc_names)}
+        vids = list(inst.active_vehicles)
+        vs = [inst.vehicles[v] for v in vids]
+        tasks = list(inst.tasks.values())
+        parked = {index[info.start] for info in inst.vehicles.values() if not info.available}
+        return cls(
+            vehicle_ids=vids,
+            speed=np.array([v.speed for v in vs], dtype=float),
+            battery_wh=np.array([v.battery_wh for v in vs], dtype=float),
+            wh_per_m=np.array([v.move_wh_per_m for v in vs], dtype=float),
+            start=np.array([index[v.start] for v in vs], dtype=np.int64),
+            depot=np.array([index[v.depot] for v in vs], dtype=np.int64),
+            payloads=[frozenset(v.payloads) for v in vs],
+            loc_names=loc_names,
+            dist=_distance_matrix([inst.locations[n].lonlat for n in loc_names]),
+            task_ids=[t.id for t in tasks],
+            is_survey=np.array([t.is_survey for t in tasks], dtype=bool),
+            task_payload=[t.payload for t in tasks],
+            power_w=np.array([t.power_w for t in tasks], dtype=float),
+            length_m=np.array([t.length_m if t.is_survey else 0.0 for t in tasks], dtype=float),
+            sample_s=np.array([0.0 if t.is_survey else t.sample_s for t in tasks], dtype=float),
+            task_locs=[tuple(index[x] for x in t.locs) for t in tasks],
+            comm_s=float(inst.communicate_s),
+            blocked=frozenset(parked - {index[v.start] for v in vs}),
+        )
+
+    @classmethod
+    def from_up_problem(cls, problem: Any, names: dict[str, tuple[str, str]] | None = None) -> FleetModel:
+        """Rebuild the model from a problem made by `pddl_problem.encode` (its initial state).
+
+        `names` maps PDDL object names to (kind, mission id) as `Encoding.names` does; without it
+        the model's ids are the PDDL object names.
+        """
+
+        def ident(obj: Any) -> str:
+            if names is not None and obj.name in names:
+                return names[obj.name][1]
+            return obj.name
+
+        def objs(type_name: str) -> list[Any]:
+            try:
+                return list(problem.objects(problem.user_type(type_name)))
+            except Exception:  # noqa: BLE001 - a problem without that type has no such objects
+                return []
+
+        locs, vehs, tasks = objs("location"), objs("vehicle"), objs("task")
+        li = {o.name: i for i, o in enumerate(locs)}
+        vi = {o.name: i for i, o in enumerate(vehs)}
+        ti = {o.name: i for i, o in enumerate(tasks)}
+        V, T, L = len(vehs), len(tasks), len(locs)
+        speed, battery, wpm = np.zeros(V), np.zeros(V), np.zeros(V)
+        start, depot = np.zeros(V, dtype=np.int64), np.zeros(V, dtype=np.int64)
+        has: list[set[str]] = [set() for _ in range(V)]
+        dist = np.zeros((L, L))
+        desc: dict[int, tuple[str, str]] = {}  # task -> (phenomenon, payload) object names
+        phen_locs: dict[str, list[int]] = {}
+        survey = np.zeros(T, dtype=bool)
+        length, sample_s = np.zeros(T), np.zeros(T)
+        pay_power: dict[str, float] = {}
+        free: set[int] = set()
+        comm = 60.0
+        pay_ident: dict[str, str] = {}
+
+        def num(x: Any) -> float:
+            return float(x.constant_value())
+
+        for key, val in problem.explicit_initial_values.items():
+            fname = key.fluent().name
+            args = [a.object() for a in key.args]
+            a = [o.name for o in args]
+            if fname == "dist":
+                dist[li[a[0]], li[a[1]]] = num(val)
+            elif fname == "communicate-duration":
+                comm = num(val)
+            elif fname == "payload-wh-per-s":
+                pay_power[a[0]] = num(val) * 3600.0
+                pay_ident[a[0]] = ident(args[0])
+            elif not val.is_bool_constant():
+                x = num(val)
+                if fname == "speed":
+                    speed[vi[a[0]]] = x
+                elif fname == "battery-level":
+                    battery[vi[a[0]]] = x
+                elif fname == "move-wh-per-m":
+                    wpm[vi[a[0]]] = x
+                elif fname == "survey-length":
+                    length[ti[a[0]]] = x
+                elif fname == "sample-duration":
+                    sample_s[ti[a[0]]] = x
+            elif not val.bool_constant_value():
+                continue
+            elif fname == "at":
+                start[vi[a[0]]] = li[a[1]]
+            elif fname == "base":
+                depot[vi[a[0]]] = li[a[1]]
+            elif fname == "has":
+                has[vi[a[0]]].add(a[1])
+                pay_ident.setdefault(a[1], ident(args[1]))
+            elif fname == "task-desc":
+                desc[ti[a[0]]] = (a[1], a[2])
+                pay_ident.setdefault(a[2], ident(args[2]))
+            elif fname == "at-phen":
+                phen_locs.setdefault(a[0], []).append(li[a[1]])
+            elif fname == "survey-task":
+                survey[ti[a[0]]] = True
+            elif fname == "free":
+                free.add(li[a[0]])
+        task_locs: list[tuple[int, ...]] = []
+        payload_of: list[str] = []
+        power = np.zeros(T)
+        for t in range(T):
+            x, p = desc[t]
+            pl = phen_locs.get(x, [])
+            task_locs.append(tuple(pl[:2]) if survey[t] else tuple(pl[:1]))
+            payload_of.append(pay_ident.get(p, p))
+            power[t] = pay_power.get(p, 0.0)
+        dist = np.maximum(dist, dist.T)
+        np.fill_diagonal(dist, 0.0)
+        occupied = set(range(L)) - free
+        return cls(
+            vehicle_ids=[ident(o) for o in vehs],
+            speed=speed,
+            battery_wh=battery,
+            wh_per_m=wpm,
+            start=start,
+            depot=depot,
+            payloads=[frozenset(pay_ident.get(p, p) for p in s) for s in has],
+            loc_names=[ident(o) for o in locs],
+            dist=dist,
+            task_ids=[ident(o) for o in tasks],
+            is_survey=survey,
+            task_payload=payload_of,
+            power_w=power,
+            length_m=np.where(survey, length, 0.0),
+            sample_s=np.where(survey, 0.0, sample_s),
+            task_locs=task_locs,
+            comm_s=comm,
+            blocked=frozenset(occupied - {int(s) for s in start}),
+        )
+
+
+def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
+    """All-pairs geodesic distances (WGS84), one vectorised pyproj call."""
+    from ...geo import GEOD
+
+    n = len(lonlats)
+    if n == 0:
+        return np.zeros((0, 0))
+    lon = np.array([p[0] for p in lonlats], dtype=float)
+    lat = np.array([p[1] for p in lonlats], dtype=float)
+    i, j = np.triu_indices(n, 1)
+    out = np.zeros((n, n))
+    if i.size:
+        _, _, d = GEOD.inv(lon[i], lat[i], lon[j], lat[j])
+        out[i, j] = d
+        out[j, i] = d
+    return out

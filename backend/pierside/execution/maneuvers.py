@@ -1,0 +1,367 @@
+"""A plan -> each vehicle's ordered maneuvers, as NEPTUS hands them to DUNE.
+
+Every maneuver names the plan step it comes from (`step` = index into `plan.steps`), so an
+executive (the simulator here, a vehicle's DUNE over IMC) can report each step's actual start
+and end against the plan.
+
+The translation (NEPTUS's planner plugin, paper section IV):
+
+- move          -> `Goto` to the step's last point at the transit depth (3 m), at the vehicle's
+                   speed; a move whose path has intermediate points becomes a `FollowPath` at the
+                   transit depth. After a transit longer than `popup_after_m` (300 m) DUNE appends
+                   a surfacing `PopUp` for a GPS fix, unless the next action is a communicate
+                   (the vehicle surfaces for it anyway) or there is no next action.
+- survey        -> `FollowPath` along the survey step's path (exactly the path the rule checker
+                   verified for coverage), at the payload's altitude (`altitude_m` of the catalogue;
+                   transit depth for a payload without one), the payload switched on by a
+                   `SetEntityParameters` start action and off by an end action. We never emit
+                   `Rows`: DUNE would re-derive the lawnmower from (bearing, width, hstep) and the
+                   result could differ from the path whose coverage was checked.
+- sample        -> `Loiter` (circular, 15 m radius) at the task's point for the step's duration,
+                   at the payload's altitude (transit depth for the CTD), payload on/off as above.
+                   A torpedo-shaped LAUV cannot hover: underwater "station keeping" is a loiter.
+- communicate   -> `StationKeeping` at the surface (z = 0) at the vehicle's depot for the duration.
+
+Timed variant (`timed=True`, the paper's "conservative plans with padded time between actions"):
+every step gets `padding_s` of slack on top of its planned duration and the plan is re-timed with
+those longer slots (`padded_schedule`: each vehicle's order kept; at every shared place the plan's
+order of vehicles kept with the padding as a safety margin). Arrivals are then timed: each move
+becomes a `ScheduledGoto` whose `arrival_s` is its padded arrival (padded start + nominal
+duration), so a vehicle that is early paces itself (or holds where it is) and a vehicle that is
+late by less than the padding is back on schedule at its next arrival. An action that is not
+reached by a move (a second communicate at the depot, the very first action) is preceded by a
+"wait" `ScheduledGoto` to the place it is already at, arriving at the action's padded start: the
+vehicle holds there until then. Actions that are reached by a move start as soon as the vehicle
+is there (they cannot collide: the arrival was timed). `arrival_s` is in plan time (seconds from
+dispatch); the IMC export adds the dispatch instant.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Literal
+
+from ..core.geo import distance_m, path_length_m
+from ..models.mission import Mission, SampleTask, SurveyTask
+from ..models.plan import PlanDocument, PlanStep
+
+TRANSIT_DEPTH_M = 3.0
+POPUP_AFTER_M = 300.0
+POPUP_TIMEOUT_S = 120.0  # IMC PopUp.duration: longest the vehicle waits at the surface for a fix
+LOITER_RADIUS_M = 15.0
+STATION_RADIUS_M = 10.0
+IMC_MAX_DURATION_S = 65535  # Loiter/StationKeeping/PopUp durations are uint16 seconds
+SAME_PLACE_M = 1.0
+
+# DUNE entity labels of the payloads (the built-in catalogue's; others: the name, capitalised)
+PAYLOAD_ENTITIES = {
+    "sidescan": "Sidescan",
+    "multibeam": "Multibeam",
+    "edgetech": "Edgetech 2205",
+    "camera": "Camera",
+    "ctd": "CTD",
+}
+
+ZUnits = Literal["DEPTH", "ALTITUDE"]
+Role = Literal["step", "popup", "wait"]
+
+
+@dataclass(kw_only=True)
+class PayloadSetting:
+    """One `SetEntityParameters`: the entity (DUNE label) and its parameters."""
+
+    entity: str
+    params: dict[str, str]
+
+
+@dataclass(kw_only=True)
+class Maneuver:
+    man_id: str
+    vehicle: str
+    step: int  # index into plan.steps of the step this maneuver executes (or waits for)
+    action: str  # the step's action
+    task: str | None
+    role: Role = "step"
+    lon: float
+    lat: float
+    z: float
+    z_units: ZUnits
+    speed_mps: float
+    planned_start_s: float  # the step's planned start (padded start when timed)
+    planned_duration_s: float  # the step's planned duration
+    payload: str | None = None
+    start_settings: list[PayloadSetting] = field(default_factory=list)
+    end_settings: list[PayloadSetting] = field(default_factory=list)
+
+    @property
+    def kind(self) -> str:
+        return type(self).__name__
+
+    @property
+    def lonlat(self) -> tuple[float, float]:
+        return (self.lon, self.lat)
+
+
+@dataclass(kw_only=True)
+class Goto(Maneuver):
+    pass
+
+
+@dataclass(kw_only=True)
+class ScheduledGoto(Maneuver):
+    arrival_s: float  # plan time at which to arrive (not before)
+    travel_z: float = TRANSIT_DEPTH_M
+    travel_z_units: ZUnits = "DEPTH"
+    delayed: Literal["RESUME", "SKIP", "FAIL"] = "RESUME"
+
+
+@dataclass(kw_only=True)
+class FollowPath(Maneuver):
+    points: list[tuple[float, float]]  # [lon, lat], first = (lon, lat), the reference point
+
+
+@dataclass(kw_only=True)
+class Loiter(Maneuver):
+    duration_s: float
+    radius_m: float = LOITER_RADIUS_M
+
+
+@dataclass(kw_only=True)
+class StationKeeping(Maneuver):
+    duration_s: float
+    radius_m: float = STATION_RADIUS_M
+
+
+@dataclass(kw_only=True)
+class PopUp(Maneuver):
+    duration_s: float = POPUP_TIMEOUT_S
+    radius_m: float = STATION_RADIUS_M
+    current_position: bool = True  # FLG_CURR_POS: surface where the vehicle is
+
+
+def payload_entity(payload: str) -> str:
+    return PAYLOAD_ENTITIES.get(payload, payload[:1].upper() + payload[1:])
+
+
+def _payload_on(payload: str) -> tuple[list[PayloadSetting], list[PayloadSetting]]:
+    ent = payload_entity(payload)
+    return ([PayloadSetting(entity=ent, params={"Active": "true"})],
+            [PayloadSetting(entity=ent, params={"Active": "false"})])
+
+
+def working_z(mission: Mission, payload: str | None) -> tuple[float, ZUnits]:
+    """Where a payload works: its catalogue altitude above the bottom, else the transit depth."""
+    if payload is not None:
+        spec = mission.catalogue().get(payload)
+        if spec is not None and spec.altitude_m is not None:
+            return float(spec.altitude_m), "ALTITUDE"
+    return TRANSIT_DEPTH_M, "DEPTH"
+
+
+def vehicle_steps(plan: PlanDocument, vehicle: str) -> list[tuple[int, PlanStep]]:
+    """The vehicle's steps in execution order, with their index in `plan.steps`."""
+    own = [(i, s) for i, s in enumerate(plan.steps) if s.vehicle == vehicle]
+    own.sort(key=lambda x: (x[1].start_s, x[0]))
+    return own
+
+
+# -- padded schedule (timed variant) ------------------------------------------------------------
+def _place_ids(plan: PlanDocument) -> dict[str, str]:
+    """Location name -> a canonical name; names closer than 1 m are one place (as the checker)."""
+    out: dict[str, str] = {}
+    reps: list[str] = []
+    for name, ll in plan.locations.items():
+        rep = next((r for r in reps if distance_m(plan.locations[r], ll) < SAME_PLACE_M), None)
+        if rep is None:
+            reps.append(name)
+            rep = name
+        out[name] = rep
+    return out
+
+
+def padded_schedule(plan: PlanDocument, padding_s: float) -> dict[int, float]:
+    """Step index -> start time when every step gets `padding_s` of slack.
+
+    Difference constraints, solved by bounded longest-path relaxation (like the decoder):
+    a vehicle's step starts after its previous step's padded slot (duration + padding); at a
+    shared place, a vehicle arriving after another one (in the plan's order) arrives, on time,
+    at least `padding_s` after the other's planned departure. No step starts before it did in
+    the plan. With padding 0 this gives back the plan's own starts.
+    """
+    pad = max(0.0, float(padding_s))
+    base = {i: float(s.start_s) for i, s in enumerate(plan.steps)}
+    if pad == 0.0 or not plan.steps:
+        return base
+    by_vehicle: dict[str, list[int]] = defaultdict(list)
+    for v in dict.fromkeys(s.vehicle for s in plan.steps):
+        by_vehicle[v] = [i for i, _ in vehicle_steps(plan, v)]
+    place = _place_ids(plan)
+    # stays: place -> [(vehicle, arriving step or None, leaving step or None, planned arrival)]
+    stays: dict[str, list[tuple[str, int | None, int | None, float]]] = defaultdict(list)
+    for v, seq in by_vehicle.items():
+        first = plan.steps[seq[0]]
+        here, arrived, t_arr = place.get(first.from_, first.from_), None, 0.0
+        for i in seq:
+            s = plan.steps[i]
+            if s.action in ("move", "survey"):
+                stays[here].append((v, arrived, i, t_arr))
+                here, arrived, t_arr = place.get(s.to, s.to), i, s.end_s
+        stays[here].append((v, arrived, None, t_arr))
+    edges: list[tuple[int, int]] = []  # (leave step of the earlier stay, arrive step of the later)
+    for occ in stays.values():
+        occ.sort(key=lambda o: (o[3], o[1] is not None))
+        for (v1, _a1, leave1, _t1), (v2, arrive2, _l2, _t2) in zip(occ, occ[1:], strict=False):
+            if v1 != v2 and arrive2 is not None and leave1 is not None:
+                edges.append((leave1, arrive2))
+    for margin in (pad, 0.0):
+        start = _relax(plan, by_vehicle, edges, base, pad, margin)
+        if start is not None:
+            return start
+    return {i: base[i] + pad * k for seq in by_vehicle.values() for k, i in enumerate(seq)}
+
+
+def _relax(plan: PlanDocument, by_vehicle: dict[str, list[int]], edges: list[tuple[int, int]],
+           base: dict[int, float], pad: float, margin: float) -> dict[int, float] | None:
+    start = dict(base)
+    incoming: dict[int, list[int]] = defaultdict(list)
+    for leave, arrive in edges:
+        incoming[arrive].append(leave)
+    for _ in range(len(plan.steps) + 2):
+        changed = False
+        for seq in by_vehicle.values():
+            prev_end = 0.0
+            for i in seq:
+                d = plan.steps[i].duration_s
+                t = max(start[i], prev_end)
+                for leave in incoming.get(i, ()):
+                    t = max(t, start[leave] + margin - d)
+                if t > start[i] + 1e-9:
+                    start[i], changed = t, True
+                prev_end = start[i] + d + pad
+        if not changed:
+            return start
+    return None
+
+
+# -- the translation ----------------------------------------------------------------------------
+def vehicle_maneuvers(
+    plan: PlanDocument,
+    mission: Mission,
+    vehicle: str,
+    *,
+    timed: bool = False,
+    padding_s: float = 0.0,
+    popup_after_m: float = POPUP_AFTER_M,
+    schedule: dict[int, float] | None = None,
+) -> list[Maneuver]:
+    """One vehicle's maneuvers, in order. Raises KeyError for a vehicle not in the mission."""
+    veh = mission.vehicle(vehicle)
+    speed = float(veh.speed_mps)
+    tasks = {t.id: t for t in mission.tasks}
+    steps = vehicle_steps(plan, vehicle)
+    if timed and schedule is None:
+        schedule = padded_schedule(plan, padding_s)
+    out: list[Maneuver] = []
+    n = 0
+
+    def mid(i: int, what: str) -> str:
+        nonlocal n
+        n += 1
+        return f"{n:03d}-s{i}-{what}"
+
+    prev_z: tuple[float, ZUnits] = (0.0, "DEPTH")
+    for k, (i, s) in enumerate(steps):
+        t0 = schedule[i] if (timed and schedule is not None) else float(s.start_s)
+        common = {"vehicle": vehicle, "step": i, "action": s.action, "task": s.task,
+                  "planned_start_s": t0, "planned_duration_s": float(s.duration_s)}
+        start_ll = _lonlat(plan, s.from_, s.path[0] if s.path else None)
+        end_ll = _lonlat(plan, s.to, s.path[-1] if s.path else None)
+        reached_by_move = k > 0 and steps[k - 1][1].action in ("move", "survey") and s.action != "move"
+        if timed and s.action != "move" and not reached_by_move and t0 > 1e-6:
+            out.append(ScheduledGoto(man_id=mid(i, "wait"), role="wait", lon=start_ll[0], lat=start_ll[1],
+                                     z=prev_z[0], z_units=prev_z[1], speed_mps=speed, arrival_s=t0,
+                                     travel_z=prev_z[0], travel_z_units=prev_z[1], **common))
+        if s.action == "move":
+            path = [tuple(p) for p in (s.path or [start_ll, end_ll])]
+            if timed:
+                out.append(ScheduledGoto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1],
+                                         z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed,
+                                         arrival_s=t0 + float(s.duration_s), **common))
+            elif len(path) > 2:
+                out.append(FollowPath(man_id=mid(i, "move"), lon=path[0][0], lat=path[0][1],
+                                      z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed,
+                                      points=[(float(p[0]), float(p[1])) for p in path], **common))
+            else:
+                out.append(Goto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1], z=TRANSIT_DEPTH_M,
+                                z_units="DEPTH", speed_mps=speed, **common))
+            prev_z = (TRANSIT_DEPTH_M, "DEPTH")
+            nxt = steps[k + 1][1] if k + 1 < len(steps) else None
+            if nxt is not None and nxt.action != "communicate" and path_length_m(path) > popup_after_m:
+                out.append(PopUp(man_id=mid(i, "popup"), role="popup", lon=end_ll[0], lat=end_ll[1],
+                                 z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed, **common))
+        elif s.action == "survey":
+            task = tasks.get(s.task or "")
+            payload = task.payload if isinstance(task, SurveyTask) else None
+            z, zu = working_z(mission, payload)
+            on, off = _payload_on(payload) if payload else ([], [])
+            path = [(float(p[0]), float(p[1])) for p in (s.path or [start_ll, end_ll])]
+            out.append(FollowPath(man_id=mid(i, "survey"), lon=path[0][0], lat=path[0][1], z=z, z_units=zu,
+                                  speed_mps=speed, points=path, payload=payload, start_settings=on,
+                                  end_settings=off, **common))
+            prev_z = (z, zu)
+        elif s.action == "sample":
+            task = tasks.get(s.task or "")
+            payload = task.payload if isinstance(task, SampleTask) else None
+            point = tuple(task.point) if isinstance(task, SampleTask) else start_ll
+            z, zu = working_z(mission, payload)
+            on, off = _payload_on(payload) if payload else ([], [])
+            chunks = _chunks(float(s.duration_s))
+            for c, dur in enumerate(chunks):
+                out.append(Loiter(man_id=mid(i, "sample"), lon=point[0], lat=point[1], z=z, z_units=zu,
+                                  speed_mps=speed, duration_s=dur, payload=payload,
+                                  start_settings=on if c == 0 else [],
+                                  end_settings=off if c == len(chunks) - 1 else [], **common))
+            prev_z = (z, zu)
+        else:  # communicate: at the surface at the depot
+            depot = tuple(veh.depot)
+            for dur in _chunks(float(s.duration_s)):
+                out.append(StationKeeping(man_id=mid(i, "communicate"), lon=depot[0], lat=depot[1], z=0.0,
+                                          z_units="DEPTH", speed_mps=speed, duration_s=dur, **common))
+            prev_z = (0.0, "DEPTH")
+    return out
+
+
+def build_maneuvers(
+    plan: PlanDocument,
+    mission: Mission,
+    *,
+    timed: bool = False,
+    padding_s: float = 0.0,
+    popup_after_m: float = POPUP_AFTER_M,
+) -> dict[str, list[Maneuver]]:
+    """Every vehicle of the mission -> its maneuvers (empty for a vehicle without steps)."""
+    schedule = padded_schedule(plan, padding_s) if timed else None
+    return {v.id: vehicle_maneuvers(plan, mission, v.id, timed=timed, padding_s=padding_s,
+                                    popup_after_m=popup_after_m, schedule=schedule)
+            for v in mission.vehicles}
+
+
+def _chunks(duration_s: float) -> list[float]:
+    if duration_s <= IMC_MAX_DURATION_S:
+        return [duration_s]
+    out = []
+    left = duration_s
+    while left > 1e-9:
+        out.append(min(left, float(IMC_MAX_DURATION_S)))
+        left -= out[-1]
+    return out
+
+
+def _lonlat(plan: PlanDocument, name: str, fallback: object) -> tuple[float, float]:
+    ll = plan.locations.get(name)
+    if ll is None:
+        if fallback is None:
+            raise KeyError(f"location {name!r} is not in the plan")
+        ll = fallback  # type: ignore[assignment]
+    return (float(ll[0]), float(ll[1]))  # type: ignore[index]

@@ -1,0 +1,57 @@
+"""Numbered schema migrations, applied in order inside one transaction. Only ever append."""
+
+MIGRATIONS: list[tuple[int, str]] = [
+    (
+        1,
+        """
+        CREATE TABLE missions (
+            id TEXT PRIMARY KEY,
+            name TEXT NOT NULL,
+            doc TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL
+        );
+        CREATE TABLE plans (
+            id TEXT PRIMARY KEY,
+            mission_id TEXT NOT NULL,
+            status TEXT NOT NULL,
+            engine TEXT NOT NULL,
+            makespan_s REAL,
+            doc TEXT NOT NULL,
+            created_at TEXT NOT NULL
+        );
+        CREATE INDEX plans_by_mission ON plans (mission_id, created_at);
+        CREATE TABLE plan_pddl (
+            plan_id TEXT PRIMARY KEY,
+            domain TEXT,
+            problem TEXT,
+            plan TEXT
+        );
+        """,
+    ),
+    (
+        2,
+        """
+        CREATE TABLE executions (
+            id TEXT PRIMARY KEY,
+            plan_id TEXT NOT NULL,
+            status TEXT NOT NULL,
+            state TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL
+        );
+        CREATE TABLE execution_events (
+            execution_id TEXT NOT NULL,
+            seq INTEGER NOT NULL,
+            doc TEXT NOT NULL,
+            PRIMARY KEY (execution_id, seq)
+        );
+        """,
+    ),
+    (
+        3,
+        """
+        ALTER TABLE plan_pddl ADD COLUMN engine_plan TEXT;
+        """,
+    ),
+]

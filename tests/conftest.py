@@ -1,0 +1,91 @@
+"""Shared fixtures: example missions, the contract's outside checker, random missions."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import random
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "domains" / "examples"
+CONTRACT = Path(os.environ.get("PIERSIDE_CONTRACT_DIR", ROOT.parent / "shared" / "contract"))
+
+
+def load_example(name: str) -> dict[str, Any]:
+    return json.loads((EXAMPLES / name).read_text())
+
+
+def _oracle_module():
+    path = CONTRACT / "check_plan.py"
+    if not path.exists():
+        return None
+    spec = importlib.util.spec_from_file_location("contract_check_plan", path)
+    mod = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    sys.modules.setdefault("contract_check_plan", mod)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+_ORACLE = _oracle_module()
+
+
+def oracle_check(mission: dict[str, Any], plan: dict[str, Any]) -> list[str]:
+    """The contract's own checker (shares no code with the project)."""
+    if _ORACLE is None:
+        pytest.skip(f"the contract's check_plan.py is not at {CONTRACT}")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        errs, _ = _ORACLE.check(mission, plan)
+    return errs
+
+
+@pytest.fixture
+def oracle():
+    return oracle_check
+
+
+PAYLOAD_SETS = [
+    ["sidescan", "multibeam", "camera", "ctd"],
+    ["edgetech", "camera"],
+    ["sidescan", "multibeam", "camera"],
+    ["sidescan", "ctd"],
+]
+
+
+def random_mission(n_tasks: int, n_vehicles: int, seed: int, *, battery_wh: float = 700.0,
+                   survey_share: float = 0.3, side_m: float = 2000.0) -> dict[str, Any]:
+    """A mission like the paper's: a square off Leixões, LAUVs at a pier, areas and contacts."""
+    rnd = random.Random(seed)
+    lon0, lat0 = -8.7100, 41.1700
+    dlat = side_m / 111_320.0
+    dlon = side_m / (111_320.0 * 0.7527)
+    vehicles = []
+    for i in range(n_vehicles):
+        vehicles.append({
+            "id": f"lauv-{i + 1}", "depot": [lon0 + dlon * 0.5 + 0.0004 * i, lat0 + dlat * 1.02],
+            "speed_mps": rnd.choice([1.0, 1.2, 1.5]), "battery_wh": battery_wh, "move_w": 14,
+            "payloads": PAYLOAD_SETS[i % len(PAYLOAD_SETS)],
+        })
+    carried = sorted({p for v in vehicles for p in v["payloads"]})
+    sonars = [p for p in carried if p in ("sidescan", "multibeam", "edgetech")] or carried
+    points = [p for p in carried if p in ("camera", "ctd")] or carried
+    tasks = []
+    for j in range(n_tasks):
+        x, y = lon0 + rnd.random() * dlon * 0.9, lat0 + rnd.random() * dlat * 0.9
+        if rnd.random() < survey_share:
+            w, h = rnd.uniform(80, 250) / 111_320 / 0.7527, rnd.uniform(60, 180) / 111_320
+            ring = [[x, y], [x + w, y], [x + w, y + h], [x, y + h], [x, y]]
+            tasks.append({"id": f"area-{j + 1}", "type": "survey", "payload": rnd.choice(sonars),
+                          "area": {"type": "Polygon", "coordinates": [ring]}})
+        else:
+            tasks.append({"id": f"contact-{j + 1}", "type": "sample", "payload": rnd.choice(points),
+                          "point": [x, y]})
+    return {"name": f"random-{n_tasks}x{n_vehicles}-{seed}", "vehicles": vehicles, "tasks": tasks}
