@@ -4,6 +4,7 @@
     pierside check MISSION.json PLAN.json
     pierside engines
     pierside imc PLAN.json MISSION.json VEHICLE -o OUT.imc
+    pierside split MISSION.json --max-survey-s 1800 -o SPLIT.json
     pierside serve
 """
 
@@ -110,6 +111,17 @@ def cmd_imc(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_split(a: argparse.Namespace) -> int:
+    from .core.split import split_long_surveys
+
+    mission, parts = split_long_surveys(_load_mission(a.mission), a.max_survey_s)
+    Path(a.output).write_text(json.dumps(mission.model_dump(mode="json", exclude_none=True), indent=1) + "\n")
+    for orig, ids in parts.items():
+        print(f"{orig} -> {', '.join(ids)}")
+    print(f"wrote {a.output}: {len(mission.tasks)} tasks")
+    return 0
+
+
 def cmd_serve(_: argparse.Namespace) -> int:
     from .api.__main__ import main
 
@@ -141,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("--timed", action="store_true")
     i.add_argument("--padding", type=float, default=0.0)
     i.set_defaults(fn=cmd_imc)
+    sp = sub.add_parser("split", help="split surveys longer than a limit into parts for several vehicles")
+    sp.add_argument("mission")
+    sp.add_argument("--max-survey-s", type=float, default=1800.0)
+    sp.add_argument("-o", "--output", required=True)
+    sp.set_defaults(fn=cmd_split)
     sub.add_parser("serve", help="serve the console and the API").set_defaults(fn=cmd_serve)
     a = ap.parse_args(argv)
     return int(a.fn(a))

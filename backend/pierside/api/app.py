@@ -21,7 +21,7 @@ from ..config import Settings, load_settings
 from ..store import open_store
 from .bus import EventBus
 from .deps import AppState
-from .routes import missions, plans, system
+from .routes import missions, plans, system, tools
 from .solver_pool import SolverPool, warm_up
 
 log = logging.getLogger("pierside")
@@ -142,7 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
-    for r in (system.router, missions.router, plans.router):
+    for r in (system.router, missions.router, plans.router, tools.router):
         app.include_router(r)
     if exec_routes is not None:
         app.include_router(exec_routes.router)
