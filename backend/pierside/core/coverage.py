@@ -8,17 +8,21 @@ a frame rotated so the sweep lines are horizontal ("a" along the lines, "b" acro
    parallel to that caliper edge, so the line count ceil(width / spacing) is smallest.
 2. Cells: a boustrophedon cell decomposition. The polygon is cut into slabs at the b of every
    vertex where the boundary is not strictly monotone in b; inside a slab every horizontal line
-   meets each piece in one interval, so no line crosses land. Slab pieces that connect one-to-one
-   across a cut are stacked into one cell; splits and merges (bays, islands, the arms of a U)
-   start new cells.
+   meets each piece in one interval. Pieces are stacked into a cell across a cut when they are
+   each other's widest link and any other branch there is narrower than a line spacing; real
+   splits and merges (islands, the arms of a U, a pier) start new cells. Every line of a cell
+   therefore meets the cell in one stretch of water.
 3. Lines per cell: evenly spaced (spacing <= swath * (1 - overlap) <= swath); each line spans the
    extent along "a" of cell ∩ its band, so the flat-capped strip reaches the boundary even where
-   an edge is slanted. That is where a path leaves the water: by at most half a band, beyond a
-   slanted shore. Where a cell's width jumps (an edge parallel to the lines lies on a cut), band
+   an edge is slanted. That is the one place a path leaves the water: line ends overshoot a
+   slanted shore by at most half a band (and may clip the tip of a sharp spit that way). Where a
+   cell's width jumps by a spacing or more (a shore parallel to the lines lies on a cut), band
    boundaries are put on that cut so no line overshoots across the step.
-4. Cells are ordered greedily and their entry/exit variants chosen by dynamic programming; a
-   connector is straight when it stays on the water, else a shortest path through the polygon's
-   reflex vertices (visibility graph + Floyd-Warshall).
+4. Cells are ordered greedily (restarted from many first cells) and each cell's entry/exit
+   variant is chosen by dynamic programming, on connector lengths estimated over a graph of the
+   cells' corners. The connectors flown are straight when legal (no stretch over land between
+   two stretches of water), else shortest paths through the polygon's reflex vertices
+   (visibility graph + Floyd-Warshall).
 """
 
 from __future__ import annotations
@@ -44,6 +48,8 @@ END_MARGIN_FRAC = 0.01
 ROUTE_TOL_FRAC = 0.001
 # Beyond this many cells the greedy ordering is only restarted from the most promising states.
 _GREEDY_ALL_STARTS = 25
+# Routes get on and off the reflex-vertex graph at the nearest few vertices first.
+_NEAR_CORNERS = 32
 
 XY = tuple[float, float]
 
@@ -118,16 +124,7 @@ def plan_coverage(
     margin = END_MARGIN_FRAC * swath
     # Narrower than a swath: one line along the long axis covers it all, whatever its shape.
     parts = _Cells([rot], [[]], set()) if width <= swath else _decompose(rot, tol, nominal)
-    cell_lines = [
-        _cell_lines(g, st, nominal, swath, margin) for g, st in zip(parts.geoms, parts.steps, strict=True)
-    ]
-    if any(len(c[0]) == 0 for c in cell_lines):  # keep indices aligned with the adjacency pairs
-        keep = [i for i, c in enumerate(cell_lines) if len(c[0])]
-        renum = {old: new for new, old in enumerate(keep)}
-        adjacent = {(renum[a], renum[b]) for a, b in parts.adjacent if a in renum and b in renum}
-        cell_lines = [cell_lines[i] for i in keep]
-    else:
-        adjacent = parts.adjacent
+    cell_lines, adjacent = _lay_lines(parts, nominal, swath, margin)
     total = sum(len(lines) for lines, _ in cell_lines)
     if total > MAX_LINES:
         raise ValueError(f"area too large for the swath: {total} lines")
@@ -315,7 +312,8 @@ def _decompose(rot: Polygon, tol: float, minor: float) -> _Cells:
     A piece continues the cell below when the two are each other's widest link across the cut
     and every other link of either is narrower than ``minor`` (a pocket off a rough shore): the
     stack stays monotone, and the pocket gets its own cell instead of chopping the main body.
-    A step level is a cut inside a cell where its width jumps (part of the cut is shore).
+    A step level is a cut inside a cell where its width jumps by at least ``minor`` (part of
+    the cut is shore): lines are laid out so that no band straddles it.
     """
     cuts = _event_levels(rot, tol)
     rot = _snap_levels(rot, cuts, tol)
@@ -327,7 +325,7 @@ def _decompose(rot: Polygon, tol: float, minor: float) -> _Cells:
     pieces, slab = shapely.get_parts(clips, return_index=True)
     keep = (shapely.get_type_id(pieces) == 3) & (shapely.area(pieces) > tol * tol)
     pieces, slab = pieces[keep], slab[keep]
-    shared, steps = _touching(pieces, slab, cuts, tol)
+    shared, jumps = _touching(pieces, slab, cuts, tol)
     up: dict[int, dict[int, float]] = defaultdict(dict)
     down: dict[int, dict[int, float]] = defaultdict(dict)
     for (a, b), w in shared.items():
@@ -346,15 +344,16 @@ def _decompose(rot: Polygon, tol: float, minor: float) -> _Cells:
         if a >= 0 and main_branch(up[a]) == i:
             cell_of.append(cell_of[a])
             groups[cell_of[a]].append(i)
-            if (a, i) in steps:
+            if jumps[(a, i)] >= minor:
                 levels[cell_of[a]].append(float(cuts[slab[i]]))
             continue
         cell_of.append(len(groups))
         groups.append([i])
         levels.append([])
     geoms = [pieces[g[0]] if len(g) == 1 else shapely.union_all(pieces[g]) for g in groups]
-    adjacent = {tuple(sorted((cell_of[a], cell_of[b]))) for a, b in shared if cell_of[a] != cell_of[b]}
-    return _Cells(geoms, levels, adjacent)  # type: ignore[arg-type]
+    pairs = ((cell_of[a], cell_of[b]) for a, b in shared)
+    adjacent = {(min(x, y), max(x, y)) for x, y in pairs if x != y}
+    return _Cells(geoms, levels, adjacent)
 
 
 def _event_levels(rot: Polygon, tol: float) -> np.ndarray:
@@ -395,10 +394,10 @@ def _snap_levels(rot: Polygon, cuts: np.ndarray, tol: float) -> Polygon:
 
 def _touching(
     pieces: np.ndarray, slab: np.ndarray, cuts: np.ndarray, tol: float
-) -> tuple[dict[tuple[int, int], float], set[tuple[int, int]]]:
+) -> tuple[dict[tuple[int, int], float], dict[tuple[int, int], float]]:
     """Links (lower, upper) -> shared length, between pieces of adjacent slabs sharing a stretch
-    of their cut; and the links where that stretch is not all of either piece's edge on the cut
-    (a width step).
+    of their cut; and per link its width jump: how much of either piece's edge on the cut is
+    shore rather than shared.
 
     Uses the pieces' edges lying on the cut rather than a geometric intersection, so shared edges
     clipped separately still match, and meeting at a single vertex (a pinch) is no link.
@@ -429,14 +428,9 @@ def _touching(
         for pa, la, ha in below:
             for pb, lb, hb in bottoms.get(cut, ()):
                 shared[(pa, pb)] += max(0.0, min(ha, hb) - max(la, lb))
-    eps = 10 * tol
-    links = {pair: length for pair, length in shared.items() if length > eps}
-    steps = {
-        (a, b)
-        for (a, b), length in links.items()
-        if length < max(top_len[a], bottom_len[b]) - eps or abs(top_len[a] - bottom_len[b]) > eps
-    }
-    return links, steps
+    links = {pair: length for pair, length in shared.items() if length > 10 * tol}
+    jumps = {(a, b): max(top_len[a], bottom_len[b]) - length for (a, b), length in links.items()}
+    return links, jumps
 
 
 # ----------------------------------------------------------------------------- lines in a cell
@@ -462,7 +456,8 @@ def _cell_lines(
     for lo, hi in zip(stops, stops[1:], strict=False):
         h = hi - lo
         n = 1 if h <= swath else math.ceil(h / nominal - 1e-9)
-        spacing = h / n
+        # h / n may exceed the nominal spacing by round-off; never report (or fly) wider
+        spacing = h if n == 1 else min(h / n, nominal)
         if n > 1:
             widest = max(widest, spacing)
         k = np.arange(n)
@@ -478,6 +473,19 @@ def _cell_lines(
     return lines, widest
 
 
+def _lay_lines(
+    cells: _Cells, nominal: float, swath: float, margin: float
+) -> tuple[list[tuple[np.ndarray, float]], set[tuple[int, int]]]:
+    """Lines of every cell, dropping (degenerate) cells without any, adjacency renumbered."""
+    laid = [
+        _cell_lines(g, st, nominal, swath, margin) for g, st in zip(cells.geoms, cells.steps, strict=True)
+    ]
+    keep = [i for i, (lines, _) in enumerate(laid) if len(lines)]
+    renum = {old: new for new, old in enumerate(keep)}
+    adjacent = {(renum[a], renum[b]) for a, b in cells.adjacent if a in renum and b in renum}
+    return [laid[i] for i in keep], adjacent
+
+
 def _variants(lines: np.ndarray, router: _Router) -> list[np.ndarray]:
     """The four ways to fly a cell: bottom-up or top-down, first line started at either end.
 
@@ -491,10 +499,8 @@ def _variants(lines: np.ndarray, router: _Router) -> list[np.ndarray]:
             pts = np.empty((2 * len(seq), 2))
             pts[:, 1] = np.repeat(seq[:, 2], 2)
             x = seq[0, 0] if left_first else seq[0, 1]
-            for i, (lo, hi, b) in enumerate(seq):
-                prev_y = seq[i - 1, 2] if i else b
-                left = abs(lo - x) ** 2 + (b - prev_y) ** 2 <= abs(hi - x) ** 2 + (b - prev_y) ** 2
-                pts[2 * i, 0], pts[2 * i + 1, 0] = (lo, hi) if left else (hi, lo)
+            for i, (lo, hi, _) in enumerate(seq):
+                pts[2 * i, 0], pts[2 * i + 1, 0] = (lo, hi) if abs(lo - x) <= abs(hi - x) else (hi, lo)
                 x = pts[2 * i + 1, 0]
             out.append(_fix_legs(pts, router))
     return out
@@ -536,23 +542,54 @@ class _Router:
         self.near = rot.buffer(reach)
         shapely.prepare(self.water)
         shapely.prepare(self.near)
+        xy, ring = shapely.get_coordinates(shapely.get_rings(self.water), return_index=True)
+        same = ring[:-1] == ring[1:]
+        self._e0, self._e1 = xy[:-1][same], xy[1:][same]
+        self._edges = shapely.STRtree(_segments(self._e0, self._e1))
         self._graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._routes: dict[tuple[float, float, float, float], list[np.ndarray]] = {}
 
     def legal(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Vectorised leg test for segments p[i] -> q[i]."""
         ok = np.ones(len(p), dtype=bool)
-        real = np.hypot(*(q - p).T) > 0
-        if not real.any():
-            return ok
-        segs = _segments(p[real], q[real])
-        good = shapely.covers(self.near, segs)
-        unsure = np.flatnonzero(good & ~shapely.covers(self.water, segs))
-        if len(unsure):
-            parts, idx = shapely.get_parts(shapely.intersection(segs[unsure], self.water), return_index=True)
-            stretches = np.bincount(idx[shapely.get_type_id(parts) == 1], minlength=len(unsure))
-            good[unsure] = stretches <= 1
-        ok[real] = good
+        real = np.flatnonzero(np.hypot(*(q - p).T) > 0)
+        if len(real):
+            good = shapely.covers(self.near, _segments(p[real], q[real]))
+            idx = real[good]
+            ok[real[~good]] = False
+            ok[idx] = self._wet_stretches(p[idx], q[idx]) <= 1
         return ok
+
+    def _wet_stretches(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """How many separate stretches of each segment p[i] -> q[i] lie on the water.
+
+        Exact and vectorised: the segment's crossings with the water's boundary edges (from an
+        STRtree) split it into intervals, whose midpoints say wet or dry; wet runs are counted.
+        """
+        n = len(p)
+        if not n:
+            return np.zeros(0, dtype=int)
+        seg, edge = self._edges.query(_segments(p, q), predicate="intersects")
+        d = q - p
+        e0, e = self._e0[edge], self._e1[edge] - self._e0[edge]
+        w = e0 - p[seg]
+        denom = d[seg, 0] * e[:, 1] - d[seg, 1] * e[:, 0]
+        dd = (d * d).sum(axis=1)[seg]
+        cross = np.abs(denom) > 1e-12 * np.hypot(*d[seg].T) * np.hypot(*e.T)
+        t_cross = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / np.where(cross, denom, 1.0)
+        t_a = (w * d[seg]).sum(axis=1) / dd  # collinear overlap: both edge ends on the segment
+        t_b = ((w + e) * d[seg]).sum(axis=1) / dd
+        ids = np.concatenate([np.arange(n), np.arange(n), seg[cross], seg[~cross], seg[~cross]])
+        ts = np.concatenate([np.zeros(n), np.ones(n), t_cross[cross], t_a[~cross], t_b[~cross]])
+        ts = np.clip(ts, 0.0, 1.0)
+        order = np.lexsort((ts, ids))
+        ids, ts = ids[order], ts[order]
+        inner = (ids[1:] == ids[:-1]) & (ts[1:] - ts[:-1] > 1e-12)
+        iid, t0, t1 = ids[:-1][inner], ts[:-1][inner], ts[1:][inner]
+        mid = p[iid] + d[iid] * ((t0 + t1) / 2)[:, None]
+        wet = shapely.contains_xy(self.water, mid[:, 0], mid[:, 1])
+        starts = wet & np.concatenate([[True], ~wet[:-1] | (iid[1:] != iid[:-1])])
+        return np.bincount(iid[starts], minlength=n)
 
     def graph(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(nodes, all-pairs distances, next hop) over the reflex vertices, built once."""
@@ -578,29 +615,51 @@ class _Router:
 
     def connect(self, p: np.ndarray, q: np.ndarray) -> list[np.ndarray]:
         """Route p -> q: straight when legal, else through reflex vertices; straight as a last
-        resort when no route exists (it never happened in tests, and flying beats failing)."""
+        resort when no route exists (flying it beats failing the plan; unseen in fuzzing)."""
+        key = (float(p[0]), float(p[1]), float(q[0]), float(q[1]))
+        back = (key[2], key[3], key[0], key[1])
+        if back in self._routes:  # the four variants of a cell share most of their legs
+            return self._routes[back][::-1]
+        if key not in self._routes:
+            self._routes[key] = self._connect(p, q)
+        return self._routes[key]
+
+    def _connect(self, p: np.ndarray, q: np.ndarray) -> list[np.ndarray]:
         if self.legal(p[None], q[None])[0]:
             return [p, q]
-        nodes, dist, hop = self.graph()
-        r = len(nodes)
-        if not r:
+        nodes = self.graph()[0]
+        if not len(nodes):
             return [p, q]
-        ends = [p, q]
-        via = [[], []]  # a point that sees no node steps onto the shore first
+        # Detours are local as a rule: try the nearest corners before all of them.
+        ends = np.array([p, q])
+        near = np.argsort(np.hypot(*(nodes[None, :, :] - ends[:, None, :]).transpose(2, 0, 1)).min(axis=0))
+        for pool in (near[:_NEAR_CORNERS], near) if len(nodes) > _NEAR_CORNERS else (near,):
+            route = self._route_via(p, q, np.sort(pool))
+            if route is not None:
+                return route
+        return [p, q]
+
+    def _route_via(self, p: np.ndarray, q: np.ndarray, pool: np.ndarray) -> list[np.ndarray] | None:
+        """Shortest p -> reflex vertices -> q using only the vertices in ``pool`` to get on/off."""
+        nodes, dist, hop = self.graph()
+        cand = nodes[pool]
+        r = len(pool)
+        via: list[list[np.ndarray]] = [[], []]  # a point that sees no vertex steps onto the shore first
         legs = []
-        for k, x in enumerate(ends):
-            seen = self.legal(np.repeat(x[None], r, axis=0), nodes)
+        for k, x in enumerate((p, q)):
+            seen = self.legal(np.repeat(x[None], r, axis=0), cand)
             extra = 0.0
             if not seen.any():
                 shore = np.asarray(nearest_points(self.rot.boundary, Point(x))[0].coords[0])
                 extra = float(np.hypot(*(shore - x)))
-                seen = self.legal(np.repeat(shore[None], r, axis=0), nodes)
+                seen = self.legal(np.repeat(shore[None], r, axis=0), cand)
                 via[k], x = [shore], shore
-            legs.append(np.where(seen, np.hypot(*(nodes - x).T) + extra, np.inf))
-        cost = legs[0][:, None] + dist + legs[1][None, :]
-        s, t = (int(x) for x in np.unravel_index(int(np.argmin(cost)), cost.shape))
-        if not np.isfinite(cost[s, t]):
-            return [p, q]
+            legs.append(np.where(seen, np.hypot(*(cand - x).T) + extra, np.inf))
+        cost = legs[0][:, None] + dist[np.ix_(pool, pool)] + legs[1][None, :]
+        a, b = (int(x) for x in np.unravel_index(int(np.argmin(cost)), cost.shape))
+        if not np.isfinite(cost[a, b]):
+            return None
+        s, t = int(pool[a]), int(pool[b])
         hops = [s]
         while hops[-1] != t:
             hops.append(int(hop[hops[-1], t]))
@@ -624,6 +683,7 @@ def _reflex_vertices(rot: Polygon) -> np.ndarray:
 # Above this many cell corners, connector estimates are straight-line (all-pairs over the
 # corner graph is cubic); routes themselves are still found for the connectors flown.
 _MAX_GRAPH_CORNERS = 1000
+_ALL_PAIRS_CORNERS = 64
 
 
 @dataclass(frozen=True)
@@ -688,6 +748,8 @@ def _corner_distances(
     pairs = [
         (i, j) for ci, cj in adjacent for i in np.flatnonzero(cell == ci) for j in np.flatnonzero(cell == cj)
     ]
+    if n <= _ALL_PAIRS_CORNERS:  # few cells: every straight leg is worth a look, not just neighbours'
+        pairs += [(i, j) for i, j in zip(*np.triu_indices(n, 1), strict=True) if cell[i] != cell[j]]
     if pairs:
         i, j = np.array(pairs).T
         ok = router.legal(corners[i], corners[j])
