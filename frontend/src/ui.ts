@@ -128,6 +128,40 @@ export function section(id: string, title: string, ...body: (Child | Child[])[])
 export function setOperatorControls(root: ParentNode, enabled: boolean): void {
   root.querySelectorAll<HTMLInputElement | HTMLButtonElement | HTMLSelectElement>('.op').forEach((el) => {
     el.disabled = !enabled || el.dataset.blocked === '1';
-    if (!enabled) el.title = el.title || 'read-only: log in with the operator token';
+    if (el.dataset.title === undefined) el.dataset.title = el.title;
+    el.title = enabled ? el.dataset.title : 'read-only: log in with the operator token';
+  });
+}
+
+/** An in-page confirmation (native dialogs are blocked in some kiosks and headless runs). */
+export function confirmDialog(message: string, okLabel = 'OK', danger = false): Promise<boolean> {
+  return new Promise((resolve) => {
+    const ok = h('button', { class: `btn ${danger ? 'btn-danger' : 'btn-primary'}`, 'data-testid': 'confirm-ok', type: 'button' }, okLabel);
+    const cancel = h('button', { class: 'btn', 'data-testid': 'confirm-cancel', type: 'button' }, 'Cancel');
+    const box = h('div', { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'confirm-dialog' }, h('p', {}, message), h('div', { class: 'modal-buttons' }, cancel, ok));
+    const backdrop = h('div', { class: 'modal-backdrop' }, box);
+    const done = (v: boolean) => {
+      backdrop.remove();
+      document.removeEventListener('keydown', onKey, true);
+      resolve(v);
+    };
+    const onKey = (e: KeyboardEvent) => {
+      if (e.key === 'Escape') {
+        e.stopPropagation();
+        done(false);
+      } else if (e.key === 'Enter') {
+        e.stopPropagation();
+        e.preventDefault();
+        done(true);
+      }
+    };
+    ok.addEventListener('click', () => done(true));
+    cancel.addEventListener('click', () => done(false));
+    backdrop.addEventListener('click', (e) => {
+      if (e.target === backdrop) done(false);
+    });
+    document.addEventListener('keydown', onKey, true);
+    document.body.append(backdrop);
+    ok.focus();
   });
 }

@@ -6,6 +6,8 @@ import type {
   CoverageResult,
   DispatchRequest,
   EngineInfo,
+  Evaluation,
+  ExecutionSummary,
   EngineList,
   ExecutionDoc,
   ExecutionEvent,
@@ -187,6 +189,7 @@ export const api = {
       body: { engine, time_limit_s: timeLimitS },
     }),
   getPlan: (id: string) => request<PlanDocument>('GET', `api/plans/${enc(id)}`),
+  cancelPlan: (id: string) => request<unknown>('POST', `api/plans/${enc(id)}/cancel`),
   pddl: (id: string) => request<PddlTexts>('GET', `api/plans/${enc(id)}/pddl`),
   imcUrl: (planId: string, vehicle: string) => `api/plans/${enc(planId)}/vehicles/${enc(vehicle)}/imc`,
   imc: (planId: string, vehicle: string) => requestBlob(`api/plans/${enc(planId)}/vehicles/${enc(vehicle)}/imc`),
@@ -197,7 +200,10 @@ export const api = {
   dispatch: (planId: string, body: DispatchRequest) =>
     request<{ id: string; [k: string]: unknown }>('POST', `api/plans/${enc(planId)}/executions`, { body }),
   getExecution: (id: string) => request<ExecutionDoc>('GET', `api/executions/${enc(id)}`),
-  executionEvents: (id: string) => request<ExecutionEvent[]>('GET', `api/executions/${enc(id)}/events`),
+  executionEvents: (id: string) => request<(ExecutionEvent & { type?: string })[]>('GET', `api/executions/${enc(id)}/events`),
+  listExecutions: (status?: string) => request<ExecutionSummary[]>('GET', `api/executions${status ? `?status=${enc(status)}` : ''}`),
+  evaluate: (planId: string, runs: number, sea: string, seed: number) =>
+    request<Evaluation>('GET', `api/plans/${enc(planId)}/evaluate?runs=${runs}&sea=${enc(sea)}&seed=${seed}`),
   abort: (id: string) => request<unknown>('POST', `api/executions/${enc(id)}/abort`),
   replan: (id: string, body: ReplanRequest) =>
     request<PlanDocument>('POST', `api/executions/${enc(id)}/replan`, { body }),

@@ -200,6 +200,8 @@ export interface DispatchRequest {
   time_scale: number;
   seed: number;
   sea: SeaState;
+  /** additive (this backend): alert when a vehicle's predicted delay passes this, s */
+  alert_delay_s?: number;
 }
 
 export interface VehicleState {
@@ -228,6 +230,7 @@ export interface ExecutionDoc {
   sim_time_s: number;
   vehicles: Record<string, VehicleState>;
   discrepancy: DiscrepancyRow[];
+  delivered_tasks?: string[];
   [extra: string]: unknown;
 }
 
@@ -236,11 +239,38 @@ export interface ExecutionEvent {
   vehicle: string;
   action: string;
   task?: string | null;
-  phase: 'start' | 'end';
+  /** contract name; this backend also sends `kind` (start | end | abandoned) */
+  phase?: 'start' | 'end';
+  kind?: 'start' | 'end' | 'abandoned' | string;
   planned_start_s?: number | null;
   planned_end_s?: number | null;
   actual_s: number;
+  actual_start_s?: number | null;
   plan_id?: string | null;
+  step?: number;
+  seq?: number;
+}
+
+export interface ExecutionSummary {
+  id: string;
+  plan_id: string;
+  status: string;
+  sim_time_s?: number | null;
+  created_at?: string;
+  updated_at?: string;
+}
+
+export interface Evaluation {
+  plan_id: string;
+  runs: number;
+  sea: string;
+  planned_makespan_s: number;
+  p50_makespan_s: number;
+  p90_makespan_s: number;
+  deadline_s: number;
+  p_all_delivered: number;
+  p_all_delivered_before_deadline: number;
+  [extra: string]: unknown;
 }
 
 export interface ReplanRequest {
@@ -250,15 +280,17 @@ export interface ReplanRequest {
 }
 
 export type ExecutionMessage =
-  | { type: 'state'; sim_time_s: number; vehicles: Record<string, VehicleState> }
+  | { type: 'state'; sim_time_s: number; vehicles: Record<string, VehicleState>; plan_id?: string; status?: ExecutionStatus; replanning?: boolean; predicted_delay_s?: number | null }
   | ({ type: 'event' } & ExecutionEvent)
-  | { type: 'alert'; message: string; predicted_delay_s?: number | null; vehicle?: string | null }
-  | { type: 'done'; status: ExecutionStatus }
+  | { type: 'alert'; message: string; predicted_delay_s?: number | null; vehicle?: string | null; sim_time_s?: number; threshold_s?: number }
+  | { type: 'done'; status: ExecutionStatus; discrepancy?: DiscrepancyRow[]; delivered_tasks?: string[]; message?: string | null; sim_time_s?: number }
+  | { type: 'replanned' | 'replan_failed'; plan_id: string; mission_id?: string; at_s?: number; status?: string; message?: string | null }
   | { type: 'plan'; plan_id: string; [k: string]: unknown };
 
 export type ProgressMessage =
-  | { type: 'progress'; engine: string; t_s: number; makespan_s: number }
-  | { type: 'done'; plan_id: string }
+  | { type: 'started'; plan_id: string; engine: string; time_limit_s?: number }
+  | { type: 'progress'; plan_id?: string; engine: string; t_s: number; makespan_s: number }
+  | { type: 'done'; plan_id: string; status?: PlanStatus; makespan_s?: number | null }
   | { type: 'error'; message: string };
 
 export interface ValidationDetail {

@@ -243,7 +243,7 @@ export function defaultVehicle(id: string, at: LonLat): Vehicle {
 export function defaultMission(): Mission {
   return {
     name: 'leixoes-mission',
-    vehicles: [defaultVehicle('noptilus-1', [-8.704, 41.186]), { ...defaultVehicle('noptilus-2', [-8.7036, 41.1857]), payloads: ['sidescan', 'ctd'] }],
+    vehicles: [defaultVehicle('noptilus-1', [-8.704, 41.186]), { ...defaultVehicle('noptilus-2', [-8.7034, 41.1852]), payloads: ['sidescan', 'ctd'] }],
     tasks: [],
     settings: { ...DEFAULT_SETTINGS },
   };

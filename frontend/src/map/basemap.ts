@@ -115,7 +115,8 @@ class LandLayer {
 
 const DETAIL_STYLE: Record<string, L.PathOptions> = {
   water: { stroke: false, fillColor: '#cfe6f3', fillOpacity: 1 },
-  land: { color: '#1f1f1f', weight: 2, fillColor: '#efe4c6', fillOpacity: 1 },
+  land: { stroke: false, fillColor: '#efe4c6', fillOpacity: 1 },
+  coast: { color: '#1f1f1f', weight: 2, opacity: 1, fill: false },
   breakwater: { color: '#111', weight: 1.5, fillColor: '#8a8a8a', fillOpacity: 1 },
   pier: { color: '#111', weight: 1.2, fillColor: '#6b6b6b', fillOpacity: 1 },
   building: { color: '#222', weight: 1, fillColor: '#c9b48b', fillOpacity: 1 },

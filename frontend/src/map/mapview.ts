@@ -21,6 +21,8 @@ export function createMap(container: HTMLElement): L.Map {
     worldCopyJump: false,
     boxZoom: true,
     keyboard: true,
+    // geoman is opt-in (see geoman.ts): the map itself must opt in
+    pmIgnore: false,
   });
   map.attributionControl.setPrefix(false);
   map.attributionControl.addAttribution('Land: Natural Earth via world-atlas · Leixões outline: hand-drawn, not for navigation');

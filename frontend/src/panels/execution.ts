@@ -1,0 +1,230 @@
+// Execution panel: dispatch (time scale, sea state, seed), live status, vehicles, alerts with a
+// drift threshold, the discrepancy table, abort, and "replan from here" with phase-2 contacts.
+import type { SeaState } from '../api/types';
+import { abort, detach, dispatch, driftSettings, replan, replanTasks, watch } from '../execution';
+import { fmtClock, fmtNum } from '../lib/format';
+import { store } from '../state';
+import { api } from '../api/client';
+import { clear, h, reportError, section, setOperatorControls, toast } from '../ui';
+import { engineSelect } from './engines';
+
+export interface ExecDeps {
+  drawContact: () => void;
+  fitVehicles: () => void;
+  setTrails: (v: boolean) => void;
+}
+
+export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
+  const scale = h('input', { type: 'number', class: 'op', min: 1, max: 10000, step: 1, value: 60, 'data-testid': 'dispatch-time-scale', 'aria-label': 'Time scale' }) as HTMLInputElement;
+  const sea = h('select', { class: 'op', 'data-testid': 'dispatch-sea', 'aria-label': 'Sea state' }, h('option', { value: 'calm' }, 'calm'), h('option', { value: 'realistic' }, 'realistic'), h('option', { value: 'rough' }, 'rough')) as HTMLSelectElement;
+  sea.value = 'realistic';
+  const seed = h('input', { type: 'number', class: 'op', step: 1, value: 1, 'data-testid': 'dispatch-seed', 'aria-label': 'Seed' }) as HTMLInputElement;
+  const dispatchBtn = h('button', { class: 'btn btn-primary btn-big op', type: 'button', 'data-testid': 'dispatch-button' }, 'Dispatch');
+  const status = h('div', { class: 'exec-status', 'data-testid': 'execution-status', 'data-status': 'idle' }, 'Not executing.');
+  const abortBtn = h('button', { class: 'btn btn-danger op', type: 'button', 'data-testid': 'abort-button' }, 'Abort');
+  const detachBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'detach-button', title: 'Stop watching this execution' }, 'Close');
+  const followBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'follow-vehicles' }, 'Show fleet');
+  const trails = h('input', { type: 'checkbox', checked: true, 'data-testid': 'toggle-trails' }) as HTMLInputElement;
+  const watchId = h('input', { type: 'text', placeholder: 'execution id', 'data-testid': 'watch-id', spellcheck: 'false' }) as HTMLInputElement;
+  const watchBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'watch-button' }, 'Watch');
+  const execList = h('ul', { class: 'exec-list', 'data-testid': 'execution-list' });
+  const execListBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'execution-list-refresh' }, 'List executions');
+  const vehiclesBox = h('div', { 'data-testid': 'execution-vehicles' });
+  const threshold = h('input', { type: 'number', min: 1, step: 10, value: driftSettings.threshold_s, 'data-testid': 'drift-threshold', 'aria-label': 'Drift alert threshold, s' }) as HTMLInputElement;
+  const alertsBox = h('ol', { class: 'alerts', 'data-testid': 'alerts' });
+  const alertBanner = h('div', { class: 'alert-banner', 'data-testid': 'alert-banner', hidden: true, role: 'alert' });
+  const discBox = h('div', { 'data-testid': 'discrepancy-table' });
+  const replanEngine = engineSelect('replan-engine');
+  const replanLimit = h('input', { type: 'number', class: 'op', min: 1, max: 600, value: 10, 'data-testid': 'replan-time-limit', 'aria-label': 'Replan time limit, s' }) as HTMLInputElement;
+  const addContact = h('button', { class: 'btn op', type: 'button', 'data-testid': 'replan-add-contact', title: 'Draw a new contact on the map (C)' }, '+ Phase-2 contact');
+  const replanList = h('div', { class: 'replan-tasks', 'data-testid': 'replan-tasks' });
+  const replanBtn = h('button', { class: 'btn btn-primary op', type: 'button', 'data-testid': 'replan-button' }, 'Replan from here');
+  const replanResult = h('div', { class: 'replan-result', 'data-testid': 'replan-result' });
+
+  document.body.append(alertBanner);
+  host.append(
+    section(
+      'execution',
+      'Dispatch and watch',
+      h('div', { class: 'row' }, h('label', {}, 'Time scale ×', scale), h('label', {}, 'Sea', sea), h('label', {}, 'Seed', seed)),
+      dispatchBtn,
+      status,
+      h('div', { class: 'btn-row' }, abortBtn, followBtn, h('label', { class: 'toggle' }, trails, 'trails'), detachBtn),
+      vehiclesBox,
+      h('h3', {}, 'Alerts'),
+      h('label', { class: 'inline' }, 'Alert when an action drifts more than (s)', threshold),
+      alertsBox,
+      h('h3', {}, 'Planned vs actual (per vehicle and action)'),
+      discBox,
+      h('h3', {}, 'Replan from here'),
+      h('p', { class: 'muted small' }, 'Plans again from the fleet’s state now, with the tasks still to deliver plus the phase-2 contacts you draw.'),
+      h('div', { class: 'row' }, h('label', {}, 'Engine', replanEngine), h('label', {}, 'Time limit, s', replanLimit)),
+      addContact,
+      replanList,
+      replanBtn,
+      replanResult,
+      h('details', { class: 'watch' }, h('summary', {}, 'Watch another execution'), h('div', { class: 'row' }, watchId, watchBtn), execListBtn, execList),
+    ),
+  );
+
+  dispatchBtn.addEventListener('click', () => {
+    const ts = Number(scale.value);
+    const sd = Number(seed.value);
+    if (!(ts > 0)) return toast('The time scale must be above 0.', 'warn');
+    void dispatch({ time_scale: ts, seed: Number.isFinite(sd) ? Math.trunc(sd) : 1, sea: sea.value as SeaState });
+  });
+  abortBtn.addEventListener('click', () => void abort());
+  detachBtn.addEventListener('click', () => detach());
+  followBtn.addEventListener('click', () => deps.fitVehicles());
+  trails.addEventListener('change', () => deps.setTrails(trails.checked));
+  watchBtn.addEventListener('click', () => {
+    const id = watchId.value.trim();
+    if (id) void watch(id);
+  });
+  execListBtn.addEventListener('click', async () => {
+    clear(execList);
+    try {
+      const list = await api.listExecutions();
+      if (!list.length) execList.append(h('li', { class: 'muted' }, 'No executions on this server.'));
+      for (const x of list.slice(0, 20)) {
+        const b = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': `watch-${x.id}` }, 'Watch');
+        b.addEventListener('click', () => void watch(x.id));
+        execList.append(h('li', {}, `${x.id} · ${x.status} · plan ${x.plan_id} `, b));
+      }
+    } catch (err) {
+      reportError(err, 'Listing executions');
+    }
+  });
+  threshold.addEventListener('change', () => {
+    const v = Number(threshold.value);
+    if (v > 0) driftSettings.threshold_s = v;
+  });
+  addContact.addEventListener('click', () => deps.drawContact());
+  replanBtn.addEventListener('click', async () => {
+    const lim = Number(replanLimit.value);
+    const plan = await replan(replanEngine.value || 'auto', lim > 0 ? lim : 10);
+    clear(replanResult);
+    if (plan)
+      replanResult.append(
+        h('p', { 'data-testid': 'replan-plan', 'data-plan-id': plan.id, 'data-mission-id': plan.mission_id }, `New plan ${plan.id} (${plan.status}) for new mission ${plan.mission_id}. The execution continues on it.`),
+      );
+  });
+
+  let bannerTimer = 0;
+  store.events.on('alert', (a) => {
+    alertBanner.hidden = false;
+    alertBanner.textContent = `⚠ ${a.message}${a.delay_s != null ? ` (predicted delay ${Math.round(a.delay_s)} s)` : ''}`;
+    window.clearTimeout(bannerTimer);
+    bannerTimer = window.setTimeout(() => (alertBanner.hidden = true), 12000);
+  });
+  alertBanner.addEventListener('click', () => (alertBanner.hidden = true));
+
+  const renderReplan = () => {
+    clear(replanList);
+    const e = store.exec;
+    if (!e) return;
+    const { remaining, added, delivered } = replanTasks();
+    replanList.append(
+      h('p', { 'data-testid': 'replan-summary' }, `${remaining.length} task(s) still to deliver, ${added.length} new, ${delivered.length} delivered.`),
+      ...(added.length ? [h('ul', { 'data-testid': 'replan-new-tasks' }, added.map((t) => h('li', {}, `${t.id} (${t.type === 'sample' ? 'contact' : 'area'}, ${t.payload})`)))] : []),
+    );
+  };
+
+  let lastStatusRender = 0;
+  const renderStatus = (force = false) => {
+    const e = store.exec;
+    const now = performance.now();
+    if (!force && now - lastStatusRender < 250) return;
+    lastStatusRender = now;
+    if (!e) {
+      status.textContent = 'Not executing.';
+      status.dataset.status = 'idle';
+      status.className = 'exec-status';
+      clear(vehiclesBox);
+      return;
+    }
+    status.dataset.status = e.status;
+    status.dataset.executionId = e.id;
+    status.className = `exec-status exec-${e.status}`;
+    status.textContent = `${e.status.toUpperCase()} · sim ${fmtClock(e.simTime)} · execution ${e.id} · plan ${e.planId}${e.status === 'running' && !e.connected ? ' · reconnecting…' : ''}`;
+    clear(vehiclesBox);
+    const rows = Object.entries(e.vehicles);
+    if (rows.length)
+      vehiclesBox.append(
+        h(
+          'table',
+          { class: 'grid' },
+          h('thead', {}, h('tr', {}, h('th', {}, 'vehicle'), h('th', {}, 'doing'), h('th', {}, 'battery'), h('th', {}, 'depth'))),
+          h(
+            'tbody',
+            {},
+            rows.map(([id, v]) => h('tr', { 'data-testid': `execution-vehicle-${id}` }, h('td', {}, id), h('td', {}, `${v.action ?? 'idle'}${v.task ? ` ${v.task}` : ''}`), h('td', { class: 'num' }, v.battery_wh != null ? `${fmtNum(v.battery_wh, 1)} Wh` : '—'), h('td', { class: 'num' }, v.depth_m != null ? `${fmtNum(v.depth_m, 1)} m` : '—'))),
+          ),
+        ),
+      );
+  };
+
+  const renderAlerts = () => {
+    clear(alertsBox);
+    const e = store.exec;
+    if (!e || !e.alerts.length) {
+      alertsBox.append(h('li', { class: 'muted' }, 'No alerts.'));
+      return;
+    }
+    for (const a of e.alerts.slice(0, 30)) alertsBox.append(h('li', { class: `alert alert-${a.source}`, 'data-testid': 'alert-item' }, h('b', {}, fmtClock(a.at_s)), ` ${a.message}`, a.delay_s != null && a.source === 'server' ? ` (predicted delay ${Math.round(a.delay_s)} s)` : ''));
+  };
+
+  const renderDiscrepancy = () => {
+    clear(discBox);
+    const e = store.exec;
+    if (!e || !e.discrepancy.length) {
+      discBox.append(h('p', { class: 'muted' }, e ? 'No finished actions yet.' : 'Dispatch a plan to compare planned and actual durations.'));
+      return;
+    }
+    discBox.append(
+      h(
+        'table',
+        { class: 'grid' },
+        h('thead', {}, h('tr', {}, h('th', {}, 'vehicle'), h('th', {}, 'action'), h('th', {}, 'count'), h('th', { title: 'mean of actual minus planned duration' }, 'mean, s'), h('th', {}, 'std, s'))),
+        h(
+          'tbody',
+          {},
+          e.discrepancy.map((r) => h('tr', { 'data-testid': `discrepancy-${r.vehicle}-${r.action}` }, h('td', {}, r.vehicle), h('td', {}, r.action), h('td', { class: 'num' }, String(r.count)), h('td', { class: `num${Math.abs(r.mean_s) > driftSettings.threshold_s ? ' bad' : ''}` }, fmtNum(r.mean_s, 1)), h('td', { class: 'num' }, fmtNum(r.std_s, 1)))),
+        ),
+      ),
+    );
+  };
+
+  const syncControls = () => {
+    setOperatorControls(host, !store.readOnly);
+    const e = store.exec;
+    const running = !!e && e.status === 'running';
+    dispatchBtn.disabled = store.readOnly || !store.plan || store.plan.status !== 'solved' || running;
+    abortBtn.disabled = store.readOnly || !running;
+    replanBtn.disabled = store.readOnly || !e;
+    addContact.disabled = store.readOnly || !e;
+    detachBtn.disabled = !e;
+  };
+
+  store.events.on('exec', () => {
+    renderStatus(true);
+    renderAlerts();
+    renderDiscrepancy();
+    renderReplan();
+    syncControls();
+  });
+  store.events.on('execTick', () => renderStatus());
+  store.events.on('execEvent', () => renderReplan());
+  store.events.on('mission', () => renderReplan());
+  store.events.on('plan', syncControls);
+  store.events.on('role', syncControls);
+  store.events.on('busy', (b) => {
+    if (b.what === 'replan') replanBtn.textContent = b.on ? 'Replanning…' : 'Replan from here';
+    if (b.what === 'replan' && b.on) replanBtn.disabled = true;
+    else syncControls();
+  });
+  renderStatus(true);
+  renderAlerts();
+  renderDiscrepancy();
+  syncControls();
+}

@@ -1,0 +1,192 @@
+"""End-to-end fixtures: the real server (API + built console) on a free loopback port, and
+headless Debian Chromium driven by Playwright. Every request the page makes must stay on
+127.0.0.1: the console works on a pier with no internet."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DIST = ROOT / "frontend" / "dist"
+TOKEN = "e2e-operator-token"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return "/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None
+
+
+def _missing(why: str) -> None:
+    # on a developer's machine a missing browser or build is a skip; in CI it is a failure
+    if os.environ.get("CI"):
+        pytest.fail(why)
+    pytest.skip(why)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory) -> Iterator[str]:
+    if not (DIST / "index.html").is_file():
+        _missing("the console is not built (cd frontend && npm ci && npm run build)")
+    port = _free_port()
+    data = tmp_path_factory.mktemp("e2e-data")
+    env = {
+        **os.environ,
+        "PIERSIDE_HOST": "127.0.0.1",
+        "PIERSIDE_PORT": str(port),
+        "PIERSIDE_DATA_DIR": str(data),
+        "PIERSIDE_OPERATOR_TOKEN": TOKEN,
+        "PIERSIDE_FRONTEND_DIST": str(DIST),
+    }
+    env.pop("PIERSIDE_DATABASE_URL", None)
+    log = open(data / "server.log", "w")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], env=env, stdout=log, stderr=subprocess.STDOUT,
+                            cwd=str(ROOT))
+    base = f"http://127.0.0.1:{port}/"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            break
+        with contextlib.suppress(OSError), urllib.request.urlopen(base + "api/health", timeout=2) as r:
+            if r.status == 200:
+                break
+        time.sleep(0.3)
+    else:
+        proc.terminate()
+        pytest.fail(f"the server did not answer on {base}: {(data / 'server.log').read_text()[-2000:]}")
+    if proc.poll() is not None:
+        pytest.fail(f"the server exited: {(data / 'server.log').read_text()[-2000:]}")
+    try:
+        yield base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+@pytest.fixture(scope="session")
+def browser():
+    path = _chromium()
+    if path is None:
+        _missing("Debian chromium is not installed (apt-get install chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=path, headless=True, args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+class Console:
+    """A page of the console with helpers; records every request that would leave the machine."""
+
+    def __init__(self, page, base: str) -> None:
+        self.page = page
+        self.base = base
+        self.outside: list[str] = []
+        self.errors: list[str] = []
+        page.on("request", self._request)
+        page.on("pageerror", lambda e: self.errors.append(str(e)))
+
+    def _request(self, req) -> None:
+        url = req.url
+        if url.startswith(("data:", "blob:", "about:")):
+            return
+        if not (url.startswith("http://127.0.0.1:") or url.startswith("ws://127.0.0.1:")):
+            self.outside.append(url)
+
+    def open(self) -> Console:
+        self.page.goto(self.base)
+        self.page.wait_for_selector("[data-testid=cursor-coords]")
+        self.page.wait_for_function("() => document.querySelector('[data-testid=server-status]').dataset.status")
+        return self
+
+    def login(self, token: str = TOKEN) -> Console:
+        self.page.fill("[data-testid=login-token]", token)
+        self.page.click("[data-testid=login-button]")
+        self.page.wait_for_selector("[data-testid=readonly-badge]", state="hidden")
+        return self
+
+    def map_point(self, dx: float, dy: float) -> tuple[float, float]:
+        box = self.page.locator("[data-testid=map]").bounding_box()
+        return box["x"] + box["width"] / 2 + dx, box["y"] + box["height"] / 2 + dy
+
+    def click_map(self, dx: float, dy: float) -> None:
+        x, y = self.map_point(dx, dy)
+        self.page.mouse.click(x, y)
+        self.page.wait_for_timeout(120)
+
+    def draw_polygon(self, corners: list[tuple[float, float]]) -> None:
+        self.page.click("[data-testid=draw-area]")
+        for dx, dy in corners:
+            self.click_map(dx, dy)
+        self.click_map(*corners[0])  # back on the first corner closes it
+
+    def draw_rect(self, a: tuple[float, float], b: tuple[float, float]) -> None:
+        self.page.click("[data-testid=draw-rect]")
+        self.click_map(*a)
+        self.click_map(*b)
+
+    def draw_point(self, at: tuple[float, float]) -> None:
+        self.page.click("[data-testid=draw-point]")
+        self.click_map(*at)
+
+    def mission(self) -> dict:
+        return self.page.evaluate("window.pierside.mission")
+
+    def plan(self, time_limit: int = 3, engine: str | None = None) -> dict:
+        if engine:
+            self.page.select_option("[data-testid=engine-select]", engine)
+        self.page.fill("[data-testid=time-limit]", str(time_limit))
+        before = self.page.evaluate("window.pierside.planId")
+        self.page.click("[data-testid=plan-button]")
+        self.page.wait_for_function(
+            "(before) => !window.pierside.planning && window.pierside.planId && window.pierside.planId !== before",
+            arg=before, timeout=120_000)
+        return self.page.evaluate("window.pierside.plan")
+
+
+@pytest.fixture
+def console(server, browser) -> Iterator[Console]:
+    ctx = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
+    page = ctx.new_page()
+    page.set_default_timeout(20_000)
+    c = Console(page, server)
+    try:
+        yield c
+        assert c.outside == [], f"requests left the machine: {c.outside}"
+        assert c.errors == [], f"the page raised: {c.errors}"
+    finally:
+        ctx.close()
