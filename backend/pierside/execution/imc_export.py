@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -157,6 +158,9 @@ def _actions(lst: Any) -> list[dict[str, Any]]:
     return out
 
 
+_MAN_ID = re.compile(r"^\d+-s(\d+)-([a-z]+)$")
+
+
 def _maneuver_dict(pm: Any) -> dict[str, Any]:
     d = pm.data
     out: dict[str, Any] = {"id": pm.maneuver_id, "type": d.msg_name}
@@ -170,6 +174,13 @@ def _maneuver_dict(pm: Any) -> dict[str, Any]:
         out["loiter_type"] = d.type.name
     if hasattr(d, "points"):
         out["points"] = [{"x": p.x, "y": p.y, "z": p.z} for p in d.points]
+    # the maneuver id names the plan step: "<n>-s<step>-<move|popup|wait|survey|sample|communicate>"
+    m = _MAN_ID.match(pm.maneuver_id)
+    if m:
+        what = m.group(2)
+        out["step"] = int(m.group(1))
+        out["role"] = what if what in ("popup", "wait") else "step"
+        out["action"] = "move" if what == "popup" else (None if what == "wait" else what)
     if hasattr(d, "custom"):
         out["custom"] = d.custom
         kv = dict(x.split("=", 1) for x in d.custom.split(";") if "=" in x)

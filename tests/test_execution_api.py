@@ -1,0 +1,407 @@
+"""Executions over HTTP and WebSocket, on the real app: run, watch, abort, replan, IMC, robustness."""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from conftest import load_example
+from pierside.api.app import create_app
+from pierside.api.solver_pool import Busy
+from pierside.config import Settings
+from pierside.core.checker import check_plan
+from pierside.core.geo import distance_m
+from pierside.execution import imc_export
+from pierside.models.mission import Mission
+from pierside.models.plan import PlanDocument
+from pierside.store.base import ExecutionRecord
+from pierside.store.sqlite import SqliteStore
+
+TOKEN = "operator-token-for-tests-0123456789"
+OBSERVER = "observer-token-for-tests-0123456789"
+OP = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def mixed_mission() -> dict:
+    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
+    m = copy.deepcopy(p1)
+    m["name"] = "leixoes-mixed"
+    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
+    return m
+
+
+def make_client(data_dir: Path, host: str = "127.0.0.1") -> TestClient:
+    settings = Settings(host=host, data_dir=data_dir, operator_token=TOKEN, observer_token=OBSERVER,
+                        frontend_dist=None)
+    return TestClient(create_app(settings))
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("exec-api")
+
+
+@pytest.fixture(scope="module")
+def client(data_dir):
+    with make_client(data_dir) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def planned(client) -> dict:
+    doc = mixed_mission()
+    r = client.post("/api/missions", json=doc, headers=OP)
+    assert r.status_code == 201, r.text
+    mid = r.json()["id"]
+    r = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=OP)
+    assert r.status_code == 201, r.text
+    plan = r.json()
+    assert plan["status"] == "solved"
+    return {"mission_id": mid, "mission": doc, "plan": plan, "plan_id": plan["id"]}
+
+
+def start(client, plan_id: str, **body) -> dict:
+    r = client.post(f"/api/plans/{plan_id}/executions", json={"time_scale": 4000, "seed": 1, "sea": "realistic",
+                                                              **body}, headers=OP)
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def watch(client, eid: str, timeout_s: float = 30.0) -> list[dict]:
+    msgs = []
+    t0 = time.monotonic()
+    with client.websocket_connect(f"/ws/executions/{eid}") as ws:
+        while time.monotonic() - t0 < timeout_s:
+            m = ws.receive_json()
+            msgs.append(m)
+            if m["type"] == "done":
+                break
+    return msgs
+
+
+def wait_for(client, eid: str, pred, timeout_s: float = 20.0) -> dict:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        v = client.get(f"/api/executions/{eid}").json()
+        if pred(v):
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting on {eid}: {v}")
+
+
+# -- running and watching -----------------------------------------------------------------------
+def test_run_watch_until_done(client, planned):
+    plan = planned["plan"]
+    created = start(client, planned["plan_id"])
+    assert {"id", "plan_id", "status"} <= set(created)
+    assert created["plan_id"] == plan["id"] and created["status"] == "running"
+    eid = created["id"]
+    msgs = watch(client, eid)
+    assert msgs[0]["type"] == "state"
+    assert set(msgs[0]["vehicles"]) == {v["id"] for v in planned["mission"]["vehicles"]}
+    for view in msgs[0]["vehicles"].values():
+        assert {"position", "depth_m", "battery_wh", "action", "task"} <= set(view)
+    assert msgs[-1]["type"] == "done" and msgs[-1]["status"] == "done"
+    events = [m for m in msgs if m["type"] == "event"]
+    assert any(m["type"] == "state" for m in msgs[1:])
+    starts = [e for e in events if e["kind"] == "start"]
+    ends = [e for e in events if e["kind"] == "end"]
+    assert len(starts) == len(ends) == len(plan["steps"])
+    for e in ends:
+        s = plan["steps"][e["step"]]
+        assert (e["vehicle"], e["action"], e["task"]) == (s["vehicle"], s["action"], s["task"])
+        assert e["planned_start_s"] == pytest.approx(s["start_s"], abs=1e-3)
+        assert e["planned_end_s"] == pytest.approx(s["start_s"] + s["duration_s"], abs=1e-3)
+        assert e["actual_s"] >= e["actual_start_s"]
+    # the stored view
+    v = client.get(f"/api/executions/{eid}").json()
+    assert v["status"] == "done" and v["sim_time_s"] > plan["makespan_s"]
+    assert sorted(v["delivered_tasks"]) == sorted(t["id"] for t in planned["mission"]["tasks"])
+    rows = {(r["vehicle"], r["action"]): r for r in v["discrepancy"]}
+    for (veh, action), row in rows.items():
+        mine = [e for e in ends if e["vehicle"] == veh and e["action"] == action]
+        assert row["count"] == len(mine)
+        assert row["mean_s"] == pytest.approx(sum(e["delta_s"] for e in mine) / len(mine), abs=0.01)
+    assert {a for _, a in rows} == {"move", "survey", "sample", "communicate"}
+    # the persisted events are the ones streamed, in order
+    stored = client.get(f"/api/executions/{eid}/events").json()
+    assert [s["seq"] for s in stored] == list(range(1, len(stored) + 1))
+    stored_ev = [s for s in stored if s["type"] == "event"]
+    assert [(s["kind"], s["step"], s["actual_s"]) for s in stored_ev] == [
+        (e["kind"], e["step"], e["actual_s"]) for e in events]
+    assert stored[-1]["type"] == "done"
+    page = client.get(f"/api/executions/{eid}/events", params={"after": 3, "limit": 2}).json()
+    assert [p["seq"] for p in page] == [4, 5]
+    # listed; a WebSocket on a finished execution says so at once
+    assert any(x["id"] == eid and x["status"] == "done" for x in client.get("/api/executions").json())
+    again = watch(client, eid)
+    assert [m["type"] for m in again] == ["state", "done"]
+    steps = client.get(f"/api/executions/{eid}", params={"steps": True}).json()["steps"]
+    assert len(steps) == len(plan["steps"]) and all(s["status"] == "done" for s in steps)
+
+
+def test_timed_execution_keeps_the_padded_schedule(client, planned):
+    plan = planned["plan"]
+    created = start(client, planned["plan_id"], timed=True, padding_s=90)
+    assert created["timed"] is True and created["padding_s"] == 90
+    # the padded plan is longer than the plan by at most the padding per step of its longest vehicle
+    longest = max(sum(1 for s in plan["steps"] if s["vehicle"] == v) for v in {s["vehicle"] for s in plan["steps"]})
+    assert plan["makespan_s"] < created["planned_makespan_s"] <= plan["makespan_s"] + 90 * longest + 1e-3
+    msgs = watch(client, created["id"])
+    assert msgs[-1]["type"] == "done"
+    ends = [m for m in msgs if m["type"] == "event" and m["kind"] == "end"]
+    assert len(ends) == len(plan["steps"])
+    for e in ends:
+        assert e["planned_start_s"] >= plan["steps"][e["step"]]["start_s"] - 1e-3
+        if e["action"] == "move":  # timed arrivals: not early, and the padding absorbs the sea
+            assert -10.0 <= e["late_s"] <= 90.0
+    v = client.get(f"/api/executions/{created['id']}").json()
+    assert v["actual_makespan_s"] <= v["planned_makespan_s"] + 90
+
+
+def test_start_refuses_bad_requests(client, planned):
+    pid = planned["plan_id"]
+    assert client.post(f"/api/plans/{pid}/executions", json={"time_scale": 10}).status_code == 401
+    assert client.post(f"/api/plans/{pid}/executions", json={}, headers={"Authorization": "Bearer nope"}
+                       ).status_code == 401
+    for body, field in (({"time_scale": 0}, "time_scale"), ({"time_scale": 20000}, "time_scale"),
+                        ({"sea": "stormy"}, "sea"), ({"seed": "x"}, "seed"), ({"padding_s": -1}, "padding_s"),
+                        ({"alert_delay_s": 0}, "alert_delay_s"), ({"time_scale": 10, "warp": 1}, "warp")):
+        r = client.post(f"/api/plans/{pid}/executions", json=body, headers=OP)
+        assert r.status_code == 422, (body, r.text)
+        assert field in str(r.json()["detail"])
+    assert client.post("/api/plans/p-nope/executions", json={}, headers=OP).status_code == 404
+    # an unsolvable plan cannot run
+    doc = mixed_mission()
+    doc["vehicles"] = [v for v in doc["vehicles"] if v["id"] == "noptilus-2"]  # edgetech only
+    mid = client.post("/api/missions", json=doc, headers=OP).json()["id"]
+    bad = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=OP).json()
+    assert bad["status"] != "solved"
+    r = client.post(f"/api/plans/{bad['id']}/executions", json={}, headers=OP)
+    assert r.status_code == 409
+    assert client.get("/api/executions/x-nope").status_code == 404
+    assert client.get("/api/executions/x-nope/events").status_code == 404
+
+
+def test_unknown_execution_websocket(client):
+    with pytest.raises(WebSocketDisconnect) as e, client.websocket_connect("/ws/executions/x-nope") as ws:
+        ws.receive_json()
+    assert e.value.code == 4404
+
+
+def test_alerts_when_predicted_late(client, planned):
+    eid = start(client, planned["plan_id"], sea="rough", alert_delay_s=60)["id"]
+    msgs = watch(client, eid)
+    alerts = [m for m in msgs if m["type"] == "alert"]
+    assert alerts, "a rough sea makes the fleet more than a minute late"
+    for a in alerts:
+        assert a["predicted_delay_s"] >= a["threshold_s"] == 60
+        assert a["vehicle"] in {v["id"] for v in planned["mission"]["vehicles"]}
+    stored = client.get(f"/api/executions/{eid}/events").json()
+    assert sum(s["type"] == "alert" for s in stored) == len(alerts)
+
+
+# -- abort ------------------------------------------------------------------------------------
+def test_abort_holds_the_fleet(client, planned):
+    eid = start(client, planned["plan_id"], time_scale=50)["id"]
+    wait_for(client, eid, lambda v: v["sim_time_s"] > 20)
+    assert client.post(f"/api/executions/{eid}/abort").status_code == 401
+    r = client.post(f"/api/executions/{eid}/abort", headers=OP)
+    assert r.status_code == 200, r.text
+    a = r.json()
+    assert a["status"] == "aborted"
+    time.sleep(0.3)
+    b = client.get(f"/api/executions/{eid}").json()
+    assert b["status"] == "aborted"
+    assert b["sim_time_s"] == a["sim_time_s"]
+    assert {k: v["position"] for k, v in b["vehicles"].items()} == {k: v["position"] for k, v in a["vehicles"].items()}
+    assert all(v["action"] is None for v in b["vehicles"].values())
+    # idempotent; and a WebSocket says it is over
+    assert client.post(f"/api/executions/{eid}/abort", headers=OP).json()["status"] == "aborted"
+    msgs = watch(client, eid)
+    assert msgs[-1]["type"] == "done" and msgs[-1]["status"] == "aborted"
+    events = client.get(f"/api/executions/{eid}/events").json()
+    assert any(e.get("kind") == "abandoned" for e in events)
+    assert events[-1]["type"] == "done" and events[-1]["status"] == "aborted"
+    assert client.post("/api/executions/x-nope/abort", headers=OP).status_code == 404
+
+
+# -- replanning -------------------------------------------------------------------------------
+def test_replan_mid_way_with_a_new_contact(client, planned, oracle):
+    mission = planned["mission"]
+    eid = start(client, planned["plan_id"], time_scale=2000)["id"]
+    with client.websocket_connect(f"/ws/executions/{eid}") as ws:
+        first = ws.receive_json()
+        assert first["type"] == "state"
+        mid = wait_for(client, eid, lambda v: v["sim_time_s"] >= 400 and v["progress"]["steps_done"] >= 2)
+        assert mid["status"] == "running"
+        delivered = set(mid["delivered_tasks"])
+        contact = {"id": "contact-new", "type": "sample", "payload": "camera", "point": [-8.7045, 41.1838]}
+        tasks = [t for t in mission["tasks"] if t["id"] not in delivered] + [contact]
+        r = client.post(f"/api/executions/{eid}/replan", json={"engine": "fleet", "time_limit_s": 1, "tasks": tasks},
+                        headers=OP)
+        assert r.status_code == 201, r.text
+        new_plan = r.json()
+        assert new_plan["status"] == "solved"
+        assert new_plan["mission_id"] != planned["mission_id"]
+        msgs = []
+        while True:
+            m = ws.receive_json()
+            msgs.append(m)
+            if m["type"] == "done":
+                break
+    # the new mission: the fleet's state at the replan, remaining tasks + the new contact
+    rec = client.get(f"/api/missions/{new_plan['mission_id']}").json()
+    new_mission = rec["mission"]
+    assert "(replan at" in new_mission["name"]
+    view = client.get(f"/api/executions/{eid}").json()
+    entry = view["replans"][-1]
+    assert entry["switched"] and entry["plan_id"] == new_plan["id"]
+    for v in new_mission["vehicles"]:
+        assert v["position"] == pytest.approx(entry["fleet"][v["id"]]["position"])
+        assert v["battery_wh"] == pytest.approx(entry["fleet"][v["id"]]["battery_wh"])
+    orig = {v["id"]: v for v in mission["vehicles"]}
+    moved = [v for v in new_mission["vehicles"] if distance_m(v["position"], orig[v["id"]]["depot"]) > 5]
+    assert moved, "at 400 s some vehicle is out at sea"
+    for v in moved:
+        assert v["battery_wh"] < orig[v["id"]]["battery_wh"]
+    new_ids = {t["id"] for t in new_mission["tasks"]}
+    assert "contact-new" in new_ids
+    assert {t["id"] for t in tasks} <= new_ids
+    # the new plan obeys the rules for the new mission, by our checker and the contract's
+    m_obj, p_obj = Mission.model_validate(new_mission), PlanDocument.model_validate(new_plan)
+    report = check_plan(m_obj, p_obj)
+    assert report.valid, report.problems
+    assert oracle(new_mission, new_plan) == []
+    # the execution continued on it, from where the fleet was, and finished it
+    assert view["status"] == "done" and view["plan_id"] == new_plan["id"]
+    assert "contact-new" in view["delivered_tasks"]
+    assert set(view["delivered_tasks"]) >= {t["id"] for t in mission["tasks"]}
+    after = [m for m in msgs if m["type"] == "event" and m["actual_s"] > entry["at_s"] + 1e-6]
+    assert after and all(m["plan_id"] == new_plan["id"] for m in after if m["kind"] in ("start", "end"))
+    assert any(m["type"] == "event" and m["kind"] == "replanned" for m in msgs)
+    first_new = {}
+    for m in msgs:
+        if m["type"] == "event" and m["kind"] == "start" and m["plan_id"] == new_plan["id"]:
+            first_new.setdefault(m["vehicle"], m)
+    assert first_new and all(m["actual_s"] == pytest.approx(entry["at_s"], abs=1e-3) for m in first_new.values())
+    assert [p["plan_id"] for p in view["plans"]] == [planned["plan_id"], new_plan["id"]]
+
+
+def test_replan_refusals(client, planned, monkeypatch):
+    eid = start(client, planned["plan_id"], time_scale=20)["id"]
+    assert client.post(f"/api/executions/{eid}/replan", json={}).status_code == 401
+    assert client.post("/api/executions/x-nope/replan", json={}, headers=OP).status_code == 404
+    r = client.post(f"/api/executions/{eid}/replan", json={"engine": "warp-drive"}, headers=OP)
+    assert r.status_code == 422 and "engine" in r.text
+    r = client.post(f"/api/executions/{eid}/replan", json={"time_limit_s": 0}, headers=OP)
+    assert r.status_code == 422 and "time_limit_s" in r.text
+    clash = {"id": "noptilus-1", "type": "sample", "payload": "camera", "point": [-8.70, 41.18]}
+    r = client.post(f"/api/executions/{eid}/replan", json={"tasks": [clash]}, headers=OP)
+    assert r.status_code == 422 and "tasks" in r.text
+    r = client.post(f"/api/executions/{eid}/replan",
+                    json={"tasks": [{**clash, "id": "c-x", "payload": "laser"}]}, headers=OP)
+    assert r.status_code == 422 and "laser" in r.text
+    n_missions = len(client.get("/api/missions").json())
+    pool = client.app.state.pierside.pool
+
+    def busy(_t: float) -> None:
+        raise Busy(retry_after_s=7)
+
+    monkeypatch.setattr(pool, "ensure_capacity", busy)
+    r = client.post(f"/api/executions/{eid}/replan", json={"engine": "fleet", "time_limit_s": 1}, headers=OP)
+    assert r.status_code == 503 and r.headers["Retry-After"] == "7"
+    monkeypatch.undo()
+    assert len(client.get("/api/missions").json()) == n_missions  # nothing stored
+    v = client.get(f"/api/executions/{eid}").json()
+    assert v["status"] == "running" and not v["replanning"]
+    t1 = v["sim_time_s"]
+    time.sleep(0.2)
+    assert client.get(f"/api/executions/{eid}").json()["sim_time_s"] > t1  # not left paused
+    client.post(f"/api/executions/{eid}/abort", headers=OP)
+
+
+# -- IMC and robustness -----------------------------------------------------------------------
+def test_imc_route(client, planned):
+    pid, plan = planned["plan_id"], planned["plan"]
+    veh = plan["steps"][0]["vehicle"]
+    r = client.get(f"/api/plans/{pid}/vehicles/{veh}/imc")
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "application/octet-stream"
+    got = imc_export.decode_plan_specification(r.content)
+    mine = [i for i, s in enumerate(plan["steps"]) if s["vehicle"] == veh]
+    assert sorted(set(g["step"] for g in got)) == mine
+    timed = client.get(f"/api/plans/{pid}/vehicles/{veh}/imc", params={"timed": True, "padding_s": 60,
+                                                                       "dispatch_at": 1_800_000_000})
+    assert timed.status_code == 200
+    sg = [g for g in imc_export.decode_plan_specification(timed.content) if g["type"] == "ScheduledGoto"]
+    assert sg and all(g["arrival_time"] > 1_800_000_000 for g in sg)
+    assert client.get(f"/api/plans/{pid}/vehicles/nobody/imc").status_code == 404
+    assert client.get(f"/api/plans/p-nope/vehicles/{veh}/imc").status_code == 404
+    assert client.get(f"/api/plans/{pid}/vehicles/{veh}/imc", params={"padding_s": -1}).status_code == 422
+
+
+def test_evaluate_route(client, planned):
+    pid = planned["plan_id"]
+    r = client.get(f"/api/plans/{pid}/evaluate", params={"runs": 10, "sea": "realistic"})
+    assert r.status_code == 200, r.text
+    rep = r.json()
+    assert rep["runs"] == 10
+    assert rep["p50_makespan_s"] <= rep["p90_makespan_s"]
+    assert rep["p90_makespan_s"] > planned["plan"]["makespan_s"]
+    assert 0.0 <= rep["p_all_delivered_before_deadline"] <= 1.0
+    assert rep["learnt_factors"]["move"]["source"] == "learnt"  # the executions above taught it
+    assert client.get(f"/api/plans/{pid}/evaluate", params={"runs": 0}).status_code == 422
+    assert client.get(f"/api/plans/{pid}/evaluate", params={"sea": "stormy"}).status_code == 422
+    assert client.get("/api/plans/p-nope/evaluate").status_code == 404
+
+
+def test_schema_lists_the_routes(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    for p in ("/api/plans/{plan_id}/executions", "/api/executions/{execution_id}", "/api/executions",
+              "/api/executions/{execution_id}/abort", "/api/executions/{execution_id}/replan",
+              "/api/plans/{plan_id}/vehicles/{vehicle}/imc", "/api/plans/{plan_id}/evaluate"):
+        assert p in paths
+
+
+# -- restarts and access ----------------------------------------------------------------------
+def test_restart_marks_running_executions_interrupted(tmp_path):
+    doc = mixed_mission()
+    with make_client(tmp_path) as c:
+        mid = c.post("/api/missions", json=doc, headers=OP).json()["id"]
+        pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=OP).json()["id"]
+        eid = start(c, pid, time_scale=200)["id"]
+        wait_for(c, eid, lambda v: v["progress"]["steps_done"] >= 1)
+    # a process that died without shutting down leaves `running` in the store
+    store = SqliteStore(tmp_path / "pierside.sqlite3")
+    store.save_execution(ExecutionRecord("x-crashed", pid, "running", {"sim_time_s": 12.0, "records": []},
+                                         "2026-01-01T00:00:00+00:00", "2026-01-01T00:00:00+00:00"))
+    store.close()
+    with make_client(tmp_path) as c:
+        v = c.get(f"/api/executions/{eid}").json()
+        assert v["status"] == "interrupted"
+        assert v["sim_time_s"] > 0 and v["vehicles"]
+        assert any(e["type"] == "event" for e in c.get(f"/api/executions/{eid}/events").json())
+        crashed = c.get("/api/executions/x-crashed").json()
+        assert crashed["status"] == "interrupted" and crashed["sim_time_s"] == 12.0
+        assert c.post(f"/api/executions/{eid}/replan", json={}, headers=OP).status_code == 409
+        assert c.post(f"/api/executions/{eid}/abort", headers=OP).status_code == 409
+        msgs = watch(c, eid)
+        assert [m["type"] for m in msgs] == ["state", "done"] and msgs[-1]["status"] == "interrupted"
+
+
+def test_off_loopback_needs_a_token(tmp_path):
+    with make_client(tmp_path, host="0.0.0.0") as c:
+        assert c.get("/api/executions").status_code == 401
+        assert c.get("/api/executions", headers={"Authorization": f"Bearer {OBSERVER}"}).status_code == 200
+        with pytest.raises(WebSocketDisconnect), c.websocket_connect("/ws/executions/x-nope") as ws:
+            ws.receive_json()
+        with pytest.raises(WebSocketDisconnect) as e, \
+                c.websocket_connect(f"/ws/executions/x-nope?token={OBSERVER}") as ws:
+            ws.receive_json()
+        assert e.value.code == 4404  # let in, and told the execution does not exist
