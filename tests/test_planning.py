@@ -176,3 +176,33 @@ def test_checker_agrees_with_the_contract_oracle_on_broken_plans(oracle):
     d = good.model_dump(mode="json", by_alias=True)
     assert not check_plan(Mission.model_validate(low), good).valid
     assert oracle(low, d) != []
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_data_held_on_board_is_carried_home_by_its_holder(engine, oracle):
+    """Replanning hands held data over in the contract's own terms: a task pinned to its holder."""
+    doc = load_example("paper-example.json")
+    holder_pos = [-8.7015, 41.1851]  # auv-1 is out at sea with the camera point's data on board
+    doc["vehicles"][0]["position"] = holder_pos
+    doc["vehicles"][0]["payloads"].append("camera")
+    doc["tasks"][2] = {"id": "camera-point", "type": "sample", "payload": "camera", "point": holder_pos,
+                       "duration_s": 0.001, "held_by": "auv-1"}
+    p = plan(doc, engine)
+    assert p.status == "solved", p.message
+    assert doer(p, "camera-point") == {"auv-1"}
+    comm = [s for s in p.steps if s.action == "communicate" and s.task == "camera-point"]
+    assert [s.vehicle for s in comm] == ["auv-1"] and comm[0].from_ == "auv-1-depot"
+    assert oracle(doc, p.model_dump(mode="json", by_alias=True)) == []
+    # the checker refuses a plan in which another vehicle takes the held data
+    bad = p.model_dump(mode="json", by_alias=True)
+    for s in bad["steps"]:
+        if s["task"] == "camera-point":
+            s["vehicle"] = "auv-2"
+    assert not check_plan(Mission.model_validate(doc), type(p).model_validate(bad)).valid
+
+
+def test_held_by_must_name_a_vehicle():
+    doc = load_example("paper-example.json")
+    doc["tasks"][2]["held_by"] = "auv-9"
+    with pytest.raises(ValueError, match="held_by"):
+        Mission.model_validate(doc)

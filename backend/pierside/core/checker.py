@@ -141,6 +141,8 @@ class _Checker:
                 self.err(f"{tag}: {distance_m(a, t.point):.1f} m from the task's point")
             if t.payload not in v.payloads:
                 self.err(f"{tag}: vehicle does not carry {t.payload}")
+            if t.held_by is not None and t.held_by != v.id:
+                self.err(f"{tag}: the data is on board {t.held_by}, not this vehicle")
             need = float(t.duration_s or self.m.settings.sample_s)
             if s.duration_s < need - EPS_T:
                 self.err(f"{tag}: lasts {s.duration_s:.1f} s, the task needs {need:.1f} s")

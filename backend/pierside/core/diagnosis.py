@@ -24,7 +24,7 @@ SURVEY_PAYLOADS = ("sidescan", "multibeam", "edgetech")
 
 
 def _carried(inst: Instance) -> set[str]:
-    return {p for v in inst.vehicles.values() if v.available for p in v.payloads}
+    return {p for v in inst.vehicles.values() if v.available for p in v.payloads if not p.startswith("held-")}
 
 
 def pre_diagnose(inst: Instance) -> Diagnosis | None:

@@ -146,6 +146,13 @@ def compile_mission(mission: Mission) -> Instance:
     frame = LocalFrame.around(v.depot for v in mission.vehicles)
     catalogue = mission.catalogue()
     book = _LocationBook()
+    # data already on board (replanning): a payload of its own that only the holder carries
+    # keeps every engine, the PDDL encoding and the diagnosis honest without special cases
+    held_payload = {t.id: f"held-{t.id}" for t in mission.tasks if isinstance(t, SampleTask) and t.held_by}
+    extra_payloads: dict[str, set[str]] = {}
+    for t in mission.tasks:
+        if t.id in held_payload:
+            extra_payloads.setdefault(t.held_by, set()).add(held_payload[t.id])  # type: ignore[union-attr]
     vehicles: dict[str, VehicleInfo] = {}
     for v in mission.vehicles:
         # depots are never merged with each other: two vehicles sharing one is a diagnosis
@@ -158,7 +165,7 @@ def compile_mission(mission: Mission) -> Instance:
             speed=v.speed_mps,
             battery_wh=v.battery_wh,
             move_w=v.move_w,
-            payloads=frozenset(v.payloads),
+            payloads=frozenset(v.payloads) | frozenset(extra_payloads.get(v.id, ())),
             depot=depot,
             start=start,
             available=v.available,
@@ -172,7 +179,7 @@ def compile_mission(mission: Mission) -> Instance:
             tasks[t.id] = TaskInfo(
                 id=t.id,
                 type="sample",
-                payload=t.payload,
+                payload=held_payload.get(t.id, t.payload),
                 power_w=spec.power_w,
                 locs=(loc,),
                 sample_s=float(t.duration_s or mission.settings.sample_s),

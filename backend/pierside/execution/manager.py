@@ -34,11 +34,10 @@ is found every vehicle switches to it; if none is found the old plan continues. 
 - positions and batteries are the fleet's now (batteries rounded down to the mWh); a vehicle with
   an empty battery is marked unavailable;
 - tasks whose data was delivered are removed; tasks `tasks` replaces are the remaining ones;
-- data held but not delivered: the mission format cannot say "vehicle X already holds the data
-  of task T". When `Vehicle` has a `holding` field (see the report to the lead) it is filled and
-  the held tasks stay in the mission for the planner to only communicate; without it, the
-  conservative fallback keeps a held task as a normal task (sampled or surveyed again; its data
-  keeps its origin), even when `tasks` replaces the remaining ones.
+- data held but not delivered stays a task of the new mission, said in the contract's own terms:
+  a sample task pinned to its holder (`held_by`) at the holder's position, lasting a millisecond,
+  so the plan only carries the data home and communicates it; this holds even when `tasks`
+  replaces the remaining ones. Any checker of the contract's rules accepts such a plan.
 """
 
 from __future__ import annotations
@@ -57,7 +56,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from ..core.planner import PlanOutcome, new_plan_id
-from ..models.mission import Mission, Vehicle
+from ..models.mission import Mission
 from ..models.plan import PlanDocument
 from ..store.base import ExecutionRecord
 from . import robustness
@@ -76,7 +75,8 @@ PREDICT_REAL_S = 0.5
 MAX_TIME_SCALE = 10_000.0
 MAX_RUNNING = 32
 DEFAULT_ALERT_DELAY_S = 600.0
-HOLDING_SUPPORTED = "holding" in Vehicle.model_fields
+# a held task's hand-over: long enough to be a real step, short enough to cost nothing
+HELD_SAMPLE_S = 0.001
 
 
 class ConflictError(ValueError):
@@ -491,9 +491,14 @@ class ExecutionManager:
             v["battery_wh"] = max(0.0, math.floor(sv.battery * 1000.0) / 1000.0)
             if sv.status == "battery_empty" or sv.battery <= 1e-3:
                 v["available"] = False
-            if HOLDING_SUPPORTED:
-                v["holding"] = sorted(held.get(v["id"], set()) - delivered)
         old = {t.id: t.model_dump(mode="json", exclude_none=True) for t in m.tasks}
+        positions = {v["id"]: v["position"] for v in doc["vehicles"]}
+        for vid, tids in held.items():
+            for tid in sorted(tids - delivered):
+                if tid in old:
+                    # on board already: an instantaneous hand-over where the holder is (SampleTask.held_by)
+                    old[tid] = {"id": tid, "type": "sample", "payload": old[tid]["payload"],
+                                "point": positions[vid], "duration_s": HELD_SAMPLE_S, "held_by": vid}
         if tasks is None:
             new_tasks = [d for tid, d in old.items() if tid not in delivered]
         else:

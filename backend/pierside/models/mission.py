@@ -147,6 +147,14 @@ class SampleTask(_Strict):
     payload: str
     point: LonLat
     duration_s: float | None = Field(None, gt=0, le=86_400, description="Default: settings.sample_s")
+    held_by: Identifier | None = Field(
+        None,
+        description=(
+            "Replanning: the task's data is already on board this vehicle (gathered, not yet delivered). "
+            "Only it may do the task; the replan puts the point where the vehicle is and makes the sample "
+            "instantaneous, so the plan just carries the data home and communicates it."
+        ),
+    )
 
     @field_validator("point", mode="before")
     @classmethod
@@ -201,7 +209,8 @@ class Mission(_Strict):
     @classmethod
     def _tasks(cls, v: list[SurveyTask | SampleTask], info: ValidationInfo) -> list[SurveyTask | SampleTask]:
         catalogue = _catalogue(info.data.get("payloads"))
-        seen = {veh.id.lower() for veh in info.data.get("vehicles") or []}
+        vehicle_ids = {veh.id.lower() for veh in info.data.get("vehicles") or []}
+        seen = set(vehicle_ids)
         for i, t in enumerate(v):
             if t.id.lower() in seen:
                 raise ValueError(
@@ -210,6 +219,9 @@ class Mission(_Strict):
             seen.add(t.id.lower())
             if t.payload not in catalogue:
                 raise ValueError(f"tasks[{i}].payload: {t.payload!r} is not in the payload catalogue")
+            held_by = getattr(t, "held_by", None)
+            if held_by is not None and held_by.lower() not in vehicle_ids:
+                raise ValueError(f"tasks[{i}].held_by: {held_by!r} is not a vehicle of the mission")
         return v
 
     def catalogue(self) -> dict[str, PayloadSpec]:
