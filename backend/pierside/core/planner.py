@@ -7,6 +7,7 @@ a plan reaches the caller as `solved` only after the rule checker passed it.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -98,7 +99,11 @@ def _plan(
         eng = registry.get(name)
     except KeyError:
         return finish("error", name, f"unknown engine {name!r}")
-    bound = _lower_bound(inst)
+    # the bound is independent of the engine: compute it beside the search (CP-SAT frees the GIL)
+    bound_box: list[float | None] = [None]
+    bounder = threading.Thread(target=lambda: bound_box.__setitem__(0, _lower_bound(inst)), daemon=True,
+                               name="lower-bound")
+    bounder.start()
     try:
         result = eng.solve(inst, time_limit_s, on_progress)
     except Exception as e:  # an engine bug must not escape the core
@@ -107,6 +112,8 @@ def _plan(
     if "plan" in pddl:
         # the engine's own text keeps its clock; "plan" is written from the re-timed steps on demand
         pddl["engine_plan"] = pddl.pop("plan")
+    bounder.join(timeout=5.0)
+    bound = bound_box[0]
     if result.lower_bound_s is not None and math.isfinite(result.lower_bound_s):
         bound = max(bound or 0.0, result.lower_bound_s)
     common = {"locations": locations, "lower_bound_s": bound, "first_plan_s": result.first_plan_s,

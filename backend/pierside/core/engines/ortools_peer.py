@@ -32,6 +32,7 @@ from .fleet.steps import routes_to_steps
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
 SPAN_COEFF = 100
+MAX_MATRIX_ENTRIES = 40_000_000  # per-vehicle time and energy matrices, V * N^2 each
 
 
 class OrToolsEngine:
@@ -88,6 +89,11 @@ class OrToolsEngine:
                 node_code.append(n)
             groups.append(group)
         N = len(node_in)
+        if V * N * N > MAX_MATRIX_ENTRIES:
+            return EngineResult(
+                "error",
+                message=f"mission too large for the OR-Tools peer ({V} vehicles x {N} nodes); use the fleet engine",
+            )
         nin, nout = np.array(node_in), np.array(node_out)
         tasks = np.array(node_task)
         is_task = tasks >= 0
@@ -109,6 +115,8 @@ class OrToolsEngine:
 
         manager = pywrapcp.RoutingIndexManager(N, V, list(range(V)), list(range(V, 2 * V)))
         routing = pywrapcp.RoutingModel(manager)
+        # plain Python transit callbacks over precomputed matrices: measured faster here than
+        # RegisterTransitMatrix (same search, about 3x more of it in the same time)
         idx_to_node = [manager.IndexToNode(i) for i in range(routing.Size() + V)]
 
         def make(mat: list[list[int]]):

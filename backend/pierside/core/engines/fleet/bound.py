@@ -12,7 +12,16 @@ and the bounds below only under-estimate travel_v.
    (triangle inequality), so makespan >= min over capable v (whose battery allows that round
    trip) of round_trip(v, t), for every t.
 
-2. Assignment relaxation (`assignment_bound`, a MIP solved by CP-SAT). Write the walk as edges
+2. Exclusive walks (`exclusive_tasks`, `path_bound`): the tasks only v can do (no other vehicle
+   carries the payload, or can afford the round trip) are all on v's route. So v's travel is at
+   least the shortest walk start -> all of them -> depot, and adding more tasks never shortens a
+   walk (triangle inequality). The walk is a TSP path, solved exactly by CP-SAT (`add_circuit`,
+   a survey = two optional nodes, one per direction), or CP-SAT's proven bound when time runs
+   out. makespan >= that walk / speed + the exclusive tasks' own time and communicates. In the
+   generated missions this is often the binding bound: one vehicle is the only one with, say, a
+   camera, and its walk through the camera contacts is the makespan.
+
+3. Assignment relaxation (`assignment_bound`, a MIP solved by CP-SAT). Write the walk as edges
    e_0 = start -> first, e_i = t_i -> t_{i+1}, e_k = last -> depot. Each node t has exactly one
    incoming edge (from the start or another task v can do), and one outgoing edge (to another
    task or the depot). With, per vehicle v and task t (minimised over t's orientations o):
@@ -24,16 +33,24 @@ and the bounds below only under-estimate travel_v.
        travel_v >= sum in[v,t] + dd[v]                  (incoming edges, plus the last leg)
        travel_v >= sum out[v,t] + ds[v]                 (outgoing edges, plus the first leg)
        travel_v >= sum io[v,t] + (ds[v] + dd[v]) / 2    (each edge split half/half between its ends)
+       travel_v >= exclusive walk of v                  (2.)
    Binary x[v,t] (v does t; only capable v whose round trip fits the battery), y[v] >= x[v,t],
-   sum_v x[v,t] = 1, makespan M >= each of the three time bounds, M >= x[v,t] * round_trip(v,t),
-   and energy: wh_per_m[v] * (each travel bound) + sum task_wh[v,t] <= battery[v]. Every real
-   plan gives a feasible point of this MIP with M <= its makespan, so the MIP's optimum, and
-   any proven bound on it (CP-SAT's best objective bound when the time runs out), is a lower
-   bound. Coefficients are rounded in the safe direction (times down, energies down, batteries
-   up) so integer scaling cannot make the bound invalid. An infeasible MIP proves the mission
-   unsolvable: no assignment fits the batteries.
+   sum_v x[v,t] = 1, makespan M >= each travel bound / speed + sum x (task_s + communicate_s),
+   M >= x[v,t] * round_trip(v,t), and energy: wh_per_m[v] * (each travel bound) + sum x task_wh
+   <= battery[v]. Every real plan gives a feasible point of this MIP with M <= its makespan,
+   so the MIP's optimum, and any proven bound on it (CP-SAT's best objective bound when the
+   time runs out), is a lower bound. Coefficients are rounded in the safe direction (times and
+   energies down, batteries up), so integer scaling cannot make the bound invalid; it can make
+   it lower than the real optimum by up to 1/100 s per term. An infeasible MIP proves the
+   mission unsolvable: no assignment of the tasks fits the batteries.
 
-`lower_bound` = max of both (the trivial one alone if OR-Tools is missing or the solver fails).
+   What it misses: travel is under-estimated by nearest-neighbour edges over every task a
+   vehicle could do, not only those it does, and the legs out from and back to the pier by the
+   task nearest to it. On missions where every payload is carried by several vehicles the gap
+   to the best plans found is therefore large (30-50 % at 50-200 tasks); an assignment-problem
+   (arc-based) relaxation was tried and was not tighter within seconds.
+
+`lower_bound` = the max of all three (the trivial one alone if OR-Tools is missing or fails).
 """
 
 from __future__ import annotations
@@ -50,6 +67,7 @@ from .model import FleetModel
 
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
+PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
 
 
 def trivial_bound(model: FleetModel) -> float:
@@ -123,6 +141,8 @@ def path_bound(
     nodes: list[int] = []  # model node ids; graph node k+1 is nodes[k], graph node 0 the terminal
     for t in tasks:
         nodes.extend((2 * t, 2 * t + 1) if model.is_survey[t] else (2 * t,))
+    if len(nodes) > PATH_BOUND_MAX_NODES:
+        return 0.0, "too large"
     if len(tasks) == 1:
         n0 = nodes
         return min(float(D[s, model.node_in[n]] + D[model.node_out[n], d]) for n in n0), "OPTIMAL"
@@ -238,7 +258,7 @@ def assignment_bound(
         y = cm.new_bool_var(f"y{v}")
         for t in ts:
             cm.add_implication(x[v, t], y)
-            cm.add(M >= tcoef(secs[v, t]) * x[v, t])
+            cm.add(tcoef(secs[v, t]) * x[v, t] <= M)
         sp = float(model.speed[v])
         wpm = float(model.wh_per_m[v])
         svc = {t: float(model.task_s[v, t]) + model.comm_s for t in ts}
@@ -251,7 +271,7 @@ def assignment_bound(
             forms.append(({t: 0.0 for t in ts}, exclusive_paths[v]))
         cap = int(math.ceil(float(model.battery_wh[v]) * ENERGY_SCALE))
         for per_task, fixed in forms:
-            cm.add(M >= sum(tcoef(per_task[t] / sp + svc[t]) * x[v, t] for t in ts) + tcoef(fixed / sp) * y)
+            cm.add(sum(tcoef(per_task[t] / sp + svc[t]) * x[v, t] for t in ts) + tcoef(fixed / sp) * y <= M)
             cm.add(
                 sum(int(fl((per_task[t] * wpm + float(model.task_wh[v, t])) * ENERGY_SCALE)) * x[v, t] for t in ts)
                 + int(fl(fixed * wpm * ENERGY_SCALE)) * y

@@ -28,7 +28,8 @@ import numpy as np
 from .model import ENERGY_TOL_WH, FleetModel
 
 INF = float("inf")
-ALPHA = 0.05  # weight of the route's own growth in the insertion score (tie-break below the makespan)
+NP_POLISH_MIN = 1000  # routes at least this long are polished with numpy
+ALPHA = 0.01  # weight of the route's own growth in the insertion score (tie-break below the makespan)
 
 
 @dataclass
@@ -162,7 +163,7 @@ def insert_tasks(
     usable: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
     blink: float = 0.0,
-    alpha: float = ALPHA,
+    alpha: float | None = None,
 ) -> None:
     """Insert `tasks` into `sol` one by one (regret-2 order, or in the given order when mode="order").
 
@@ -171,8 +172,9 @@ def insert_tasks(
     m = sol.model
     if not tasks:
         return
+    alpha = ALPHA if alpha is None else alpha
     V = m.n_vehicles
-    ok = m.usable() if usable is None else usable
+    ok = m.allowed() if usable is None else usable
     todo = np.asarray(tasks, dtype=np.int64)
     K = len(todo)
     bd = np.full((K, V), INF)
@@ -266,7 +268,7 @@ def polish_route(model: FleetModel, v: int, route: list[int], max_passes: int = 
             continue
         # or-opt: move r[i..i+L-1] elsewhere, either way round
         for L in (1, 2, 3):
-            if L >= n:
+            if n <= L:
                 break
             for i in range(n - L + 1):
                 a = s if i == 0 else outs[i - 1]
@@ -301,10 +303,68 @@ def polish_route(model: FleetModel, v: int, route: list[int], max_passes: int = 
     return r, model.route_dist(v, r)
 
 
+def polish_route_np(model: FleetModel, v: int, route: list[int], max_moves: int = 200) -> tuple[list[int], float]:
+    """`polish_route` vectorised: all 2-opt and or-opt moves scored at once, best one applied."""
+    r = np.asarray(route, dtype=np.int64)
+    n = len(r)
+    if n == 0:
+        return [], 0.0
+    D = model.dist
+    s, dpt = int(model.start[v]), int(model.depot[v])
+    eps = 1e-9
+    for _ in range(max_moves):
+        ins, outs = model.node_in[r], model.node_out[r]
+        a = np.concatenate(([s], outs[:-1]))  # before node i
+        b = np.concatenate((ins[1:], [dpt]))  # after node j
+        # 2-opt: reverse r[i..j]
+        d2 = D[a[:, None], outs[None, :]] + D[ins[:, None], b[None, :]]
+        d2 -= (D[a, ins])[:, None] + (D[outs, b])[None, :]
+        d2[np.tril_indices(n, -1)] = np.inf
+        k2 = int(d2.argmin())
+        best, move = d2.flat[k2], ("2opt", k2 // n, k2 % n, 0)
+        # or-opt: move r[i..i+L-1] between c_p and e_p (p = 0..n in the original route)
+        c = np.concatenate(([s], outs))
+        e = np.concatenate((ins, [dpt]))
+        base = D[c, e]
+        for L in (1, 2, 3):
+            if n <= L:
+                break
+            i = np.arange(n - L + 1)
+            fi, lo = ins[i], outs[i + L - 1]
+            gain = D[a[i], fi] + D[lo, b[i + L - 1]] - D[a[i], b[i + L - 1]]
+            fwd = D[c[None, :], fi[:, None]] + D[lo[:, None], e[None, :]] - base[None, :]
+            rev = D[c[None, :], lo[:, None]] + D[fi[:, None], e[None, :]] - base[None, :]
+            dd = np.minimum(fwd, rev) - gain[:, None]
+            p = np.arange(n + 1)[None, :]
+            dd[(p >= i[:, None]) & (p <= i[:, None] + L)] = np.inf
+            k = int(dd.argmin())
+            if dd.flat[k] < best:
+                ii, pp = divmod(k, n + 1)
+                best, move = dd.flat[k], ("or", ii, pp, L if fwd[ii, pp] <= rev[ii, pp] else -L)
+        if best >= -eps:
+            break
+        kind, i0, j0, L = move
+        lst = r.tolist()
+        if kind == "2opt":
+            lst[i0 : j0 + 1] = [x ^ 1 for x in reversed(lst[i0 : j0 + 1])]
+        else:
+            ln = abs(L)
+            seg = lst[i0 : i0 + ln]
+            if L < 0:
+                seg = [x ^ 1 for x in reversed(seg)]
+            rest = lst[:i0] + lst[i0 + ln :]
+            q = j0 if j0 < i0 else j0 - ln
+            lst = rest[:q] + seg + rest[q:]
+        r = np.asarray(lst, dtype=np.int64)
+    out = r.tolist()
+    return out, model.route_dist(v, out)
+
+
 def polish(sol: Solution, vehicles: list[int] | None = None) -> None:
     for v in range(len(sol.routes)) if vehicles is None else vehicles:
         if len(sol.routes[v]) > 1 or (sol.routes[v] and sol.model.is_survey[sol.routes[v][0] >> 1]):
-            r, d = polish_route(sol.model, v, sol.routes[v])
+            fn = polish_route_np if len(sol.routes[v]) >= NP_POLISH_MIN else polish_route
+            r, d = fn(sol.model, v, sol.routes[v])
             if d < sol.dist[v] - 1e-9:
                 sol.set_route(v, r, d)
 
@@ -317,7 +377,7 @@ def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15) 
     budget only limits how many variants are tried after the first.
     """
     t0 = time.perf_counter()
-    usable = model.usable()
+    usable = model.allowed()
     tasks = [t for t in range(model.n_tasks)]
     rng = np.random.default_rng(seed)
     penalty = _penalty(model)

@@ -187,6 +187,27 @@ class FleetModel:
                     ok[:, t] = False
         return ok
 
+    def allowed(self) -> np.ndarray:
+        """`usable`, but a task at another vehicle's start or depot is left to that vehicle.
+
+        The vehicle that starts or ends there occupies that place before it leaves and after it
+        is back for good; another vehicle could only go there in between (and never if the owner
+        has nothing to do), so the owner does it when it can.
+        """
+        ok = self.usable()
+        home: dict[int, set[int]] = {}
+        for v in range(self.n_vehicles):
+            home.setdefault(int(self.start[v]), set()).add(v)
+            home.setdefault(int(self.depot[v]), set()).add(v)
+        for t, locs in enumerate(self.task_locs):
+            owners = set().union(*(home.get(loc, set()) for loc in locs))
+            if len(owners) == 1:
+                w = owners.pop()
+                if ok[w, t]:
+                    ok[:, t] = False
+                    ok[w, t] = True
+        return ok
+
     def diagnose(self) -> list[tuple[str, str]]:
         """(task id, why) for every task no single vehicle can do at all."""
         out: list[tuple[str, str]] = []

@@ -12,7 +12,7 @@ Ruins, chosen at random:
   (random, or a string), plus strings near one of them, and must be re-balanced;
 - random: a few tasks anywhere (diversification).
 
-The objective is `makespan + 0.05 * sum of route times` (+ a large penalty per task that
+The objective is `makespan + 0.01 * sum of route times` (+ a large penalty per task that
 could not be placed, so tight-battery missions first search for a complete plan): the sum
 term makes routes below the makespan short too, which gives the next move towards the
 makespan room to work with. Acceptance is simulated annealing on it, with a temperature
@@ -21,7 +21,7 @@ so the same at any mission size). Everything random comes from one seeded genera
 with a fixed iteration count (`max_iters`) is deterministic; with a time limit, only the number
 of iterations depends on the machine.
 
-Stopping: the time limit; the lower bound reached (to 1e-6 relative); or stagnation: no better
+Stopping: the time limit; the lower bound reached (to its rounding: 1/100 s per task); or stagnation: no better
 makespan for max(STALL_MIN_S, STALL_FRAC * elapsed) seconds once at least STALL_AFTER_S have
 passed. On the bench missions improvements keep coming in the first seconds and become rare
 after that; a long limit (an operator asking for 60 s) should not be used up for nothing, but a
@@ -55,7 +55,7 @@ class Search:
         self.m = model
         self.rng = random.Random(seed)
         self.nprng = np.random.default_rng(seed)
-        self.allowed = model.usable()
+        self.allowed = model.allowed()
         self.penalty = _penalty(model)
         T = model.n_tasks
         # task-to-task proximity: the nearest of their locations
@@ -190,14 +190,16 @@ class Search:
         T0, Tf = T0_FRAC * M0, TF_FRAC * M0
         if self.m.n_tasks == 0:
             return best
+        # the bound is computed with coefficients rounded down to 1/100 s: allow that much per term
+        bound_tol = 0.01 * (self.m.n_tasks + 2) + 1e-6 * best.makespan
         it = 0
         while True:
             now = time.perf_counter()
             if now >= deadline or (max_iters is not None and it >= max_iters):
                 break
             lb = bound() if bound is not None else None
-            if lb is not None and best.complete and best.makespan <= lb * (1 + 1e-6) + 1e-6:
-                break
+            if lb is not None and (math.isinf(lb) or (best.complete and best.makespan <= lb + bound_tol)):
+                break  # optimal, or proven infeasible
             el = now - t0
             if stall and max_iters is None and el > STALL_AFTER_S and now - last_imp > max(STALL_MIN_S, STALL_FRAC * el):
                 break

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from ..base import RawStep
 from .model import FleetModel
 
@@ -46,3 +48,93 @@ def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]
             out.append(RawStep(vid, "communicate", model.task_ids[node >> 1], names[depot], names[depot], t, model.comm_s))
             t += model.comm_s
     return out
+
+
+@dataclass
+class Timed:
+    """One action of a schedule: what, where, when."""
+
+    vehicle: int
+    action: str  # move | survey | sample | communicate
+    task: int  # -1 for moves
+    frm: int
+    to: int
+    duration: float
+    start: float = 0.0
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+
+class ScheduleError(ValueError):
+    """The routes make one vehicle wait forever for another (it stays where the first must go)."""
+
+
+def schedule(model: FleetModel, routes: list[list[int]], gap: float = 0.0) -> list[Timed]:
+    """Earliest start times for the routes' actions with waits at shared places.
+
+    The same reading as the plan decoder: per vehicle its actions in order, `gap` seconds apart;
+    at each place the vehicles come in the order of their back-to-back arrival times, and a
+    vehicle may only arrive (end its move) once the one before it there has left (started its
+    next move). Raises ScheduleError when a vehicle must arrive where another stays for good.
+    """
+    acts: list[list[Timed]] = []
+    for v, route in enumerate(routes):
+        seq: list[Timed] = []
+        if route:
+            sp = float(model.speed[v])
+            here = int(model.start[v])
+            for node in route:
+                task = node >> 1
+                a, b = int(model.node_in[node]), int(model.node_out[node])
+                if here != a:
+                    seq.append(Timed(v, "move", -1, here, a, float(model.dist[here, a]) / sp))
+                kind = "survey" if model.is_survey[task] else "sample"
+                seq.append(Timed(v, kind, task, a, b, float(model.task_s[v, task])))
+                here = b
+            depot = int(model.depot[v])
+            if here != depot:
+                seq.append(Timed(v, "move", -1, here, depot, float(model.dist[here, depot]) / sp))
+            seq.extend(Timed(v, "communicate", n >> 1, depot, depot, model.comm_s) for n in route)
+        t = 0.0
+        for st in seq:
+            st.start = t
+            t = st.end + gap
+        acts.append(seq)
+    # stays: place -> [(vehicle, arriving action or None, leaving action or None, arrival time)]
+    stays: dict[int, list[tuple[int, Timed | None, Timed | None, float]]] = {}
+    for v, seq in enumerate(acts):
+        here, arrived, t_arr = int(model.start[v]), None, 0.0
+        for st in seq:
+            if st.action in ("move", "survey"):
+                stays.setdefault(here, []).append((v, arrived, st, t_arr))
+                here, arrived, t_arr = st.to, st, st.end
+        stays.setdefault(here, []).append((v, arrived, None, t_arr))
+    after: dict[int, list[Timed]] = {}
+    for occ in stays.values():
+        occ.sort(key=lambda o: (o[3], o[1] is not None))
+        for (v1, _, leave1, _), (v2, arrive2, _, _) in zip(occ, occ[1:], strict=False):
+            if v1 == v2 or arrive2 is None:
+                continue
+            if leave1 is None:
+                raise ScheduleError(
+                    f"{model.vehicle_ids[v2]} must go to {model.loc_names[arrive2.to]}, "
+                    f"where {model.vehicle_ids[v1]} stays"
+                )
+            after.setdefault(id(arrive2), []).append(leave1)
+    n = sum(len(s) for s in acts)
+    for _ in range(n + 2):
+        changed = False
+        for seq in acts:
+            prev_end = -gap
+            for st in seq:
+                start = prev_end + gap
+                for other in after.get(id(st), ()):
+                    start = max(start, other.start + gap - st.duration)
+                if start > st.start + 1e-9:
+                    st.start, changed = start, True
+                prev_end = st.end
+        if not changed:
+            return [st for seq in acts for st in seq]
+    raise ScheduleError("the order at shared places is cyclic")

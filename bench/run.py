@@ -1,0 +1,193 @@
+"""Benchmark: LPG-TD vs the fleet engine vs the OR-Tools routing peer, on the same missions.
+
+Every engine plans the same generated missions (bench/missions.py) with the same time limit,
+one after another in this one process, through `pierside.core.planner.plan_mission`, so every
+number is of a decoded, re-timed plan that passed the product's rule checker; each plan is
+then checked again by the contract's independent `check_plan.py`.
+
+    .venv/bin/python bench/run.py --quick                  # 3 missions, 10 s
+    .venv/bin/python bench/run.py --out bench/results.md   # the whole suite
+    .venv/bin/python bench/run.py --missions t20v3-s1 --engines fleet,ortools --time-limit 5
+
+Columns: time to the first valid plan (as the engine reports it), the final makespan, the lower
+bound (the fleet engine's bound module, given `--bound-s` seconds per mission), the gap to it,
+the ratio to LPG-TD's makespan on the same mission, whether the contract's checker passes the
+plan, and the wall time of the whole planning call. LPG-TD cannot take missions with 255 or more
+PDDL objects (its build crashes); that shows as "error/crash".
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT / "backend"))
+
+import missions as bench_missions  # noqa: E402
+
+from pierside.core.engines.fleet.bound import lower_bound  # noqa: E402
+from pierside.core.engines.fleet.model import FleetModel  # noqa: E402
+from pierside.core.instance import compile_mission  # noqa: E402
+from pierside.core.pddl_problem import encode  # noqa: E402
+from pierside.core.planner import plan_mission  # noqa: E402
+from pierside.models.mission import Mission  # noqa: E402
+
+ENGINES = ("lpg", "fleet", "ortools")
+
+
+def contract_checker() -> Any:
+    """The contract's `check(mission, plan)`, loaded from the shared contract directory."""
+    candidates = [os.environ.get("PIERSIDE_CONTRACT_DIR", ""), str(ROOT.parent / "shared" / "contract"),
+                  str(ROOT / "contract"), str(ROOT / "docs" / "contract")]
+    for d in candidates:
+        path = Path(d) / "check_plan.py"
+        if d and path.is_file():
+            spec = importlib.util.spec_from_file_location("contract_check_plan", path)
+            assert spec is not None and spec.loader is not None
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+            return mod.check
+    return None
+
+
+def run_one(name: str, mission: dict[str, Any], engine: str, limit: float, check: Any) -> dict[str, Any]:
+    t = time.perf_counter()
+    out = plan_mission(Mission.model_validate(mission), engine=engine, time_limit_s=limit, diagnose=False)
+    wall = time.perf_counter() - t
+    doc = out.plan.model_dump(by_alias=True, mode="json")
+    row: dict[str, Any] = {
+        "mission": name, "engine": engine, "status": doc["status"], "makespan": doc.get("makespan_s"),
+        "first": doc.get("first_plan_s"), "wall": wall, "message": doc.get("message"),
+        "improvements": doc.get("improvements") or [],
+    }
+    if doc["status"] == "solved":
+        if check is not None:
+            errs, _ = check(mission, doc)
+            row["valid"] = "yes" if not errs else f"NO ({len(errs)}: {errs[0]})"
+        else:
+            row["valid"] = "yes (product checker)" if (doc.get("check") or {}).get("valid") else "NO"
+    else:
+        row["valid"] = "-"
+    return row
+
+
+def fmt(x: float | None, spec: str = ".1f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def table(rows: list[dict[str, Any]], bounds: dict[str, float], sizes: dict[str, str]) -> str:
+    lpg = {r["mission"]: r["makespan"] for r in rows if r["engine"] == "lpg" and r["status"] == "solved"}
+    lines = [
+        "| mission | size | engine | status | first plan (s) | makespan (s) | lower bound (s) | gap to bound | ratio to LPG-TD | valid (check_plan.py) | wall (s) |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for r in rows:
+        lb = bounds.get(r["mission"])
+        ms = r["makespan"] if r["status"] == "solved" else None
+        gap = None if ms is None or not lb else 100.0 * (ms / lb - 1.0)
+        ratio = None if ms is None or r["mission"] not in lpg else ms / lpg[r["mission"]]
+        status = r["status"]
+        if r["engine"] == "lpg" and status == "error":
+            status = "error/crash"
+        lines.append(
+            f"| {r['mission']} | {sizes[r['mission']]} | {r['engine']} | {status} | {fmt(r['first'], '.3f')} | "
+            f"{fmt(ms)} | {fmt(lb)} | {fmt(gap, '.1f')}{'%' if gap is not None else ''} | "
+            f"{fmt(ratio, '.3f')} | {r['valid']} | {r['wall']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def targets(rows: list[dict[str, Any]], limit: float) -> list[str]:
+    by = {(r["mission"], r["engine"]): r for r in rows}
+    ms = list(dict.fromkeys(r["mission"] for r in rows))
+    out = []
+
+    def solved(m: str, e: str) -> dict[str, Any] | None:
+        r = by.get((m, e))
+        return r if r and r["status"] == "solved" and str(r["valid"]).startswith("yes") else None
+
+    small = [m for m in ms if m.startswith("t20v3")]
+    for m in small:
+        f = solved(m, "fleet")
+        if f:
+            out.append(f"- {m}: fleet's first valid plan after {f['first']:.3f} s (target < 0.2 s): "
+                       f"{'met' if f['first'] is not None and f['first'] < 0.2 else 'MISSED'}")
+        lp = solved(m, "lpg")
+        if f and lp:
+            ratio = f["makespan"] / lp["makespan"]
+            out.append(f"- {m}: fleet / LPG-TD makespan = {ratio:.3f} with {limit:g} s each (target <= 0.5): "
+                       f"{'met' if ratio <= 0.5 else 'MISSED'}")
+    for m in ms:
+        f, o = solved(m, "fleet"), solved(m, "ortools")
+        if f and o:
+            ok = f["makespan"] <= o["makespan"] + 1e-6
+            out.append(f"- {m}: fleet {f['makespan']:.1f} s vs OR-Tools {o['makespan']:.1f} s: "
+                       f"{'fleet equal or better' if ok else 'OR-TOOLS BETTER'}")
+        elif f and not o and (m, "ortools") in by:
+            out.append(f"- {m}: fleet {f['makespan']:.1f} s, OR-Tools: {by[(m, 'ortools')]['status']}")
+    for m in ms:
+        if m.startswith("t200"):
+            f = solved(m, "fleet")
+            out.append(f"- {m}: fleet valid plan within {limit:g} s: {'met' if f else 'MISSED'}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help=f"only {', '.join(bench_missions.QUICK)}")
+    ap.add_argument("--missions", help="comma-separated mission names from bench/missions.py SUITE")
+    ap.add_argument("--engines", default=",".join(ENGINES))
+    ap.add_argument("--time-limit", type=float, default=10.0)
+    ap.add_argument("--bound-s", type=float, default=5.0, help="seconds for the lower bound, per mission")
+    ap.add_argument("--out", help="write the results as markdown here")
+    ap.add_argument("--json", help="write the raw rows as JSON here")
+    args = ap.parse_args(argv)
+
+    names = (args.missions.split(",") if args.missions else
+             list(bench_missions.QUICK) if args.quick else list(bench_missions.SUITE))
+    engines = [e.strip() for e in args.engines.split(",") if e.strip()]
+    check = contract_checker()
+    if check is None:
+        print("warning: the contract's check_plan.py was not found; using the product's checker", file=sys.stderr)
+    suite = bench_missions.suite(names)
+    # warm up imports and caches so the first engine is not charged for them
+    plan_mission(Mission.model_validate(bench_missions.generate(3, 2, 99)), engine="fleet", time_limit_s=0.2,
+                 diagnose=False)
+    rows, bounds, sizes = [], {}, {}
+    for name in names:
+        mission = suite[name]
+        inst = compile_mission(Mission.model_validate(mission))
+        n_obj = encode(inst).object_count
+        sizes[name] = f"{len(inst.tasks)}t/{len(inst.active_vehicles)}v/{n_obj}obj"
+        bounds[name] = lower_bound(FleetModel.from_instance(inst), args.bound_s)
+        print(f"{name}: {sizes[name]}, lower bound {bounds[name]:.1f} s", flush=True)
+        for eng in engines:
+            row = run_one(name, mission, eng, args.time_limit, check)
+            rows.append(row)
+            print(f"  {eng:8s} {row['status']:10s} makespan {fmt(row['makespan']):>9s}  first {fmt(row['first'], '.3f'):>7s} s"
+                  f"  valid {row['valid']}  wall {row['wall']:.1f} s"
+                  + (f"  ({row['message'][:90]})" if row["message"] and row["status"] != "solved" else ""),
+                  flush=True)
+    md = [f"# Pierside planning benchmark ({args.time_limit:g} s per engine and mission)", "",
+          table(rows, bounds, sizes), "", "## Targets", "", *targets(rows, args.time_limit), ""]
+    text = "\n".join(md)
+    print()
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "bounds": bounds, "sizes": sizes}, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

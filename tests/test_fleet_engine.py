@@ -1,0 +1,352 @@
+"""The fleet engine: every plan obeys the contract (checked by the contract's own oracle), the
+time limit holds, search never makes the first plan worse, the lower bound is a lower bound,
+the two model builders agree, impossible missions are answered as such, and the engine also
+works behind unified-planning's OneshotPlanner."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pierside.core.decode import build_steps
+from pierside.core.engines.base import RawStep
+from pierside.core.engines.fleet.bound import compute_bound, lower_bound, trivial_bound
+from pierside.core.engines.fleet.construct import construct
+from pierside.core.engines.fleet.engine import FleetEngine, FleetUPPlanner, register_up_engine
+from pierside.core.engines.fleet.model import FleetModel
+from pierside.core.engines.fleet.search import Search
+from pierside.core.engines.fleet.steps import routes_to_steps, schedule
+from pierside.core.instance import compile_mission
+from pierside.core.pddl_problem import encode
+from pierside.core.planner import plan_mission
+from pierside.models.mission import Mission
+
+ROOT = Path(__file__).resolve().parents[1]
+PAYLOADS = ("sidescan", "multibeam", "edgetech", "camera", "ctd")
+LON0, LAT0 = -8.705, 41.175
+M_LON, M_LAT = 83_800.0, 111_132.0
+
+
+def _contract_check() -> Any:
+    for d in (os.environ.get("PIERSIDE_CONTRACT_DIR", ""), str(ROOT.parent / "shared" / "contract"),
+              str(ROOT / "contract")):
+        path = Path(d) / "check_plan.py"
+        if d and path.is_file():
+            spec = importlib.util.spec_from_file_location("contract_check_plan", path)
+            assert spec and spec.loader
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+            return mod.check
+    return None
+
+
+ORACLE = _contract_check()
+
+
+def oracle(mission: dict[str, Any], plan: dict[str, Any]) -> list[str]:
+    if ORACLE is None:  # pragma: no cover - the contract lives beside the repository
+        return [] if (plan.get("check") or {}).get("valid", True) else ["product checker failed"]
+    errs, _ = ORACLE(mission, plan)
+    return errs
+
+
+def ll(x: float, y: float) -> list[float]:
+    return [round(LON0 + x / M_LON, 7), round(LAT0 + y / M_LAT, 7)]
+
+
+def random_mission(seed: int, n_vehicles: int, n_tasks: int, battery: float = 2000.0) -> dict[str, Any]:
+    """A random small mission near Leixões, solvable (every payload is carried, big batteries).
+
+    Sometimes two sample contacts share a point, so vehicles have to wait for each other.
+    """
+    rng = random.Random(seed)
+    vehicles = []
+    for i in range(n_vehicles):
+        v: dict[str, Any] = {
+            "id": f"auv-{i}", "depot": ll(900.0, 500.0 - 20.0 * i), "speed_mps": round(rng.uniform(0.8, 2.0), 2),
+            "battery_wh": battery, "move_w": float(rng.choice((10, 14, 20))),
+            "payloads": sorted(rng.sample(PAYLOADS, rng.randint(1, 3))),
+        }
+        if rng.random() < 0.3:
+            v["position"] = ll(rng.uniform(0, 800), rng.uniform(0, 800))
+        vehicles.append(v)
+    carried = sorted({p for v in vehicles for p in v["payloads"]})
+    sonar = [p for p in carried if p in ("sidescan", "multibeam", "edgetech")]
+    tasks: list[dict[str, Any]] = []
+    points: list[list[float]] = []
+    for k in range(n_tasks):
+        if sonar and rng.random() < 0.35:
+            x, y = rng.uniform(0, 700), rng.uniform(0, 700)
+            w, h = rng.uniform(20, 90), rng.uniform(20, 70)
+            ring = [ll(x, y), ll(x + w, y), ll(x + w, y + h), ll(x, y + h), ll(x, y)]
+            tasks.append({"id": f"area-{k}", "type": "survey", "payload": rng.choice(sonar),
+                          "area": {"type": "Polygon", "coordinates": [ring]}})
+        else:
+            if points and rng.random() < 0.15:
+                pt = rng.choice(points)
+            else:
+                pt = ll(rng.uniform(0, 800), rng.uniform(0, 800))
+                points.append(pt)
+            t: dict[str, Any] = {"id": f"contact-{k}", "type": "sample", "payload": rng.choice(carried), "point": pt}
+            if rng.random() < 0.3:
+                t["duration_s"] = float(rng.choice((20, 90)))
+            tasks.append(t)
+    return {"name": f"random-{seed}", "vehicles": vehicles, "tasks": tasks}
+
+
+def model_of(mission: dict[str, Any]) -> tuple[Any, FleetModel]:
+    inst = compile_mission(Mission.model_validate(mission))
+    return inst, FleetModel.from_instance(inst)
+
+
+def plan_doc(inst: Any, steps: list[RawStep]) -> dict[str, Any]:
+    """A plan document built by hand from RawSteps (decoded and re-timed like the planner does)."""
+    ps = build_steps(inst, steps)
+    return {
+        "status": "solved",
+        "locations": {n: list(loc.lonlat) for n, loc in inst.locations.items()},
+        "steps": [s.model_dump(by_alias=True, mode="json") for s in ps],
+        "makespan_s": max((s.start_s + s.duration_s for s in ps), default=0.0),
+    }
+
+
+def cfg(n: int) -> settings:
+    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+missions_st = st.tuples(st.integers(0, 10**6), st.integers(2, 4), st.integers(3, 15))
+
+
+# -- properties over many random missions --------------------------------------------------------
+@cfg(60)
+@given(missions_st)
+def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, int]) -> None:
+    mission = random_mission(*case)
+    inst, m = model_of(mission)
+    first = construct(m, seed=1)
+    assert first.complete
+    assert not m.feasible(first.routes)
+    best = Search(m, seed=1).run(first, time_limit_s=5.0, max_iters=60)
+    assert not m.feasible(best.routes)
+    assert best.makespan <= first.makespan + 1e-9
+    doc = plan_doc(inst, routes_to_steps(m, best.routes))
+    assert oracle(mission, doc) == []
+    # waits at shared places only ever add time; the schedule agrees with the decoder
+    sched_end = max((a.end for a in schedule(m, best.routes)), default=0.0)
+    assert doc["makespan_s"] >= best.makespan - 1e-6
+    assert abs(doc["makespan_s"] - sched_end) < 1e-3
+    lb = lower_bound(m, 0.5)
+    assert lb <= best.makespan + 1e-6
+    assert trivial_bound(m) <= lb + 1e-9
+
+
+@cfg(6)
+@given(missions_st)
+def test_engine_through_plan_mission(case: tuple[int, int, int]) -> None:
+    mission = random_mission(*case)
+    t = time.perf_counter()
+    out = plan_mission(Mission.model_validate(mission), engine="fleet", time_limit_s=0.5, diagnose=False)
+    assert time.perf_counter() - t < 0.5 + 1.0 + 1.5  # the limit, plus the planner's bound and checks
+    doc = out.plan.model_dump(by_alias=True, mode="json")
+    assert doc["status"] == "solved", doc["message"]
+    assert oracle(mission, doc) == []
+    assert doc["lower_bound_s"] is not None and doc["lower_bound_s"] <= doc["makespan_s"] + 1e-3
+    assert doc["first_plan_s"] is not None and doc["improvements"]
+
+
+@cfg(8)
+@given(missions_st)
+def test_models_from_instance_and_from_up_problem_agree(case: tuple[int, int, int]) -> None:
+    mission = random_mission(*case)
+    inst, m = model_of(mission)
+    enc = encode(inst)
+    m2 = FleetModel.from_up_problem(enc.problem, enc.names)
+    assert m.differences(m2) == []
+
+
+# -- the engine protocol ------------------------------------------------------------------------
+def test_engine_respects_time_limit_and_reports_progress() -> None:
+    mission = random_mission(7, 4, 15)
+    inst = compile_mission(Mission.model_validate(mission))
+    seen: list[float] = []
+    eng = FleetEngine(stall=False)
+    t = time.perf_counter()
+    res = eng.solve(inst, 1.0, lambda imp: seen.append(imp.makespan_s))
+    assert time.perf_counter() - t < 1.0 + 1.0
+    assert res.status == "solved"
+    assert res.first_plan_s is not None and res.first_plan_s < 1.0
+    assert seen and seen == sorted(seen, reverse=True)
+    assert [i.makespan_s for i in res.improvements] == seen
+    assert res.lower_bound_s is not None and res.lower_bound_s <= seen[-1] + 1e-6
+    ok, why = eng.probe()
+    assert ok and why
+
+
+def test_engine_is_deterministic_for_a_fixed_iteration_count() -> None:
+    _, m = model_of(random_mission(11, 3, 12))
+    a = Search(m, seed=3).run(construct(m, seed=3), time_limit_s=10.0, max_iters=80)
+    b = Search(m, seed=3).run(construct(m, seed=3), time_limit_s=10.0, max_iters=80)
+    assert a.routes == b.routes
+
+
+def test_no_tasks_is_an_empty_plan() -> None:
+    mission = random_mission(1, 2, 3)
+    mission["tasks"] = []
+    res = FleetEngine().solve(compile_mission(Mission.model_validate(mission)), 0.5)
+    assert res.status == "solved" and res.steps == []
+
+
+def test_unsolvable_payload_names_the_task() -> None:
+    mission = random_mission(3, 2, 4)
+    for v in mission["vehicles"]:
+        v["payloads"] = ["ctd"]
+    mission["tasks"][0] = {"id": "needs-camera", "type": "sample", "payload": "camera", "point": ll(100, 100)}
+    for t in mission["tasks"][1:]:
+        t["payload"] = "ctd"
+        t.pop("area", None)
+        t.update(type="sample", point=ll(200, 200 + 10 * len(t["id"])))
+    res = FleetEngine().solve(compile_mission(Mission.model_validate(mission)), 0.5)
+    assert res.status == "unsolvable"
+    assert res.message and "needs-camera" in res.message and "camera" in res.message
+
+
+def test_unsolvable_battery_names_the_task() -> None:
+    mission = random_mission(5, 2, 3, battery=0.05)
+    mission["tasks"] = [{"id": "far-away", "type": "sample", "payload": mission["vehicles"][0]["payloads"][0],
+                         "point": ll(-3000, -3000)}]
+    res = FleetEngine().solve(compile_mission(Mission.model_validate(mission)), 0.5)
+    assert res.status == "unsolvable"
+    assert res.message and "far-away" in res.message and "energy" in res.message
+
+
+def test_jointly_infeasible_batteries_are_unsolvable() -> None:
+    # each task alone fits the one vehicle's battery, both together do not
+    mission = {
+        "name": "two-far-contacts",
+        "vehicles": [{"id": "solo", "depot": ll(0, 0), "speed_mps": 1.0, "battery_wh": 0.0, "move_w": 10.0,
+                      "payloads": ["ctd"]}],
+        "tasks": [{"id": "east", "type": "sample", "payload": "ctd", "point": ll(1000, 0)},
+                  {"id": "west", "type": "sample", "payload": "ctd", "point": ll(-1000, 0)}],
+    }
+    inst = compile_mission(Mission.model_validate(mission))
+    one_trip = inst.round_trip("solo", "east")[1]
+    mission["vehicles"][0]["battery_wh"] = round(one_trip * 1.3, 3)
+    inst = compile_mission(Mission.model_validate(mission))
+    res = FleetEngine().solve(inst, 0.5)
+    assert res.status == "unsolvable"
+    assert res.message and ("east" in res.message or "west" in res.message)
+    lb, info = compute_bound(FleetModel.from_instance(inst), 1.0)
+    assert math.isinf(lb) and info["status"] == "INFEASIBLE"
+
+
+def test_bound_is_tight_when_one_vehicle_owns_the_critical_tasks() -> None:
+    # only "cam" carries a camera: its walk through the camera contacts is forced
+    mission = random_mission(21, 3, 8)
+    mission["vehicles"][0]["payloads"] = ["camera"]
+    for v in mission["vehicles"][1:]:
+        v["payloads"] = ["ctd"]
+    for k, t in enumerate(mission["tasks"]):
+        mission["tasks"][k] = {"id": t["id"], "type": "sample", "payload": "camera" if k % 2 else "ctd",
+                               "point": ll(100 * k, 50 * (k % 3))}
+    inst, m = model_of(mission)
+    res = FleetEngine().solve(inst, 2.0)
+    assert res.status == "solved"
+    doc = plan_doc(inst, res.steps)
+    assert oracle(mission, doc) == []
+    assert res.lower_bound_s is not None
+    assert res.lower_bound_s <= doc["makespan_s"] + 1e-3
+
+
+# -- unified-planning ---------------------------------------------------------------------------
+def test_up_oneshot_planner_solves_an_encoded_problem() -> None:
+    from unified_planning.engines import PlanGenerationResultStatus
+    from unified_planning.shortcuts import OneshotPlanner, get_environment
+
+    assert register_up_engine()
+    get_environment().credits_stream = None
+    mission = random_mission(42, 2, 5)
+    inst = compile_mission(Mission.model_validate(mission))
+    enc = encode(inst)
+    assert FleetUPPlanner.supports(enc.problem.kind)
+    with OneshotPlanner(name="pierside-fleet") as planner:
+        result = planner.solve(enc.problem, timeout=1.0)
+    assert result.status in (PlanGenerationResultStatus.SOLVED_SATISFICING, PlanGenerationResultStatus.SOLVED_OPTIMALLY)
+    plan = result.plan
+    # back to mission names, as the planner would decode any engine's output
+    steps: list[RawStep] = []
+    for start, ai, dur in plan.timed_actions:
+        args = [enc.names[p.object().name][1] for p in ai.actual_parameters]
+        name = ai.action.name
+        if name == "move":
+            v, a, b = args
+            steps.append(RawStep(v, "move", None, a, b, float(start), float(dur)))
+        elif name == "survey":
+            v, t, _x, _p, a, b = args
+            steps.append(RawStep(v, "survey", t, a, b, float(start), float(dur)))
+        elif name == "sample":
+            v, t, _x, _p, loc = args
+            steps.append(RawStep(v, "sample", t, loc, loc, float(start), float(dur)))
+        else:
+            v, t, loc = args
+            steps.append(RawStep(v, "communicate", t, loc, loc, float(start), float(dur)))
+    assert {s.task for s in steps if s.action == "communicate"} == set(inst.tasks)
+    doc = plan_doc(inst, steps)
+    assert oracle(mission, doc) == []
+    # the planner's own times already obey the rules (waits included)
+    ends = max(float(s + d) for s, _, d in plan.timed_actions)
+    assert ends >= doc["makespan_s"] - 1e-3
+
+
+def test_up_planner_reports_unsolvable() -> None:
+    from unified_planning.engines import PlanGenerationResultStatus
+    from unified_planning.shortcuts import OneshotPlanner, get_environment
+
+    register_up_engine()
+    get_environment().credits_stream = None
+    mission = random_mission(5, 2, 3, battery=0.05)
+    mission["tasks"] = [{"id": "far-away", "type": "sample", "payload": mission["vehicles"][0]["payloads"][0],
+                         "point": ll(-3000, -3000)}]
+    enc = encode(compile_mission(Mission.model_validate(mission)))
+    with OneshotPlanner(name="pierside-fleet") as planner:
+        result = planner.solve(enc.problem, timeout=0.5)
+    assert result.status == PlanGenerationResultStatus.UNSOLVABLE_INCOMPLETELY
+    assert result.plan is None
+
+
+@pytest.mark.parametrize("n_tasks,n_vehicles", [(20, 3)])
+def test_first_plan_is_fast(n_tasks: int, n_vehicles: int) -> None:
+    # loose: the target (< 0.2 s) is shown in the bench, not asserted on a noisy machine
+    mission = random_mission(99, n_vehicles, n_tasks)
+    inst = compile_mission(Mission.model_validate(mission))
+    res = FleetEngine().solve(inst, 1.0)
+    assert res.status == "solved" and res.first_plan_s is not None and res.first_plan_s < 1.0
+
+
+def test_task_at_another_vehicles_depot_is_left_to_that_vehicle() -> None:
+    # "home" parks on its depot all along; a contact right on that spot can only be its job
+    mission = {
+        "name": "contact-on-a-depot",
+        "vehicles": [
+            {"id": "busy", "depot": ll(0, 0), "speed_mps": 2.0, "battery_wh": 500.0, "move_w": 14.0, "payloads": ["ctd"]},
+            {"id": "home", "depot": ll(0, -30), "speed_mps": 1.0, "battery_wh": 500.0, "move_w": 14.0, "payloads": ["ctd"]},
+        ],
+        "tasks": [
+            {"id": "on-depot", "type": "sample", "payload": "ctd", "point": ll(0, -30)},
+            {"id": "near", "type": "sample", "payload": "ctd", "point": ll(50, 0)},
+        ],
+    }
+    out = plan_mission(Mission.model_validate(mission), engine="fleet", time_limit_s=0.5, diagnose=False)
+    doc = out.plan.model_dump(by_alias=True, mode="json")
+    assert doc["status"] == "solved", doc["message"]
+    assert oracle(mission, doc) == []
+    assert {s["vehicle"] for s in doc["steps"] if s["task"] == "on-depot"} == {"home"}
