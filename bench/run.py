@@ -6,7 +6,7 @@ number is of a decoded, re-timed plan that passed the product's rule checker; ea
 then checked again by the contract's independent `check_plan.py`.
 
     .venv/bin/python bench/run.py --quick                  # 3 missions, 10 s
-    .venv/bin/python bench/run.py --out bench/results.md   # the whole suite
+    .venv/bin/python bench/run.py --out docs/benchmarks.md   # the whole suite
     .venv/bin/python bench/run.py --missions t20v3-s1 --engines fleet,ortools --time-limit 5
 
 Columns: time to the first valid plan (as the engine reports it), the final makespan, the lower
@@ -141,6 +141,31 @@ def targets(rows: list[dict[str, Any]], limit: float) -> list[str]:
     return out
 
 
+def preface(args: argparse.Namespace) -> list[str]:
+    import platform
+    import subprocess as sp
+
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    try:
+        rev = sp.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    except OSError:
+        rev = "?"
+    return [
+        f"Measured {time.strftime('%Y-%m-%d')} at commit {rev} on {os.cpu_count()} cores ({cpu}), Python "
+        f"{platform.python_version()}, by `make bench` (`bench/run.py`). The engines run one after another in "
+        "one process, on the same generated missions (`bench/missions.py`: a 2 km square off Leixões, "
+        "heterogeneous LAUVs at a pier, survey rectangles and contacts; `-tight` variants have batteries "
+        "just large enough), each with the same time limit, each through `plan_mission`, so every number is "
+        "of a decoded, re-timed plan that passed the product's rule checker, then checked again by the "
+        "contract's `check_plan.py`. The lower bound is the fleet engine's (`fleet/bound.py`: the best of "
+        "the single-task round trip, exact routes of the tasks only one vehicle can do, and a CP-SAT "
+        "assignment relaxation with energy). LPG-TD's build crashes on 255 or more PDDL objects: "
+        "`error/crash` rows. The machine is shared and noisy: times are indicative, makespans are what "
+        "the engines returned.",
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help=f"only {', '.join(bench_missions.QUICK)}")
@@ -178,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                   + (f"  ({row['message'][:90]})" if row["message"] and row["status"] != "solved" else ""),
                   flush=True)
     md = [f"# Pierside planning benchmark ({args.time_limit:g} s per engine and mission)", "",
-          table(rows, bounds, sizes), "", "## Targets", "", *targets(rows, args.time_limit), ""]
+          *preface(args), "", table(rows, bounds, sizes), "", "## Targets", "", *targets(rows, args.time_limit), ""]
     text = "\n".join(md)
     print()
     print(text)
