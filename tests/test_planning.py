@@ -206,3 +206,48 @@ def test_held_by_must_name_a_vehicle():
     doc["tasks"][2]["held_by"] = "auv-9"
     with pytest.raises(ValueError, match="held_by"):
         Mission.model_validate(doc)
+
+
+@pytest.mark.parametrize("engine", ["lpg", "fleet"])
+def test_two_vehicles_never_share_a_place_at_once(engine, oracle):
+    """Two contacts on one spot, each needing the other vehicle's payload: one waits for the other."""
+    doc = load_example("paper-example.json")
+    spot = [-8.7022, 41.1848]
+    doc["tasks"] = [
+        {"id": "look", "type": "sample", "payload": "camera", "point": spot},
+        {"id": "sound", "type": "sample", "payload": "multibeam", "point": [spot[0] + 0.000002, spot[1]]},
+    ]
+    p = plan(doc, engine)
+    assert p.status == "solved", p.message
+    at_spot = sorted((s.start_s, s.end_s, s.vehicle) for s in p.steps if s.action == "sample")
+    assert {v for *_, v in at_spot} == {"auv-1", "auv-2"}
+    # the second vehicle arrives only after the first has left the spot
+    first, second = at_spot[0][2], at_spot[1][2]
+    left = min(s.start_s for s in p.steps if s.vehicle == first and s.action == "move" and s.start_s >= at_spot[0][1])
+    came = max(s.end_s for s in p.steps if s.vehicle == second and s.action == "move" and s.end_s <= at_spot[1][0] + 1e-6)
+    assert came >= left - 1e-3, (left, came)
+    assert oracle(doc, p.model_dump(mode="json", by_alias=True)) == []
+
+
+def test_checker_and_oracle_both_catch_a_collision(oracle):
+    doc = load_example("paper-example.json")
+    spot = [-8.7022, 41.1848]
+    doc["tasks"] = [
+        {"id": "look", "type": "sample", "payload": "camera", "point": spot},
+        {"id": "sound", "type": "sample", "payload": "multibeam", "point": spot},
+    ]
+    p = plan(doc, "fleet")
+    assert p.status == "solved"
+    # start both vehicles' plans at t = 0 in lock-step: both are at the spot together
+    d = p.model_dump(mode="json", by_alias=True)
+    t = 0.0
+    for v in ("auv-1", "auv-2"):
+        t = 0.0
+        for s in sorted((s for s in d["steps"] if s["vehicle"] == v), key=lambda s: s["start_s"]):
+            s["start_s"] = t
+            t += s["duration_s"]
+    d["makespan_s"] = max(s["start_s"] + s["duration_s"] for s in d["steps"])
+    broken = type(p).model_validate(d)
+    ours = check_plan(Mission.model_validate(doc), broken)
+    assert any("collision" in x for x in ours.problems)
+    assert any("collision" in x for x in oracle(doc, d))
