@@ -7,9 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import EXAMPLES, ROOT, load_example
 from shapely.ops import unary_union
 
+from conftest import EXAMPLES, ROOT, load_example
 from pierside.core.planner import plan_mission
 from pierside.core.split import split_long_surveys
 from pierside.models.mission import Mission, SurveyTask

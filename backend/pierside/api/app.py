@@ -6,21 +6,24 @@ import asyncio
 import contextlib
 import importlib
 import logging
+import re
 import threading
 from collections.abc import AsyncIterator
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from .. import __version__
 from ..config import Settings, load_settings
 from ..store import open_store
 from .bus import EventBus
-from .deps import AppState
+from .deps import AppState, Reader
 from .routes import missions, plans, system, tools
 from .solver_pool import SolverPool, warm_up
 
@@ -52,24 +55,10 @@ class GuardMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        headers = dict(scope.get("headers") or [])
-        length = headers.get(b"content-length")
-        if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
-            resp = JSONResponse({"detail": f"request body larger than {MAX_BODY_BYTES} bytes"}, status_code=413)
-            await resp(scope, receive, send)
-            return
-        seen = 0
+        too_large = False  # set once the body passed the limit: whatever the app answers then becomes 413
+        answered = False
 
-        async def limited_receive():  # chunked bodies have no length header: count them
-            nonlocal seen
-            msg = await receive()
-            if msg["type"] == "http.request":
-                seen += len(msg.get("body", b""))
-                if seen > MAX_BODY_BYTES:
-                    raise _TooLarge
-            return msg
-
-        async def send_with_headers(msg):
+        async def with_headers(msg):
             if msg["type"] == "http.response.start":
                 hs = list(msg.get("headers") or [])
                 have = {k.lower() for k, _ in hs}
@@ -79,11 +68,48 @@ class GuardMiddleware:
                 msg = {**msg, "headers": hs}
             await send(msg)
 
+        async def send_with_headers(msg):
+            nonlocal answered
+            if too_large:
+                # the app's own answer to a body we cut off (FastAPI makes it a 400) is replaced
+                if not answered:
+                    answered = True
+                    await _refuse(scope, with_headers)
+                return
+            await with_headers(msg)
+
+        headers = dict(scope.get("headers") or [])
+        length = headers.get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
+            await _refuse(scope, with_headers)
+            return
+        seen = 0
+
+        async def limited_receive():  # chunked bodies have no length header: count them
+            nonlocal seen, too_large
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > MAX_BODY_BYTES:
+                    too_large = True
+                    raise _TooLarge
+            return msg
+
         try:
             await self.app(scope, limited_receive, send_with_headers)
         except _TooLarge:
-            resp = JSONResponse({"detail": f"request body larger than {MAX_BODY_BYTES} bytes"}, status_code=413)
-            await resp(scope, receive, send_with_headers)
+            if not answered:
+                answered = True
+                await _refuse(scope, with_headers)
+
+
+async def _refuse(scope: Scope, send: Send) -> None:
+    resp = JSONResponse({"detail": f"request body larger than {MAX_BODY_BYTES} bytes"}, status_code=413)
+
+    async def no_body() -> dict:
+        return {"type": "http.disconnect"}
+
+    await resp(scope, no_body, send)
 
 
 class _TooLarge(Exception):
@@ -138,17 +164,40 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
         # the default handler echoes inputs that may not be JSON-serialisable (NaN, bytes)
-        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
-                  for e in exc.errors()]
+        errors = [{"loc": _precise_loc(list(e.get("loc", ())), e.get("msg", "")), "msg": e.get("msg", ""),
+                   "type": e.get("type", "")} for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
-    for r in (system.router, missions.router, plans.router, tools.router):
-        app.include_router(r)
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        # FastAPI answers a body it cannot even decode (not UTF-8, ...) with a bare 400; the contract
+        # answers every invalid input with 422 naming the field: here, the body
+        if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+            return JSONResponse({"detail": [{"loc": ["body"], "msg": "the body is not valid JSON text",
+                                             "type": "json_invalid"}]}, status_code=422)
+        return await http_exception_handler(request, exc)
+
+    # system's routes choose their own guard (health and whoami stay open); the rest need a reader off loopback
+    app.include_router(system.router)
+    for r in (missions.router, plans.router, tools.router):
+        app.include_router(r, dependencies=[Reader])
     if exec_routes is not None:
-        app.include_router(exec_routes.router)
+        app.include_router(exec_routes.router, dependencies=[Reader])
     _mount_console(app, settings.frontend_dist)
     app.add_middleware(GuardMiddleware)
     return app
+
+
+# list validators that look across items (duplicate ids, catalogue look-ups) name the item in the message:
+# "vehicles[1].id: duplicate id ..." -> loc [..., "vehicles", 1, "id"], so the field is named in loc too
+_ITEM_MSG = re.compile(r"^(?:Value error, )?([A-Za-z_]+)\[(\d+)\]\.([A-Za-z_]+): ")
+
+
+def _precise_loc(loc: list, msg: str) -> list:
+    m = _ITEM_MSG.match(msg)
+    if m and loc and loc[-1] == m.group(1):
+        return [*loc, int(m.group(2)), m.group(3)]
+    return loc
 
 
 def _mount_console(app: FastAPI, dist: Path | None) -> None:

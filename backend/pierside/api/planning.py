@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 from ..core.planner import PlanOutcome, new_plan_id
 from ..models.mission import Mission
+from ..models.plan import PlanDocument
 from .deps import AppState
 
 
@@ -43,3 +45,38 @@ async def run_plan(
     state.bus.publish(topic, {"type": "done", "plan_id": plan_id, "status": out.plan.status,
                               "makespan_s": out.plan.makespan_s})
     return out
+
+
+async def prefer_robust(state: AppState, *, mission: Mission, mission_id: str, new: PlanDocument, runs: int,
+                        sea: str) -> PlanDocument:
+    """Among this mission's solved plans that still obey its rules, the one with the best p90
+    makespan in the simulated sea (paired seeds); it is returned with its evaluation."""
+    from ..core.checker import check_plan
+    from ..execution import robustness
+
+    candidates: dict[str, PlanDocument] = {}
+    if new.status == "solved":
+        candidates[new.id] = new
+    for summary in state.store.list_plans(mission_id):
+        if summary["status"] != "solved" or summary["id"] in candidates:
+            continue
+        doc = state.store.get_plan(summary["id"])
+        plan = PlanDocument.model_validate(doc) if doc else None
+        # a plan made before the mission was edited may no longer fit it
+        if plan is not None and check_plan(mission, plan).valid:
+            candidates[plan.id] = plan
+    if not candidates:
+        return new
+    ranked = await asyncio.to_thread(robustness.rank_robust, list(candidates.values()), mission, runs=runs,
+                                     sea=sea, seeds=list(range(1, runs + 1)))
+    if not ranked:
+        return new
+    best, rep = ranked[0]
+    rank_of = {p.id: i for i, (p, _) in enumerate(ranked)}
+    chosen = best.model_copy(update={"robustness": {
+        "p50_makespan_s": round(rep["p50_makespan_s"], 1), "p90_makespan_s": round(rep["p90_makespan_s"], 1),
+        "runs": runs, "sea": sea, "candidates": len(ranked), "rank": rank_of[best.id] + 1,
+        "preferred_over": ", ".join(p.id for p, _ in ranked[1:]) or None,
+    }})
+    state.store.save_plan(chosen.model_dump(mode="json", by_alias=True))
+    return chosen

@@ -13,6 +13,7 @@ import asyncio
 import multiprocessing as mp
 import os
 import resource
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -24,6 +25,7 @@ from ..models.mission import Mission
 from ..models.plan import PlanDocument
 
 CHILD_MEMORY_BYTES = 4 * 1024**3
+CHILD_FILE_BYTES = 256 * 1024**2  # any file a solve writes (PDDL, LPG's output)
 GRACE_S = 5.0  # start-up, decoding, checking after the engine's own limit
 
 
@@ -39,8 +41,54 @@ class _Running:
     cancelled: bool = False
 
 
-def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, mission_id: str, plan_id: str) -> None:
+def child_cpu_limit_s(time_limit_s: float) -> int:
+    """CPU seconds a solve may use: engines may run two threads (CP-SAT), plus diagnosis and start-up."""
+    return int(2 * (time_limit_s + DIAGNOSIS_BUDGET_S + GRACE_S)) + 30
+
+
+def _limit_child(time_limit_s: float) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (CHILD_MEMORY_BYTES, CHILD_MEMORY_BYTES))
+    cpu = child_cpu_limit_s(time_limit_s)
+    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 5))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (CHILD_FILE_BYTES, CHILD_FILE_BYTES))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    from ..core.engines.lpg import die_with_parent
+
+    die_with_parent()  # the forkserver exits with the server, and takes a running solve with it
+
+
+def _exit_with(server_pid: int) -> None:
+    """End this solve when the server that asked for it dies (even by SIGKILL).
+
+    The forkserver outlives the server while its children run, so a parent-death signal would not
+    fire: watch the server itself (a pidfd turns readable when it exits). LPG, started with a
+    parent-death signal, goes with us.
+    """
+
+    def watch() -> None:
+        try:
+            fd = os.pidfd_open(server_pid)
+        except (OSError, AttributeError):
+            fd = None
+        if fd is not None:
+            select.select([fd], [], [])
+        else:  # no pidfd (old kernel): poll
+            while True:
+                try:
+                    os.kill(server_pid, 0)
+                except ProcessLookupError:
+                    break
+                time.sleep(0.5)
+        os._exit(70)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-server").start()
+
+
+def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, mission_id: str, plan_id: str,
+           server_pid: int | None = None) -> None:
+    _limit_child(time_limit_s)
+    if server_pid is not None:
+        _exit_with(server_pid)
     from ..core.engines.base import Improvement
     from ..core.planner import plan_mission
 
@@ -82,7 +130,7 @@ def solve_in_child(
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(child, mission.model_dump_json(), engine, time_limit_s,
-                                            mission_id, plan_id), daemon=True)
+                                            mission_id, plan_id, os.getpid()), daemon=True)
     proc.start()
     child.close()
     running = _Running(proc)

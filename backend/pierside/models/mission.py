@@ -38,6 +38,8 @@ Identifier = Annotated[
 def _check_lonlat(v: list[float] | tuple[float, ...]) -> tuple[float, float]:
     if len(v) != 2:
         raise ValueError("a position is [lon, lat]")
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+        raise ValueError("a position is [lon, lat], two numbers")
     lon, lat = float(v[0]), float(v[1])
     if not (math.isfinite(lon) and math.isfinite(lat)):
         raise ValueError("coordinates must be finite numbers")

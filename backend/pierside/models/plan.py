@@ -95,3 +95,10 @@ class PlanDocument(BaseModel):
     improvements: list[dict[str, float]] = Field(
         default_factory=list, description="Anytime progress: [{t_s, makespan_s}] as better plans were found"
     )
+    robustness: dict[str, float | int | str | None] | None = Field(
+        None,
+        description=(
+            "When planning preferred the best p90: this plan's Monte-Carlo evaluation in the simulated sea "
+            "(p50_makespan_s, p90_makespan_s, runs, sea, candidates, rank)"
+        ),
+    )

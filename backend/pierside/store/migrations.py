@@ -55,3 +55,64 @@ MIGRATIONS: list[tuple[int, str]] = [
         """,
     ),
 ]
+
+# PostgreSQL: the same numbered steps in its dialect (REAL is 4 bytes there: DOUBLE PRECISION keeps what
+# SQLite's REAL keeps). Append a step here whenever one is appended above, with the same number; a test
+# keeps the two lists in step.
+POSTGRES_MIGRATIONS: list[tuple[int, str]] = [
+    (
+        1,
+        """
+        CREATE TABLE missions (
+            id TEXT PRIMARY KEY,
+            name TEXT NOT NULL,
+            doc TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL
+        );
+        CREATE TABLE plans (
+            id TEXT PRIMARY KEY,
+            mission_id TEXT NOT NULL,
+            status TEXT NOT NULL,
+            engine TEXT NOT NULL,
+            makespan_s DOUBLE PRECISION,
+            doc TEXT NOT NULL,
+            created_at TEXT NOT NULL
+        );
+        CREATE INDEX plans_by_mission ON plans (mission_id, created_at);
+        CREATE TABLE plan_pddl (
+            plan_id TEXT PRIMARY KEY,
+            domain TEXT,
+            problem TEXT,
+            plan TEXT
+        );
+        """,
+    ),
+    (
+        2,
+        """
+        CREATE TABLE executions (
+            id TEXT PRIMARY KEY,
+            plan_id TEXT NOT NULL,
+            status TEXT NOT NULL,
+            state TEXT NOT NULL,
+            created_at TEXT NOT NULL,
+            updated_at TEXT NOT NULL
+        );
+        CREATE TABLE execution_events (
+            execution_id TEXT NOT NULL,
+            seq INTEGER NOT NULL,
+            doc TEXT NOT NULL,
+            PRIMARY KEY (execution_id, seq)
+        );
+        """,
+    ),
+    (
+        3,
+        """
+        ALTER TABLE plan_pddl ADD COLUMN engine_plan TEXT;
+        """,
+    ),
+]
+
+MIGRATIONS_BY_DIALECT: dict[str, list[tuple[int, str]]] = {"sqlite": MIGRATIONS, "postgres": POSTGRES_MIGRATIONS}

@@ -102,6 +102,8 @@ class SqliteStore:
 
     def delete_mission(self, mission_id: str) -> bool:
         with self._tx() as c:
+            c.execute("DELETE FROM plan_pddl WHERE plan_id IN (SELECT id FROM plans WHERE mission_id = ?)",
+                      (mission_id,))
             c.execute("DELETE FROM plans WHERE mission_id = ?", (mission_id,))
             return c.execute("DELETE FROM missions WHERE id = ?", (mission_id,)).rowcount > 0
 

@@ -66,7 +66,7 @@ async def create_mission(body: Mission, store: StoreDep) -> MissionOut:
 
 @router.get("", response_model=list[MissionSummary])
 async def list_missions(store: StoreDep, limit: int = Query(200, ge=1, le=1000),
-                        offset: int = Query(0, ge=0)) -> list[MissionSummary]:
+                        offset: int = Query(0, ge=0, le=1_000_000_000)) -> list[MissionSummary]:
     return [MissionSummary(id=r.id, name=r.doc.get("name", ""), vehicles=len(r.doc.get("vehicles", [])),
                            tasks=len(r.doc.get("tasks", [])), created_at=r.created_at, updated_at=r.updated_at)
             for r in store.list_missions(limit, offset)]
@@ -79,7 +79,8 @@ async def get_mission(mission_id: str, store: StoreDep) -> MissionOut:
 
 
 @router.put("/{mission_id}", response_model=MissionOut, dependencies=[Operator],
-            responses={404: {"description": "no such mission"}, 422: {"description": "invalid mission"}})
+            responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
+                       422: {"description": "invalid mission"}})
 async def replace_mission(mission_id: str, body: Mission, store: StoreDep) -> MissionOut:
     try:
         return _out(store.update_mission(mission_id, mission_doc(body)))
@@ -88,7 +89,7 @@ async def replace_mission(mission_id: str, body: Mission, store: StoreDep) -> Mi
 
 
 @router.delete("/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[Operator],
-               responses={404: {"description": "no such mission"}})
+               responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"}})
 async def delete_mission(mission_id: str, store: StoreDep) -> Response:
     if not store.delete_mission(mission_id):
         raise HTTPException(404, detail=f"no mission {mission_id!r}")

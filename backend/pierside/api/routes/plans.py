@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from typing import Literal
 
 from fastapi import APIRouter, HTTPException, WebSocket, status
 from fastapi.responses import JSONResponse
@@ -13,7 +14,7 @@ from ...core.pddl_plan import pddl_texts
 from ...models.mission import Mission
 from ...models.plan import PlanDocument
 from ..deps import Operator, State, StoreDep, websocket_role
-from ..planning import progress_topic, run_plan
+from ..planning import prefer_robust, progress_topic, run_plan
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
 from .missions import load_mission
@@ -25,6 +26,13 @@ class PlanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     engine: str = Field("auto", description="`auto` or a name from GET /api/engines")
     time_limit_s: float = Field(10.0, gt=0, le=300, description="The engine's time limit, s")
+    prefer: Literal["makespan", "p90"] = Field(
+        "makespan",
+        description=("`p90`: return, among this plan and the mission's earlier solved plans that still obey its "
+                     "rules, the one with the best 90th-percentile makespan in the simulated sea"),
+    )
+    robust_runs: int = Field(30, ge=5, le=200, description="Monte-Carlo runs per candidate when prefer is p90")
+    sea: Literal["calm", "realistic", "rough"] = Field("realistic", description="Sea state for prefer p90")
 
 
 class PlanSummary(BaseModel):
@@ -70,7 +78,8 @@ def busy_response(e: Busy) -> JSONResponse:
 
 @router.post("/api/missions/{mission_id}/plans", status_code=status.HTTP_201_CREATED, response_model=PlanDocument,
              dependencies=[Operator], response_model_by_alias=True,
-             responses={404: {"description": "no such mission"}, 503: {"description": "planner busy; see Retry-After"}})
+             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
+                        503: {"description": "planner busy; see Retry-After"}})
 async def plan(mission_id: str, state: State, body: PlanRequest | None = None) -> PlanDocument | JSONResponse:
     body = body or PlanRequest()
     _, mission = load_mission(state.store, mission_id)
@@ -80,10 +89,14 @@ async def plan(mission_id: str, state: State, body: PlanRequest | None = None) -
                              time_limit_s=body.time_limit_s)
     except Busy as e:
         return busy_response(e)
+    if body.prefer == "p90":
+        return await prefer_robust(state, mission=mission, mission_id=mission_id, new=out.plan,
+                                   runs=body.robust_runs, sea=body.sea)
     return out.plan
 
 
-@router.get("/api/missions/{mission_id}/plans", response_model=list[PlanSummary])
+@router.get("/api/missions/{mission_id}/plans", response_model=list[PlanSummary],
+            responses={404: {"description": "no such mission"}})
 async def list_plans(mission_id: str, store: StoreDep) -> list[PlanSummary]:
     load_mission(store, mission_id)
     return [PlanSummary(**p) for p in store.list_plans(mission_id)]
@@ -107,7 +120,8 @@ async def get_plan(plan_id: str, store: StoreDep) -> PlanDocument | JSONResponse
 
 
 @router.post("/api/plans/{plan_id}/cancel", status_code=202, dependencies=[Operator],
-             responses={404: {"description": "no such plan"}, 409: {"description": "not being solved"}})
+             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
+                        409: {"description": "not being solved"}})
 async def cancel_plan(plan_id: str, state: State) -> dict:
     doc = _plan_or_404(state.store, plan_id)
     if doc["status"] != "solving" or not state.pool.cancel(plan_id):

@@ -13,7 +13,7 @@ from ...core.coverage import plan_coverage
 from ...core.engines import registry
 from ...core.geo import LocalFrame
 from ...models.mission import PolygonGeometry
-from ..deps import RoleDep, State
+from ..deps import Reader, RoleDep, State
 
 router = APIRouter(prefix="/api", tags=["system"])
 
@@ -48,7 +48,7 @@ async def health(state: State) -> JSONResponse | HealthOut:
     return out if can else JSONResponse(out.model_dump(), status_code=503)
 
 
-@router.get("/engines", response_model=EnginesOut)
+@router.get("/engines", response_model=EnginesOut, dependencies=[Reader])
 async def engines() -> EnginesOut:
     infos = await asyncio.to_thread(registry.available)
     return EnginesOut(auto=registry.auto_engine(),
@@ -56,7 +56,7 @@ async def engines() -> EnginesOut:
                                          description=e.description) for e in infos])
 
 
-@router.get("/payloads", response_model=dict[str, catalogue.PayloadSpec])
+@router.get("/payloads", response_model=dict[str, catalogue.PayloadSpec], dependencies=[Reader])
 async def payloads() -> dict[str, catalogue.PayloadSpec]:
     return catalogue.BUILTIN_PAYLOADS
 
@@ -81,7 +81,7 @@ class CoverageOut(BaseModel):
     path: list[tuple[float, float]]
 
 
-@router.post("/coverage", response_model=CoverageOut)
+@router.post("/coverage", response_model=CoverageOut, dependencies=[Reader])
 async def coverage(body: CoverageIn) -> CoverageOut:
     """Live per-task figures for the console: the survey path a payload would fly over an area."""
     cat = dict(catalogue.BUILTIN_PAYLOADS)

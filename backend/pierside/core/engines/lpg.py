@@ -9,6 +9,7 @@ memory, and turn a crash, a hang or garbage output into an answer instead of an 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import re
 import resource
@@ -39,12 +40,29 @@ def lpg_binary() -> Path | None:
     return Path(up_lpg.__file__).resolve().parent / "lpg"
 
 
+OUTPUT_LIMIT_BYTES = 64 * 1024**2  # any file LPG writes, its log included (RLIMIT_FSIZE)
+PR_SET_PDEATHSIG = 1
+try:  # loaded before any fork: the child between fork and exec only calls it
+    _LIBC: ctypes.CDLL | None = ctypes.CDLL(None, use_errno=True)
+except OSError:  # pragma: no cover (not glibc)
+    _LIBC = None
+
+
+def die_with_parent() -> None:
+    """Linux: SIGKILL this process when the thread that started it exits (a killed solve takes LPG along)."""
+    if _LIBC is not None:
+        with contextlib.suppress(Exception):
+            _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
 def _limits(cpu_s: int) -> None:
     # runs in the child between fork and exec
     resource.setrlimit(resource.RLIMIT_CPU, (cpu_s, cpu_s + 1))
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT_BYTES, MEMORY_LIMIT_BYTES))
-    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024**2, 64 * 1024**2))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (OUTPUT_LIMIT_BYTES, OUTPUT_LIMIT_BYTES))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     os.setsid()
+    die_with_parent()
 
 
 def parse_plan_text(text: str, enc: Encoding) -> list[RawStep]:
@@ -107,12 +125,15 @@ class LpgEngine:
             return False, "up-lpg is not installed"
         if not path.is_file() or not os.access(path, os.X_OK):
             return False, f"LPG binary missing or not executable at {path}"
-        try:
-            out = subprocess.run([str(path)], capture_output=True, timeout=10, text=True, errors="replace")
-        except (OSError, subprocess.SubprocessError) as e:
-            return False, f"LPG binary does not run: {e}"
-        if "LPG" not in (out.stdout + out.stderr):
-            return False, "LPG binary answered with something unexpected"
+        with tempfile.TemporaryDirectory(prefix="pierside-lpg-probe-") as tmp:
+            rc, log, timed_out = _run([str(path)], tmp, 10.0, 5)
+        if rc == 127 and log.startswith("cannot start"):
+            return False, f"LPG binary does not run: {log}"
+        if timed_out:
+            return False, f"LPG binary at {path} did not answer within 10 s"
+        if "LPG" not in log:
+            said = " ".join(log.split())[:80]
+            return False, f"LPG binary at {path} answered with something unexpected (exit {rc}: {said!r})"
         return True, f"LPG-TD at {path}"
 
     def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
@@ -181,26 +202,42 @@ def _plan_lines(text: str) -> str:
 
 
 def _run(cmd: list[str], cwd: str, wall_s: float, cpu_s: int) -> tuple[int, str, bool]:
-    """Run with limits; kill the whole process group at the wall-clock limit."""
+    """Run with limits; kill the whole process group at the wall-clock limit.
+
+    The output goes to a file under RLIMIT_FSIZE, not a pipe, so a binary that floods it is
+    stopped (SIGXFSZ) instead of filling our memory; we read back only its tail.
+    """
+    log_path = Path(cwd, "lpg.log")
     try:
-        proc = subprocess.Popen(
-            cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            preexec_fn=lambda: _limits(cpu_s),  # noqa: PLW1509 (limits must be set in the child)
-        )
+        with open(log_path, "wb") as log_fh:
+            proc = subprocess.Popen(
+                cmd, cwd=cwd, stdin=subprocess.DEVNULL, stdout=log_fh, stderr=subprocess.STDOUT,
+                preexec_fn=lambda: _limits(cpu_s),  # noqa: PLW1509 (limits must be set in the child)
+            )
     except OSError as e:
         return 127, f"cannot start LPG-TD: {e}", False
     timed_out = False
     try:
-        raw, _ = proc.communicate(timeout=wall_s)
+        proc.wait(timeout=wall_s)
     except subprocess.TimeoutExpired:
         timed_out = True
         _kill_group(proc.pid)
-        raw, _ = proc.communicate()
-    log = raw.decode(errors="replace")[-20000:]
+        proc.wait()
+    log = _tail(log_path, 20000)
     rc = proc.returncode
     if rc == -signal.SIGXCPU or (rc == -signal.SIGKILL and timed_out):
         timed_out = True
     return rc, log, timed_out
+
+
+def _tail(path: Path, n: int) -> str:
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, fh.tell() - n))
+            return fh.read().decode(errors="replace")
+    except OSError:
+        return ""
 
 
 def _kill_group(pid: int) -> None:

@@ -1,14 +1,18 @@
 """The engines this server can run, by name; `auto` picks the best one available.
 
 Engines are imported lazily and probed, not assumed: a missing binary or package shows up in
-`available()` with the reason, not as a failure at plan time.
+`available()` with the reason, not as a failure at plan time. Probes are cached, and redone when
+a setting they depend on changes (PIERSIDE_LPG_BINARY, ...) or after PROBE_TTL_S, so a planner
+binary that breaks or is repaired while the server runs shows up in /api/health and /api/engines.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import threading
+import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 from .base import PlanningEngine
 
@@ -34,8 +38,39 @@ def _load(name: str) -> PlanningEngine:
     return getattr(importlib.import_module(module), cls)()
 
 
-@lru_cache(maxsize=1)
+# the environment the probes read; a change to any of them re-probes at once
+PROBE_ENV = ("PIERSIDE_LPG_BINARY", "PIERSIDE_DOMAINS_DIR")
+PROBE_TTL_S = 30.0
+_cache: tuple[tuple[str | None, ...], float, tuple[EngineInfo, ...]] | None = None
+_cache_lock = threading.Lock()
+
+
+def _probe_key() -> tuple[str | None, ...]:
+    return tuple(os.environ.get(k) for k in PROBE_ENV)
+
+
 def available() -> tuple[EngineInfo, ...]:
+    """Every known engine with whether it can run here and why (cached; see PROBE_TTL_S)."""
+    global _cache
+    key = _probe_key()
+    with _cache_lock:
+        if _cache is not None and _cache[0] == key and time.monotonic() - _cache[1] < PROBE_TTL_S:
+            return _cache[2]
+        infos = _probe_all()
+        _cache = (key, time.monotonic(), infos)
+        return infos
+
+
+def _clear() -> None:
+    global _cache
+    with _cache_lock:
+        _cache = None
+
+
+available.cache_clear = _clear  # type: ignore[attr-defined]  (the name callers knew from lru_cache)
+
+
+def _probe_all() -> tuple[EngineInfo, ...]:
     out = []
     for name in KNOWN:
         try:
@@ -48,7 +83,7 @@ def available() -> tuple[EngineInfo, ...]:
 
 
 def refresh() -> tuple[EngineInfo, ...]:
-    available.cache_clear()
+    _clear()
     return available()
 
 

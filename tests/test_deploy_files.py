@@ -1,0 +1,68 @@
+"""The deployment files, checked without a Docker engine: the compose file parses and wires the app to
+PostgreSQL with health checks, volumes and its settings; the Dockerfile has its two stages."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def compose() -> dict:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_compose_services_health_volumes_and_settings():
+    doc = compose()
+    services = doc["services"]
+    assert set(services) >= {"app", "db"}
+    db, app = services["db"], services["app"]
+    assert re.fullmatch(r"postgres:16(\.\d+)?(-[a-z]+)?", db["image"]), db["image"]
+    for svc in (db, app):
+        hc = svc["healthcheck"]
+        assert hc["test"] and hc["interval"] and hc["retries"] >= 1
+    assert "pg_isready" in " ".join(db["healthcheck"]["test"])
+    assert "/api/health" in " ".join(app["healthcheck"]["test"])
+    assert app["depends_on"]["db"]["condition"] == "service_healthy"
+    # named volumes for both, declared at the top level
+    named = set(doc["volumes"])
+    db_vol = db["volumes"][0].split(":")
+    app_vol = app["volumes"][0].split(":")
+    assert db_vol[0] in named and db_vol[1] == "/var/lib/postgresql/data"
+    assert app_vol[0] in named and app_vol[1] == app["environment"]["PIERSIDE_DATA_DIR"]
+    env = app["environment"]
+    assert env["PIERSIDE_HOST"] == "0.0.0.0"
+    assert env["PIERSIDE_DATABASE_URL"].startswith("postgresql://") and "@db:5432/" in env["PIERSIDE_DATABASE_URL"]
+    assert "PIERSIDE_OPERATOR_TOKEN" not in env  # comes from the env file, never from the compose file
+    assert app["env_file"] == ["pierside.env"]
+    example = (ROOT / "pierside.env.example").read_text()
+    assert re.search(r"^PIERSIDE_OPERATOR_TOKEN=", example, re.M)
+    # the database password is interpolated from the environment, never written here
+    assert "${PIERSIDE_DB_PASSWORD" in db["environment"]["POSTGRES_PASSWORD"]
+    # published on the host's loopback only
+    assert all(str(p).startswith("127.0.0.1:") for p in app["ports"])
+    assert app["build"]["context"] == "." and app["build"]["dockerfile"] == "Dockerfile"
+
+
+def test_dockerfile_stages():
+    text = (ROOT / "Dockerfile").read_text()
+    stages = re.findall(r"^FROM\s+(\S+)\s+AS\s+(\S+)", text, re.M | re.I)
+    assert [name for _, name in stages] == ["console", "runtime"]
+    assert stages[0][0].startswith("node:20") and stages[1][0].startswith("python:3.11")
+    assert "npm ci" in text and "npm run build" in text
+    assert re.search(r"COPY --from=console /src/frontend/dist/? /app/frontend/dist", text)
+    assert re.search(r"^COPY domains/ /app/domains/", text, re.M)
+    assert "pip install /app/backend" in text
+    assert "PIERSIDE_DOMAINS_DIR=/app/domains" in text and "PIERSIDE_FRONTEND_DIST=/app/frontend/dist" in text
+    assert re.search(r'^CMD \["python", "-m", "pierside\.api"\]', text, re.M)
+    assert re.search(r"^USER (?!root)\S+", text, re.M)  # not as root
+    assert "HEALTHCHECK" in text
+    # what the stages copy exists in the repo
+    for path in ("frontend/package.json", "frontend/package-lock.json", "backend/pyproject.toml",
+                 "domains/auv.pddl"):
+        assert (ROOT / path).is_file(), path
+    ignored = (ROOT / ".dockerignore").read_text().split()
+    assert {".venv", "frontend/node_modules", "data", "pierside.env"} <= set(ignored)

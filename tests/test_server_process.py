@@ -1,0 +1,334 @@
+"""A real server: `python -m pierside.api` as a subprocess on 127.0.0.1 and a free port, killed with
+SIGKILL and started again. Nothing here talks to anything but 127.0.0.1."""
+
+from __future__ import annotations
+
+import contextlib
+import http.client
+import importlib.util
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pg_cluster
+import pytest
+
+from conftest import load_example, random_mission
+from pierside.store import open_store
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = load_example("paper-example.json")
+HARD = random_mission(40, 3, seed=1)
+TOKEN = "server-test-token-" + "k" * 20
+HAS_EXECUTIONS = importlib.util.find_spec("pierside.execution.manager") is not None
+
+
+class Server:
+    def __init__(self, data_dir: Path, **env: str) -> None:
+        self.data_dir = data_dir
+        self.port = pg_cluster.free_port()
+        self.env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(self.port),
+                    "PIERSIDE_DATA_DIR": str(data_dir), "PYTHONUNBUFFERED": "1", **env}
+        for k in [k for k, v in self.env.items() if v is None]:
+            del self.env[k]
+        self.proc: subprocess.Popen | None = None
+        self.log = data_dir.parent / f"server-{self.port}.log"
+        self.token = env.get("PIERSIDE_OPERATOR_TOKEN")
+
+    def start(self, wait: bool = True) -> Server:
+        self.port = pg_cluster.free_port()
+        self.env["PIERSIDE_PORT"] = str(self.port)
+        self.log_fh = open(self.log, "wb")  # noqa: SIM115
+        # a session of its own: the cleanup can always take every process it started
+        self.proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], cwd=ROOT, env=self.env,
+                                     stdout=self.log_fh, stderr=subprocess.STDOUT, start_new_session=True)
+        if wait:
+            self.wait_healthy()
+        return self
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace") if self.log.exists() else ""
+
+    def wait_healthy(self, timeout: float = 60) -> None:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"server exited with {self.proc.returncode}:\n{self.output()}")
+            try:
+                if self.request("GET", "/api/health", timeout=2)[0] == 200:
+                    return
+            except OSError:
+                pass
+            time.sleep(0.2)
+        raise AssertionError(f"server not healthy within {timeout} s:\n{self.output()}")
+
+    def request(self, method: str, path: str, body: object = None, *, auth: bool = True,
+                timeout: float = 60, raw: bytes | None = None) -> tuple[int, dict | list | str, dict]:
+        conn = http.client.HTTPConnection("127.0.0.1", self.port, timeout=timeout)
+        headers = {"content-type": "application/json"}
+        if auth and self.token:
+            headers["authorization"] = f"Bearer {self.token}"
+        data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
+        try:
+            conn.request(method, path, body=data, headers=headers)
+            r = conn.getresponse()
+            text = r.read().decode(errors="replace")
+            try:
+                parsed: dict | list | str = json.loads(text)
+            except ValueError:
+                parsed = text
+            return r.status, parsed, {k.lower(): v for k, v in r.getheaders()}
+        finally:
+            conn.close()
+
+    def descendants(self) -> set[int]:
+        out: set[int] = set()
+        todo = [self.proc.pid]
+        while todo:
+            pid = todo.pop()
+            for task in Path(f"/proc/{pid}/task").glob("*"):
+                try:
+                    kids = {int(x) for x in (task / "children").read_text().split()}
+                except OSError:
+                    continue
+                todo.extend(kids - out)
+                out |= kids
+        return out
+
+    def kill(self) -> None:
+        """SIGKILL the server process alone, as a crash would."""
+        if self.proc and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(30)
+        self.log_fh.close()
+
+    def cleanup(self) -> None:
+        if self.proc is None:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(30)
+        if not self.log_fh.closed:
+            self.log_fh.close()
+
+
+@pytest.fixture
+def servers(tmp_path):
+    made: list[Server] = []
+
+    def make(**env: str) -> Server:
+        s = Server(tmp_path / "data", **env)
+        made.append(s)
+        return s
+
+    yield make
+    for s in made:
+        s.cleanup()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _wait_solving(s: Server, mid: str, timeout: float = 30) -> str:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        status, plans, _ = s.request("GET", f"/api/missions/{mid}/plans")
+        assert status == 200
+        solving = [p["id"] for p in plans if p["status"] == "solving"]
+        if solving:
+            return solving[0]
+        time.sleep(0.2)
+    raise AssertionError("no solve started")
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def db_env(request):
+    if request.param == "sqlite":
+        yield {}
+        return
+    url = pg_cluster.fresh_database()
+    yield {"PIERSIDE_DATABASE_URL": url}
+    pg_cluster.drop_database(url)
+
+
+def test_restart_keeps_missions_plans_and_the_generated_token(servers, db_env, tmp_path):
+    s = servers(**db_env).start()
+    out = s.output()
+    m = re.search(r"operator token \(generated, kept in (.+?)/operator-token\): (\S+)", out)
+    assert m, out
+    token = m.group(2)
+    assert (tmp_path / "data" / "operator-token").read_text().strip() == token
+    assert oct((tmp_path / "data" / "operator-token").stat().st_mode & 0o777) == "0o600"
+    s.token = token
+    status, created, _ = s.request("POST", "/api/missions", PAPER)
+    assert status == 201
+    mid = created["id"]
+    status, plan, _ = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 1})
+    assert status == 201 and plan["status"] == "solved"
+    assert s.request("POST", "/api/missions", PAPER, auth=False)[0] == 401
+    s.kill()
+
+    s.start()
+    again = s.output()
+    assert f"Pierside operator token: {token}" in again and "generated" not in again
+    assert s.request("GET", f"/api/missions/{mid}")[1]["mission"] == created["mission"]
+    assert s.request("GET", f"/api/plans/{plan['id']}")[1] == plan
+    assert [p["id"] for p in s.request("GET", f"/api/missions/{mid}/plans")[1]] == [plan["id"]]
+    # the kept token still works after the restart
+    assert s.request("DELETE", f"/api/missions/{mid}")[0] == 204
+
+
+def test_sigkill_mid_solve_marks_the_plan_interrupted(servers, tmp_path):
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
+    mid = s.request("POST", "/api/missions", HARD)[1]["id"]
+    errors: list[BaseException] = []
+
+    def solve() -> None:
+        try:
+            s.request("POST", f"/api/missions/{mid}/plans", {"engine": "lpg", "time_limit_s": 120}, timeout=200)
+        except BaseException as e:  # noqa: BLE001 (the server dies under it: expected)
+            errors.append(e)
+
+    t = threading.Thread(target=solve, daemon=True)
+    t.start()
+    pid = _wait_solving(s, mid)
+    # wait for LPG to be running under the server (server -> forkserver -> solve -> lpg)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 30 and len(s.descendants()) < 3:
+        time.sleep(0.2)
+    family = s.descendants()
+    assert len(family) >= 3, family
+    s.kill()
+    t.join(30)
+    assert errors, "the request should have lost its server"
+    # nothing the server started outlives it: forkserver, the solve and LPG all go
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 20 and any(_alive(p) for p in family):
+        time.sleep(0.2)
+    assert not [p for p in family if _alive(p)], "processes outlived the killed server"
+
+    s.start()
+    status, plan, _ = s.request("GET", f"/api/plans/{pid}")
+    assert status == 200, plan
+    assert plan["status"] == "error" and "interrupted" in plan["message"]
+    assert [p["status"] for p in s.request("GET", f"/api/missions/{mid}/plans")[1]] == ["error"]
+
+
+def test_concurrent_plan_requests_are_all_answered(servers):
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
+    mids = [s.request("POST", "/api/missions", {**PAPER, "name": f"c-{i}"})[1]["id"] for i in range(4)]
+    results: dict[int, tuple] = {}
+
+    def solve(i: int) -> None:
+        engine = "lpg" if i % 2 else "fleet"
+        results[i] = s.request("POST", f"/api/missions/{mids[i]}/plans", {"engine": engine, "time_limit_s": 2},
+                               timeout=120)
+
+    threads = [threading.Thread(target=solve, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    # the event loop keeps serving while the solves run
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    status, health, _ = s.request("GET", "/api/health", timeout=10)
+    assert status == 200 and time.monotonic() - t0 < 5
+    for t in threads:
+        t.join(120)
+    assert sorted(results) == [0, 1, 2, 3]
+    for i, (status, plan, _) in results.items():
+        assert status == 201, plan
+        assert plan["status"] == "solved" and plan["mission_id"] == mids[i]
+        assert plan["engine"] == ("lpg" if i % 2 else "fleet")
+    assert len({plan["id"] for _, plan, _ in results.values()}) == 4
+
+
+def test_over_capacity_answers_503_with_retry_after(servers):
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN, PIERSIDE_MAX_SOLVES="1", PIERSIDE_MAX_QUEUE="0").start()
+    hard = s.request("POST", "/api/missions", HARD)[1]["id"]
+    easy = s.request("POST", "/api/missions", PAPER)[1]["id"]
+    t = threading.Thread(target=lambda: s.request("POST", f"/api/missions/{hard}/plans",
+                                                  {"engine": "lpg", "time_limit_s": 60}, timeout=120), daemon=True)
+    t.start()
+    pid = _wait_solving(s, hard)
+    status, body, headers = s.request("POST", f"/api/missions/{easy}/plans", {"engine": "fleet", "time_limit_s": 1})
+    assert status == 503 and int(headers["retry-after"]) >= 1, body
+    assert s.request("GET", f"/api/missions/{easy}/plans")[1] == []
+    assert s.request("POST", f"/api/plans/{pid}/cancel")[0] == 202
+    t.join(30)
+    assert s.request("GET", f"/api/plans/{pid}")[1]["status"] == "error"
+
+
+def test_non_loopback_host_without_a_token_refuses_to_start(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "PIERSIDE_OPERATOR_TOKEN"}
+    env.update(PIERSIDE_HOST="0.0.0.0", PIERSIDE_PORT=str(pg_cluster.free_port()),
+               PIERSIDE_DATA_DIR=str(tmp_path / "data"))
+    r = subprocess.run([sys.executable, "-m", "pierside.api"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode != 0
+    assert "refusing to serve on 0.0.0.0" in r.stderr + r.stdout
+    assert "Serving" not in r.stdout and not (tmp_path / "data" / "operator-token").exists()
+
+
+def test_raw_traversal_paths_on_the_real_server(servers, tmp_path):
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    (dist / "index.html").write_text("<!doctype html><title>console</title>")
+    (tmp_path / "secret.txt").write_text("TOP-SECRET-xyz")
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN, PIERSIDE_FRONTEND_DIST=str(dist)).start()
+    assert s.request("GET", "/")[0] == 200
+    for raw in ("/../../etc/passwd", "/../secret.txt", "/%2e%2e/secret.txt", "/%2e%2e/%2e%2e/etc/passwd",
+                "/..%2fsecret.txt", "/%2e%2e%2f%2e%2e%2fetc%2fpasswd", "/./../secret.txt", "//etc/passwd",
+                "/..%5csecret.txt", "/%252e%252e/secret.txt"):
+        status, body, _ = s.request("GET", raw, auth=False)
+        assert status in (400, 404), (raw, status)
+        assert "TOP-SECRET" not in str(body) and "root:" not in str(body), raw
+
+
+@pytest.mark.skipif(not HAS_EXECUTIONS, reason="the execution manager is not there yet")
+def test_sigkill_mid_execution_keeps_its_state_and_events(servers, tmp_path):
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
+    mid = s.request("POST", "/api/missions", PAPER)[1]["id"]
+    plan = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 1})[1]
+    status, ex, _ = s.request("POST", f"/api/plans/{plan['id']}/executions", {"time_scale": 20, "seed": 1,
+                                                                              "sea": "calm"})
+    assert status == 201, ex
+    eid = ex["id"]
+    t0 = time.monotonic()
+    seen = 0.0
+    while time.monotonic() - t0 < 30:
+        cur = s.request("GET", f"/api/executions/{eid}")[1]
+        seen = cur.get("sim_time_s") or 0.0
+        if seen > 60:
+            break
+        time.sleep(0.3)
+    assert seen > 60, cur
+    time.sleep(1.5)  # let the executive write its state and events down
+    s.kill()
+    store = open_store(tmp_path / "data")
+    try:
+        events_before = store.list_events(eid)
+    finally:
+        store.close()
+    s.start()
+    status, after, _ = s.request("GET", f"/api/executions/{eid}")
+    assert status == 200
+    assert after["status"] in ("interrupted", "running"), after
+    assert after["sim_time_s"] >= min(seen, 1.0) and after["vehicles"], after
+    store = open_store(tmp_path / "data")
+    try:
+        events_after = store.list_events(eid)
+    finally:
+        store.close()
+    assert events_before, "no events were persisted while it ran"
+    assert events_after[: len(events_before)] == events_before
