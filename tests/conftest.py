@@ -89,3 +89,53 @@ def random_mission(n_tasks: int, n_vehicles: int, seed: int, *, battery_wh: floa
             tasks.append({"id": f"contact-{j + 1}", "type": "sample", "payload": rnd.choice(points),
                           "point": [x, y]})
     return {"name": f"random-{n_tasks}x{n_vehicles}-{seed}", "vehicles": vehicles, "tasks": tasks}
+
+
+# -- small random missions for the engines' property tests ------------------------------------
+PAYLOADS = ("sidescan", "multibeam", "edgetech", "camera", "ctd")
+LON0, LAT0 = -8.705, 41.175
+M_LON, M_LAT = 83_800.0, 111_132.0
+
+
+def ll(x: float, y: float) -> list[float]:
+    return [round(LON0 + x / M_LON, 7), round(LAT0 + y / M_LAT, 7)]
+
+
+def small_mission(seed: int, n_vehicles: int, n_tasks: int, battery: float = 2000.0) -> dict[str, Any]:
+    """A random small mission near Leixões, solvable (every payload is carried, big batteries).
+
+    Sometimes two sample contacts share a point, so vehicles have to wait for each other.
+    """
+    rng = random.Random(seed)
+    vehicles = []
+    for i in range(n_vehicles):
+        v: dict[str, Any] = {
+            "id": f"auv-{i}", "depot": ll(900.0, 500.0 - 20.0 * i), "speed_mps": round(rng.uniform(0.8, 2.0), 2),
+            "battery_wh": battery, "move_w": float(rng.choice((10, 14, 20))),
+            "payloads": sorted(rng.sample(PAYLOADS, rng.randint(1, 3))),
+        }
+        if rng.random() < 0.3:
+            v["position"] = ll(rng.uniform(0, 800), rng.uniform(0, 800))
+        vehicles.append(v)
+    carried = sorted({p for v in vehicles for p in v["payloads"]})
+    sonar = [p for p in carried if p in ("sidescan", "multibeam", "edgetech")]
+    tasks: list[dict[str, Any]] = []
+    points: list[list[float]] = []
+    for k in range(n_tasks):
+        if sonar and rng.random() < 0.35:
+            x, y = rng.uniform(0, 700), rng.uniform(0, 700)
+            w, h = rng.uniform(20, 90), rng.uniform(20, 70)
+            ring = [ll(x, y), ll(x + w, y), ll(x + w, y + h), ll(x, y + h), ll(x, y)]
+            tasks.append({"id": f"area-{k}", "type": "survey", "payload": rng.choice(sonar),
+                          "area": {"type": "Polygon", "coordinates": [ring]}})
+        else:
+            if points and rng.random() < 0.15:
+                pt = rng.choice(points)
+            else:
+                pt = ll(rng.uniform(0, 800), rng.uniform(0, 800))
+                points.append(pt)
+            t: dict[str, Any] = {"id": f"contact-{k}", "type": "sample", "payload": rng.choice(carried), "point": pt}
+            if rng.random() < 0.3:
+                t["duration_s"] = float(rng.choice((20, 90)))
+            tasks.append(t)
+    return {"name": f"random-{seed}", "vehicles": vehicles, "tasks": tasks}

@@ -5,18 +5,16 @@ works behind unified-planning's OneshotPlanner."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import random
 import time
-from pathlib import Path
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import ll, small_mission
+from conftest import oracle_check as oracle
 from pierside.core.decode import build_steps
 from pierside.core.engines.base import RawStep
 from pierside.core.engines.fleet.bound import compute_bound, lower_bound, trivial_bound
@@ -29,78 +27,6 @@ from pierside.core.instance import compile_mission
 from pierside.core.pddl_problem import encode
 from pierside.core.planner import plan_mission
 from pierside.models.mission import Mission
-
-ROOT = Path(__file__).resolve().parents[1]
-PAYLOADS = ("sidescan", "multibeam", "edgetech", "camera", "ctd")
-LON0, LAT0 = -8.705, 41.175
-M_LON, M_LAT = 83_800.0, 111_132.0
-
-
-def _contract_check() -> Any:
-    for d in (os.environ.get("PIERSIDE_CONTRACT_DIR", ""), str(ROOT.parent / "shared" / "contract"),
-              str(ROOT / "contract")):
-        path = Path(d) / "check_plan.py"
-        if d and path.is_file():
-            spec = importlib.util.spec_from_file_location("contract_check_plan", path)
-            assert spec and spec.loader
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-            return mod.check
-    return None
-
-
-ORACLE = _contract_check()
-
-
-def oracle(mission: dict[str, Any], plan: dict[str, Any]) -> list[str]:
-    if ORACLE is None:  # pragma: no cover - the contract lives beside the repository
-        return [] if (plan.get("check") or {}).get("valid", True) else ["product checker failed"]
-    errs, _ = ORACLE(mission, plan)
-    return errs
-
-
-def ll(x: float, y: float) -> list[float]:
-    return [round(LON0 + x / M_LON, 7), round(LAT0 + y / M_LAT, 7)]
-
-
-def random_mission(seed: int, n_vehicles: int, n_tasks: int, battery: float = 2000.0) -> dict[str, Any]:
-    """A random small mission near Leixões, solvable (every payload is carried, big batteries).
-
-    Sometimes two sample contacts share a point, so vehicles have to wait for each other.
-    """
-    rng = random.Random(seed)
-    vehicles = []
-    for i in range(n_vehicles):
-        v: dict[str, Any] = {
-            "id": f"auv-{i}", "depot": ll(900.0, 500.0 - 20.0 * i), "speed_mps": round(rng.uniform(0.8, 2.0), 2),
-            "battery_wh": battery, "move_w": float(rng.choice((10, 14, 20))),
-            "payloads": sorted(rng.sample(PAYLOADS, rng.randint(1, 3))),
-        }
-        if rng.random() < 0.3:
-            v["position"] = ll(rng.uniform(0, 800), rng.uniform(0, 800))
-        vehicles.append(v)
-    carried = sorted({p for v in vehicles for p in v["payloads"]})
-    sonar = [p for p in carried if p in ("sidescan", "multibeam", "edgetech")]
-    tasks: list[dict[str, Any]] = []
-    points: list[list[float]] = []
-    for k in range(n_tasks):
-        if sonar and rng.random() < 0.35:
-            x, y = rng.uniform(0, 700), rng.uniform(0, 700)
-            w, h = rng.uniform(20, 90), rng.uniform(20, 70)
-            ring = [ll(x, y), ll(x + w, y), ll(x + w, y + h), ll(x, y + h), ll(x, y)]
-            tasks.append({"id": f"area-{k}", "type": "survey", "payload": rng.choice(sonar),
-                          "area": {"type": "Polygon", "coordinates": [ring]}})
-        else:
-            if points and rng.random() < 0.15:
-                pt = rng.choice(points)
-            else:
-                pt = ll(rng.uniform(0, 800), rng.uniform(0, 800))
-                points.append(pt)
-            t: dict[str, Any] = {"id": f"contact-{k}", "type": "sample", "payload": rng.choice(carried), "point": pt}
-            if rng.random() < 0.3:
-                t["duration_s"] = float(rng.choice((20, 90)))
-            tasks.append(t)
-    return {"name": f"random-{seed}", "vehicles": vehicles, "tasks": tasks}
 
 
 def model_of(mission: dict[str, Any]) -> tuple[Any, FleetModel]:
@@ -131,7 +57,7 @@ missions_st = st.tuples(st.integers(0, 10**6), st.integers(2, 4), st.integers(3,
 @cfg(60)
 @given(missions_st)
 def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, int]) -> None:
-    mission = random_mission(*case)
+    mission = small_mission(*case)
     inst, m = model_of(mission)
     first = construct(m, seed=1)
     assert first.complete
@@ -153,7 +79,7 @@ def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, 
 @cfg(6)
 @given(missions_st)
 def test_engine_through_plan_mission(case: tuple[int, int, int]) -> None:
-    mission = random_mission(*case)
+    mission = small_mission(*case)
     t = time.perf_counter()
     out = plan_mission(Mission.model_validate(mission), engine="fleet", time_limit_s=0.5, diagnose=False)
     assert time.perf_counter() - t < 0.5 + 1.0 + 1.5  # the limit, plus the planner's bound and checks
@@ -167,7 +93,7 @@ def test_engine_through_plan_mission(case: tuple[int, int, int]) -> None:
 @cfg(8)
 @given(missions_st)
 def test_models_from_instance_and_from_up_problem_agree(case: tuple[int, int, int]) -> None:
-    mission = random_mission(*case)
+    mission = small_mission(*case)
     inst, m = model_of(mission)
     enc = encode(inst)
     m2 = FleetModel.from_up_problem(enc.problem, enc.names)
@@ -176,7 +102,7 @@ def test_models_from_instance_and_from_up_problem_agree(case: tuple[int, int, in
 
 # -- the engine protocol ------------------------------------------------------------------------
 def test_engine_respects_time_limit_and_reports_progress() -> None:
-    mission = random_mission(7, 4, 15)
+    mission = small_mission(7, 4, 15)
     inst = compile_mission(Mission.model_validate(mission))
     seen: list[float] = []
     eng = FleetEngine(stall=False)
@@ -193,21 +119,21 @@ def test_engine_respects_time_limit_and_reports_progress() -> None:
 
 
 def test_engine_is_deterministic_for_a_fixed_iteration_count() -> None:
-    _, m = model_of(random_mission(11, 3, 12))
+    _, m = model_of(small_mission(11, 3, 12))
     a = Search(m, seed=3).run(construct(m, seed=3), time_limit_s=10.0, max_iters=80)
     b = Search(m, seed=3).run(construct(m, seed=3), time_limit_s=10.0, max_iters=80)
     assert a.routes == b.routes
 
 
 def test_no_tasks_is_an_empty_plan() -> None:
-    mission = random_mission(1, 2, 3)
+    mission = small_mission(1, 2, 3)
     mission["tasks"] = []
     res = FleetEngine().solve(compile_mission(Mission.model_validate(mission)), 0.5)
     assert res.status == "solved" and res.steps == []
 
 
 def test_unsolvable_payload_names_the_task() -> None:
-    mission = random_mission(3, 2, 4)
+    mission = small_mission(3, 2, 4)
     for v in mission["vehicles"]:
         v["payloads"] = ["ctd"]
     mission["tasks"][0] = {"id": "needs-camera", "type": "sample", "payload": "camera", "point": ll(100, 100)}
@@ -221,7 +147,7 @@ def test_unsolvable_payload_names_the_task() -> None:
 
 
 def test_unsolvable_battery_names_the_task() -> None:
-    mission = random_mission(5, 2, 3, battery=0.05)
+    mission = small_mission(5, 2, 3, battery=0.05)
     mission["tasks"] = [{"id": "far-away", "type": "sample", "payload": mission["vehicles"][0]["payloads"][0],
                          "point": ll(-3000, -3000)}]
     res = FleetEngine().solve(compile_mission(Mission.model_validate(mission)), 0.5)
@@ -251,7 +177,7 @@ def test_jointly_infeasible_batteries_are_unsolvable() -> None:
 
 def test_bound_is_tight_when_one_vehicle_owns_the_critical_tasks() -> None:
     # only "cam" carries a camera: its walk through the camera contacts is forced
-    mission = random_mission(21, 3, 8)
+    mission = small_mission(21, 3, 8)
     mission["vehicles"][0]["payloads"] = ["camera"]
     for v in mission["vehicles"][1:]:
         v["payloads"] = ["ctd"]
@@ -274,7 +200,7 @@ def test_up_oneshot_planner_solves_an_encoded_problem() -> None:
 
     assert register_up_engine()
     get_environment().credits_stream = None
-    mission = random_mission(42, 2, 5)
+    mission = small_mission(42, 2, 5)
     inst = compile_mission(Mission.model_validate(mission))
     enc = encode(inst)
     assert FleetUPPlanner.supports(enc.problem.kind)
@@ -313,7 +239,7 @@ def test_up_planner_reports_unsolvable() -> None:
 
     register_up_engine()
     get_environment().credits_stream = None
-    mission = random_mission(5, 2, 3, battery=0.05)
+    mission = small_mission(5, 2, 3, battery=0.05)
     mission["tasks"] = [{"id": "far-away", "type": "sample", "payload": mission["vehicles"][0]["payloads"][0],
                          "point": ll(-3000, -3000)}]
     enc = encode(compile_mission(Mission.model_validate(mission)))
@@ -326,7 +252,7 @@ def test_up_planner_reports_unsolvable() -> None:
 @pytest.mark.parametrize("n_tasks,n_vehicles", [(20, 3)])
 def test_first_plan_is_fast(n_tasks: int, n_vehicles: int) -> None:
     # loose: the target (< 0.2 s) is shown in the bench, not asserted on a noisy machine
-    mission = random_mission(99, n_vehicles, n_tasks)
+    mission = small_mission(99, n_vehicles, n_tasks)
     inst = compile_mission(Mission.model_validate(mission))
     res = FleetEngine().solve(inst, 1.0)
     assert res.status == "solved" and res.first_plan_s is not None and res.first_plan_s < 1.0

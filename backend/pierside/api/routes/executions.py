@@ -16,6 +16,7 @@ from ...models.plan import PlanDocument
 from ..deps import Operator, State, StoreDep, websocket_role
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
+from .plans import engine_or_422
 
 router = APIRouter(tags=["executions"])
 
@@ -103,22 +104,6 @@ def _manager(state: Any) -> ExecutionManager:
 
 def _msg(e: BaseException) -> str:
     return str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
-
-
-def _engine_or_422(name: str) -> str:
-    from ...core.engines import registry
-
-    if name == "auto":
-        return name
-    infos = {e.name: e for e in registry.available()}
-    info = infos.get(name)
-    if info is None:
-        raise HTTPException(422, detail=[{"loc": ["body", "engine"], "type": "value_error",
-                                          "msg": f"unknown engine {name!r}; known: auto, {', '.join(infos)}"}])
-    if not info.available:
-        raise HTTPException(422, detail=[{"loc": ["body", "engine"], "type": "value_error",
-                                          "msg": f"engine {name!r} cannot run on this server: {info.detail}"}])
-    return name
 
 
 def _plan_and_mission(store: Any, plan_id: str) -> tuple[PlanDocument, Mission]:
@@ -215,7 +200,7 @@ async def replan_execution(execution_id: str, state: State, body: ReplanRequest 
     mgr = _manager(state)
     if not mgr.exists(execution_id):
         raise HTTPException(404, detail=f"no execution {execution_id!r}")
-    engine = await asyncio.to_thread(_engine_or_422, body.engine)
+    engine = await asyncio.to_thread(engine_or_422, body.engine)
     try:
         out = await mgr.replan(execution_id, engine=engine, time_limit_s=body.time_limit_s, tasks=body.tasks)
     except Busy as e:

@@ -58,7 +58,7 @@ class Solving(BaseModel):
     status: str = "solving"
 
 
-def _engine_or_422(name: str) -> str:
+def engine_or_422(name: str) -> str:
     if name == "auto":
         return name
     infos = {e.name: e for e in registry.available()}
@@ -83,7 +83,7 @@ def busy_response(e: Busy) -> JSONResponse:
 async def plan(mission_id: str, state: State, body: PlanRequest | None = None) -> PlanDocument | JSONResponse:
     body = body or PlanRequest()
     _, mission = load_mission(state.store, mission_id)
-    engine = await asyncio.to_thread(_engine_or_422, body.engine)
+    engine = await asyncio.to_thread(engine_or_422, body.engine)
     try:
         out = await run_plan(state, mission=mission, mission_id=mission_id, engine=engine,
                              time_limit_s=body.time_limit_s)
