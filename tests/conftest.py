@@ -139,3 +139,24 @@ def small_mission(seed: int, n_vehicles: int, n_tasks: int, battery: float = 200
                 t["duration_s"] = float(rng.choice((20, 90)))
             tasks.append(t)
     return {"name": f"random-{seed}", "vehicles": vehicles, "tasks": tasks}
+
+
+# -- a Leixões mission mixing phase-1 surveys and phase-2 contacts, for execution tests ------------
+def mixed_mission() -> dict[str, Any]:
+    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
+    m = json.loads(json.dumps(p1))
+    m["name"] = "leixoes-mixed"
+    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
+    return m
+
+
+@pytest.fixture(scope="module")
+def solved():
+    """(plan, mission): the mixed mission planned by the fleet engine."""
+    from pierside.core.planner import plan_mission
+    from pierside.models.mission import Mission
+
+    mission = Mission.model_validate(mixed_mission())
+    plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-mixed").plan
+    assert plan.status == "solved", plan.message
+    return plan, mission

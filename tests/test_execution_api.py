@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import time
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from conftest import load_example
+from conftest import mixed_mission
 from pierside.api.app import create_app
 from pierside.api.solver_pool import Busy
 from pierside.config import Settings
@@ -25,14 +24,6 @@ from pierside.store.sqlite import SqliteStore
 TOKEN = "operator-token-for-tests-0123456789"
 OBSERVER = "observer-token-for-tests-0123456789"
 OP = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def mixed_mission() -> dict:
-    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
-    m = copy.deepcopy(p1)
-    m["name"] = "leixoes-mixed"
-    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
-    return m
 
 
 def make_client(data_dir: Path, host: str = "127.0.0.1") -> TestClient:

@@ -2,32 +2,12 @@
 
 from __future__ import annotations
 
-import copy
-
 import pytest
 
-from conftest import load_example
 from pierside.core.geo import distance_m, path_length_m
-from pierside.core.planner import plan_mission
 from pierside.execution import maneuvers as mv
 from pierside.models.mission import Mission, SampleTask
 from pierside.models.plan import PlanDocument, PlanStep
-
-
-def mixed_mission() -> dict:
-    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
-    m = copy.deepcopy(p1)
-    m["name"] = "leixoes-mixed"
-    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
-    return m
-
-
-@pytest.fixture(scope="module")
-def solved() -> tuple[PlanDocument, Mission]:
-    mission = Mission.model_validate(mixed_mission())
-    plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-test").plan
-    assert plan.status == "solved", plan.message
-    return plan, mission
 
 
 def test_every_step_becomes_maneuvers_in_order(solved):

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 
 import pytest
 
-from conftest import load_example, random_mission
+from conftest import mixed_mission, random_mission
 from pierside.core.geo import distance_m
 from pierside.core.planner import plan_mission
 from pierside.execution import robustness
@@ -18,22 +17,6 @@ from pierside.models.mission import Mission
 from pierside.models.plan import PlanDocument, PlanStep
 from pierside.store.base import ExecutionRecord
 from pierside.store.sqlite import SqliteStore
-
-
-def mixed_mission() -> dict:
-    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
-    m = copy.deepcopy(p1)
-    m["name"] = "leixoes-mixed"
-    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
-    return m
-
-
-@pytest.fixture(scope="module")
-def solved() -> tuple[PlanDocument, Mission]:
-    mission = Mission.model_validate(mixed_mission())
-    plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-sim").plan
-    assert plan.status == "solved", plan.message
-    return plan, mission
 
 
 def _actual(sim: FleetSimulator) -> list[tuple]:
