@@ -437,13 +437,18 @@ def test_loopback_allows_anonymous_reads_and_progress(client):
     assert client.get("/api/missions").status_code == 200
     with client.websocket_connect(f"/ws/missions/{mid}/progress") as ws:
         r = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=AUTH)
-        seen = []
+        seen, makespans = [], []
         while True:
             m = ws.receive_json()
             seen.append(m["type"])
+            if m["type"] == "progress":
+                makespans.append(m["makespan_s"])
             if m["type"] == "done":
                 break
         assert seen[0] == "started" and m["plan_id"] == r.json()["id"] and m["status"] == "solved"
+        # anytime: every improvement is published, each better than the one before, the last one kept
+        assert makespans and makespans == sorted(makespans, reverse=True)
+        assert r.json()["makespan_s"] == pytest.approx(makespans[-1], abs=1.0)
         _leave(ws)
 
 
