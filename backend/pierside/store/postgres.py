@@ -9,18 +9,16 @@ exactly as SqliteStore keeps them, so a store can be moved between the two by co
 from __future__ import annotations
 
 import contextlib
-import json
 import queue
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from datetime import UTC, datetime
-from typing import Any
 
 import psycopg
 
-from .base import ExecutionRecord, MissionRecord, NotFound
+from .base import NotFound
 from .migrations import POSTGRES_MIGRATIONS
+from .sql import SqlStore, run_script
 
 # any constant: the key of the advisory lock that serialises migrations
 _MIGRATION_LOCK = 0x50494552  # "PIER"
@@ -28,12 +26,6 @@ POOL_SIZE = 8
 CONNECT_TIMEOUT_S = 10
 
 
-def now() -> str:
-    return datetime.now(UTC).isoformat(timespec="milliseconds")
-
-
-def _dumps(x: Any) -> str:
-    return json.dumps(x, separators=(",", ":"), allow_nan=False)
 
 
 class _Pool:
@@ -105,7 +97,10 @@ class _Pool:
                 c.close()
 
 
-class PostgresStore:
+class PostgresStore(SqlStore):
+    param = "%s"
+    row_lock = " FOR UPDATE"
+
     def __init__(self, database_url: str, *, pool_size: int = POOL_SIZE) -> None:
         self.database_url = database_url
         self._pool = _Pool(database_url, pool_size)
@@ -116,9 +111,7 @@ class PostgresStore:
             current = row[0] if row else 0
             for version, sql in POSTGRES_MIGRATIONS:
                 if version > current:
-                    for stmt in (s.strip() for s in sql.split(";")):
-                        if stmt:
-                            c.execute(stmt)
+                    run_script(c, sql)
                     current = version
             c.execute("DELETE FROM schema_version")
             c.execute("INSERT INTO schema_version (version) VALUES (%s)", (current,))
@@ -133,138 +126,14 @@ class PostgresStore:
     def close(self) -> None:
         self._pool.close()
 
-    # -- missions -------------------------------------------------------------------------------
-    def create_mission(self, mission_id: str, doc: dict[str, Any]) -> MissionRecord:
-        t = now()
-        with self._tx() as c:
-            c.execute("INSERT INTO missions (id, name, doc, created_at, updated_at) VALUES (%s, %s, %s, %s, %s)",
-                      (mission_id, doc.get("name", ""), _dumps(doc), t, t))
-        return MissionRecord(mission_id, doc, t, t)
+    @contextmanager
+    def _read(self) -> Iterator[psycopg.Cursor]:
+        with self._tx() as cur:
+            yield cur
 
-    def get_mission(self, mission_id: str) -> MissionRecord | None:
-        with self._tx() as c:
-            row = c.execute("SELECT id, doc, created_at, updated_at FROM missions WHERE id = %s",
-                            (mission_id,)).fetchone()
-        return MissionRecord(row[0], json.loads(row[1]), row[2], row[3]) if row else None
-
-    def list_missions(self, limit: int = 200, offset: int = 0) -> list[MissionRecord]:
-        with self._tx() as c:
-            rows = c.execute(
-                "SELECT id, doc, created_at, updated_at FROM missions ORDER BY created_at DESC, id "
-                "LIMIT %s OFFSET %s", (limit, offset)).fetchall()
-        return [MissionRecord(r[0], json.loads(r[1]), r[2], r[3]) for r in rows]
-
-    def update_mission(self, mission_id: str, doc: dict[str, Any]) -> MissionRecord:
-        t = now()
-        with self._tx() as c:
-            row = c.execute("UPDATE missions SET doc = %s, name = %s, updated_at = %s WHERE id = %s "
-                            "RETURNING created_at", (_dumps(doc), doc.get("name", ""), t, mission_id)).fetchone()
-            if row is None:
-                raise NotFound(mission_id)
-        return MissionRecord(mission_id, doc, row[0], t)
-
-    def delete_mission(self, mission_id: str) -> bool:
-        with self._tx() as c:
-            c.execute("DELETE FROM plan_pddl WHERE plan_id IN (SELECT id FROM plans WHERE mission_id = %s)",
-                      (mission_id,))
-            c.execute("DELETE FROM plans WHERE mission_id = %s", (mission_id,))
-            c.execute("DELETE FROM missions WHERE id = %s", (mission_id,))
-            return c.rowcount > 0
-
-    # -- plans ----------------------------------------------------------------------------------
-    def save_plan(self, plan: dict[str, Any], pddl: dict[str, str] | None = None) -> None:
-        with self._tx() as c:
-            c.execute(
-                "INSERT INTO plans (id, mission_id, status, engine, makespan_s, doc, created_at) "
-                "VALUES (%s, %s, %s, %s, %s, %s, %s) ON CONFLICT (id) DO UPDATE SET status = excluded.status, "
-                "engine = excluded.engine, makespan_s = excluded.makespan_s, doc = excluded.doc",
-                (plan["id"], plan["mission_id"], plan["status"], plan["engine"], plan.get("makespan_s"),
-                 _dumps(plan), plan.get("created_at") or now()))
-            if pddl is not None:
-                c.execute(
-                    "INSERT INTO plan_pddl (plan_id, domain, problem, plan, engine_plan) VALUES (%s, %s, %s, %s, %s) "
-                    "ON CONFLICT (plan_id) DO UPDATE SET domain = excluded.domain, problem = excluded.problem, "
-                    "plan = excluded.plan, engine_plan = excluded.engine_plan",
-                    (plan["id"], pddl.get("domain"), pddl.get("problem"), pddl.get("plan"), pddl.get("engine_plan")))
-
-    def get_plan(self, plan_id: str) -> dict[str, Any] | None:
-        with self._tx() as c:
-            row = c.execute("SELECT doc FROM plans WHERE id = %s", (plan_id,)).fetchone()
-        return json.loads(row[0]) if row else None
-
-    def get_pddl(self, plan_id: str) -> dict[str, str] | None:
-        with self._tx() as c:
-            row = c.execute("SELECT domain, problem, plan, engine_plan FROM plan_pddl WHERE plan_id = %s",
-                            (plan_id,)).fetchone()
-        if not row:
-            return None
-        keys = ("domain", "problem", "plan", "engine_plan")
-        return {k: v for k, v in zip(keys, row, strict=True) if v is not None}
-
-    def list_plans(self, mission_id: str) -> list[dict[str, Any]]:
-        with self._tx() as c:
-            rows = c.execute(
-                "SELECT id, status, engine, makespan_s, created_at, doc FROM plans WHERE mission_id = %s "
-                "ORDER BY created_at DESC, id", (mission_id,)).fetchall()
-        out = []
-        for r in rows:
-            doc = json.loads(r[5])
-            out.append({"id": r[0], "mission_id": mission_id, "status": r[1], "engine": r[2], "makespan_s": r[3],
-                        "created_at": r[4], "lower_bound_s": doc.get("lower_bound_s"),
-                        "solve_time_s": doc.get("solve_time_s")})
-        return out
-
-    def mark_stale_solves(self) -> int:
-        """Plans left 'solving' by a server that died: say so instead of leaving them pending."""
-        n = 0
-        with self._tx() as c:
-            rows = c.execute("SELECT id, doc FROM plans WHERE status = 'solving' FOR UPDATE").fetchall()
-            for pid, doc in rows:
-                d = json.loads(doc)
-                d.update(status="error", message="interrupted: the server stopped while this plan was being solved")
-                c.execute("UPDATE plans SET status = 'error', doc = %s WHERE id = %s", (_dumps(d), pid))
-                n += 1
-        return n
-
-    # -- executions -----------------------------------------------------------------------------
-    def save_execution(self, rec: ExecutionRecord) -> None:
-        with self._tx() as c:
-            c.execute(
-                "INSERT INTO executions (id, plan_id, status, state, created_at, updated_at) "
-                "VALUES (%s, %s, %s, %s, %s, %s) ON CONFLICT (id) DO UPDATE SET plan_id = excluded.plan_id, "
-                "status = excluded.status, state = excluded.state, updated_at = excluded.updated_at",
-                (rec.id, rec.plan_id, rec.status, _dumps(rec.state), rec.created_at, rec.updated_at))
-
-    def get_execution(self, execution_id: str) -> ExecutionRecord | None:
-        with self._tx() as c:
-            row = c.execute("SELECT id, plan_id, status, state, created_at, updated_at FROM executions "
-                            "WHERE id = %s", (execution_id,)).fetchone()
-        return ExecutionRecord(row[0], row[1], row[2], json.loads(row[3]), row[4], row[5]) if row else None
-
-    def list_executions(self, status: str | None = None) -> list[ExecutionRecord]:
-        q = "SELECT id, plan_id, status, state, created_at, updated_at FROM executions"
-        with self._tx() as c:
-            rows = (c.execute(q + " WHERE status = %s ORDER BY created_at, id", (status,)) if status
-                    else c.execute(q + " ORDER BY created_at, id")).fetchall()
-        return [ExecutionRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5]) for r in rows]
-
-    def append_events(self, execution_id: str, events: list[dict[str, Any]]) -> None:
-        if not events:
-            return
-        docs = [_dumps(e) for e in events]
-        with self._tx() as c:
-            # one appender per execution at a time: the next seq is read and written under the lock
-            c.execute("SELECT pg_advisory_xact_lock(hashtext(%s))", (execution_id,))
-            start = c.execute("SELECT COALESCE(MAX(seq), 0) FROM execution_events WHERE execution_id = %s",
-                              (execution_id,)).fetchone()[0]
-            c.executemany("INSERT INTO execution_events (execution_id, seq, doc) VALUES (%s, %s, %s)",
-                          [(execution_id, start + i + 1, d) for i, d in enumerate(docs)])
-
-    def list_events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]:
-        with self._tx() as c:
-            rows = c.execute("SELECT seq, doc FROM execution_events WHERE execution_id = %s AND seq > %s "
-                             "ORDER BY seq LIMIT %s", (execution_id, after, limit)).fetchall()
-        return [{"seq": r[0], **json.loads(r[1])} for r in rows]
+    def _lock_events(self, c: psycopg.Cursor, execution_id: str) -> None:
+        # one appender per execution at a time: the next seq is read and written under the lock
+        c.execute("SELECT pg_advisory_xact_lock(hashtext(%s))", (execution_id,))
 
 
 __all__ = ["PostgresStore", "NotFound"]
