@@ -197,6 +197,22 @@ def test_alerts_when_predicted_late(client, planned):
     assert sum(s["type"] == "alert" for s in stored) == len(alerts)
 
 
+def test_an_alert_comes_with_a_replan_ready_to_look_at(client, planned, oracle):
+    eid = start(client, planned["plan_id"], sea="rough", alert_delay_s=30, time_scale=150)["id"]
+    v = wait_for(client, eid, lambda v: v.get("proposal") is not None, timeout_s=60)
+    prop = v["proposal"]
+    assert v["plan_id"] == planned["plan_id"], "a proposal is not switched to by itself"
+    assert prop["at_s"] > 0 and prop["plan_id"] != planned["plan_id"]
+    assert prop["predicted_end_s"] == pytest.approx(prop["at_s"] + prop["makespan_s"], abs=1e-2)
+    plan = client.get(f"/api/plans/{prop['plan_id']}").json()
+    mission = client.get(f"/api/missions/{prop['mission_id']}").json()["mission"]
+    assert plan["status"] == "solved" and plan["mission_id"] == prop["mission_id"]
+    assert oracle(mission, plan) == []
+    # planned from the fleet's state at the alert: vehicles start where they were, not at their depots
+    assert any(veh.get("position") and veh["position"] != veh["depot"] for veh in mission["vehicles"])
+    client.post(f"/api/executions/{eid}/abort", headers=OP)
+
+
 # -- abort ------------------------------------------------------------------------------------
 def test_abort_holds_the_fleet(client, planned):
     eid = start(client, planned["plan_id"], time_scale=50)["id"]

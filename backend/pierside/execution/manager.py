@@ -75,6 +75,9 @@ PREDICT_REAL_S = 0.5
 MAX_TIME_SCALE = 10_000.0
 MAX_RUNNING = 32
 DEFAULT_ALERT_DELAY_S = 600.0
+# a replan proposal per alert, at most this often in simulated time, planned this quickly
+PROPOSAL_EVERY_SIM_S = 600.0
+PROPOSAL_TIME_LIMIT_S = 3.0
 # a held task's hand-over: long enough to be a real step, short enough to cost nothing
 HELD_SAMPLE_S = 0.001
 
@@ -119,12 +122,16 @@ class _Run:
     lag_s: float = 0.0
     updated_at: str = ""
     finished_at_s: float | None = None
+    proposal: dict[str, Any] | None = None
+    proposing: bool = False
 
 
 class ExecutionManager:
-    def __init__(self, state: Any) -> None:
+    def __init__(self, state: Any, *, propose_on_alert: bool = True) -> None:
         self.state = state
         self.runs: dict[str, _Run] = {}
+        self.propose_on_alert = propose_on_alert
+        self._background: set[asyncio.Task[None]] = set()
 
     @property
     def store(self) -> Any:
@@ -149,7 +156,9 @@ class ExecutionManager:
         return n
 
     async def shutdown(self) -> None:
-        tasks = []
+        tasks = list(self._background)
+        for t in tasks:
+            t.cancel()
         for run in self.runs.values():
             if run.task is not None and not run.task.done():
                 run.task.cancel()
@@ -301,8 +310,50 @@ class ExecutionManager:
                 run.alerts.append(alert)
                 run.alerts = run.alerts[-50:]
                 self._emit_other(run, "alert", alert)
+                self._maybe_propose(run)
             if level != prev and (level > prev or delay < 0.8 * thr * max(prev, 1)):
                 run.alert_level[vid] = level
+
+    def _maybe_propose(self, run: _Run) -> None:
+        """An alert comes with a replan ready to look at: planned from the fleet's state at the
+        alert, stored, but not switched to (the operator decides; `replan` plans afresh then)."""
+        if run.proposing or run.replanning or run.status != "running" or not self.propose_on_alert:
+            return
+        last = run.proposal.get("at_s") if run.proposal else None
+        if last is not None and run.sim.t - last < PROPOSAL_EVERY_SIM_S:
+            return
+        run.proposing = True
+        task = asyncio.get_running_loop().create_task(self._propose(run))
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
+
+    async def _propose(self, run: _Run) -> None:
+        try:
+            at = run.sim.t
+            predicted = (run.prediction or {}).get("predicted_makespan_s")
+            mission = Mission.model_validate(self.replan_mission(run))
+            ensure = getattr(self.state.pool, "ensure_capacity", None)
+            if ensure is not None:
+                ensure(PROPOSAL_TIME_LIMIT_S)
+            mission_id = "m-" + uuid.uuid4().hex[:12]
+            self.store.create_mission(mission_id, mission.model_dump(mode="json", by_alias=True, exclude_none=True))
+            plan = (await self._plan(mission, mission_id, "auto", PROPOSAL_TIME_LIMIT_S)).plan
+            if plan.status != "solved" or plan.makespan_s is None:
+                return
+            end = at + plan.makespan_s
+            run.proposal = {
+                "at_s": round(at, 3), "plan_id": plan.id, "mission_id": mission_id, "makespan_s": plan.makespan_s,
+                "predicted_end_s": round(end, 3), "current_predicted_end_s": predicted,
+                "gain_s": round(predicted - end, 3) if predicted is not None else None,
+                "message": (f"a replan from {at:.0f} s would end at {end:.0f} s"
+                            + (f" (the current plan is predicted to end at {predicted:.0f} s)"
+                               if predicted is not None else "")),
+            }
+            self._emit_other(run, "proposal", run.proposal)
+        except Exception as e:  # busy planner, a mission that cannot be built: no proposal, no harm
+            log.info("no replan proposal for %s: %s", run.id, e)
+        finally:
+            run.proposing = False
 
     def _publish_state(self, run: _Run) -> None:
         sim = run.sim
@@ -353,7 +404,7 @@ class ExecutionManager:
             "mission_id": run.mission_id,
             "time_scale": run.time_scale, "seed": run.seed, "sea": run.sea, "timed": run.timed,
             "padding_s": run.padding_s, "alert_delay_s": run.alert_delay_s,
-            "message": run.message, "alerts": run.alerts[-20:], "replans": run.replans,
+            "message": run.message, "alerts": run.alerts[-20:], "replans": run.replans, "proposal": run.proposal,
             "prediction": {k: v for k, v in run.prediction.items() if k != "vehicles"},
             "planned_makespan_s": round(run.sim.planned_makespan(), 3),
             "actual_makespan_s": round(run.sim.actual_makespan(), 3) if run.status != "running" else None,
@@ -379,6 +430,7 @@ class ExecutionManager:
             "actual_makespan_s": round(sim.actual_makespan(), 3) if run.status != "running" else None,
             "plans": list(sim.plans), "replans": run.replans, "replanning": run.replanning,
             "alerts": run.alerts[-20:], "lag_s": run.lag_s, "message": run.message,
+            "proposal": run.proposal,
             "created_at": run.created_at, "updated_at": run.updated_at,
         }
         if steps:
@@ -404,6 +456,7 @@ class ExecutionManager:
             "actual_makespan_s": st.get("actual_makespan_s"),
             "plans": st.get("plans") or [], "replans": st.get("replans") or [], "replanning": False,
             "alerts": st.get("alerts") or [], "lag_s": 0.0, "message": st.get("message"),
+            "proposal": st.get("proposal"),
             "created_at": rec.created_at, "updated_at": rec.updated_at,
         }
         if steps:
