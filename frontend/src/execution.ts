@@ -3,6 +3,7 @@
 import { ApiError, api, wsUrl } from './api/client';
 import type { DispatchRequest, ExecutionDoc, ExecutionEvent, ExecutionMessage, Mission, PlanDocument, Task } from './api/types';
 import { currentToken, tokenRejected } from './auth';
+import { parseProposal } from './lib/proposal';
 import { showPlan } from './planning';
 import { type Alert, type ExecState, store } from './state';
 import { reportError, toast } from './ui';
@@ -18,7 +19,7 @@ let alerted = new Set<string>();
 export const driftSettings = { threshold_s: 120 };
 
 function newExec(id: string, planId: string): ExecState {
-  return { id, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 }, delivered: new Set(), connected: false };
+  return { id, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 }, delivered: new Set(), connected: false, proposal: null };
 }
 
 export async function dispatch(req: DispatchRequest): Promise<void> {
@@ -109,6 +110,39 @@ function applyDoc(exec: ExecState, doc: ExecutionDoc): void {
   const delivered = doc.delivered_tasks;
   if (Array.isArray(delivered)) for (const t of delivered) exec.delivered.add(String(t));
   if (doc.plan_id) switchedTo(exec, doc.plan_id, exec.simTime);
+  if ('proposal' in doc) setProposal(exec, parseProposal(doc.proposal));
+}
+
+/** Records the server's latest replan proposal; tells the panel when it changed. */
+function setProposal(exec: ExecState, p: ExecState['proposal']): void {
+  // the server keeps the latest; a document without one says nothing new
+  if (!p || exec.proposal?.plan_id === p.plan_id) return;
+  const wasShown = !!exec.proposal && store.comparePlan?.id === exec.proposal.plan_id;
+  exec.proposal = p;
+  store.events.emit('proposal', { exec, proposal: p });
+  // the operator was looking at the previous proposal: show the new one in its place
+  if (wasShown && store.exec === exec) void showProposal({ quiet: true });
+}
+
+/** Shows a proposal as the compared plan: routes faint on the map, bars on the timeline from at_s. */
+export async function showProposal(opts: { quiet?: boolean } = {}): Promise<boolean> {
+  const exec = store.exec;
+  const p = exec?.proposal;
+  if (!exec || !p) return false;
+  // the proposal's times count from at_s: place it there on this execution's timeline
+  exec.planStart[p.plan_id] = p.at_s;
+  const plan = await showPlan(p.plan_id, { compare: true });
+  if (!plan) return false;
+  if (store.exec !== exec) return false;
+  // a newer proposal came in while this one loaded: show that one instead
+  if (exec.proposal && exec.proposal.plan_id !== p.plan_id) return showProposal(opts);
+  if (!opts.quiet) toast(`Showing the replan proposal (plan ${p.plan_id}) as the compared plan, from ${Math.round(p.at_s)} s.`, 'info', 3000);
+  return true;
+}
+
+export function hideProposal(): void {
+  const p = store.exec?.proposal;
+  if (p && store.comparePlan?.id === p.plan_id) store.setCompare(null);
 }
 
 /** The execution now follows `planId` (a replan, ours or another console's): show that plan. */
@@ -238,6 +272,9 @@ function handle(exec: ExecState, msg: ExecutionMessage): void {
       break;
     case 'replan_failed':
       toast(`Replan gave no new plan (${msg.status ?? 'failed'}): ${msg.message ?? 'the old plan goes on'}.`, 'warn', 7000);
+      break;
+    case 'proposal':
+      setProposal(exec, parseProposal(msg));
       break;
     case 'plan':
       if (msg.plan_id && !(msg.plan_id in exec.planStart)) {

@@ -16,6 +16,7 @@ import { refreshMissionList, saveMission } from './missions';
 import { initDiagnosisPanel } from './panels/diagnosis';
 import { initExecutionPanel } from './panels/execution';
 import { initFleetPanel } from './panels/fleet';
+import { initPanelToggles } from './panels/layout';
 import { initMissionPanel } from './panels/mission';
 import { initPlanPanel } from './panels/plan';
 import { initTasksPanel } from './panels/tasks';
@@ -75,7 +76,7 @@ function boot(): void {
         { label: 'plan routes', testid: 'toggle-routes', checked: true, onChange: (v) => routes.setVisible(v) },
         { label: 'coverage lines', testid: 'toggle-coverage', checked: true, onChange: (v) => coverageLayer.setVisible(v) },
       ]),
-      h('p', { class: 'muted small' }, 'Add a GeoJSON chart (soundings, restricted areas, wrecks…) with “Add chart layer” under Files. It is kept in this browser.'),
+      h('p', { class: 'muted small' }, 'Add a GeoJSON chart (soundings, restricted areas, wrecks…) or a raster PMTiles chart (a scanned nautical chart) with “Add chart layer” under Files. It is read here, never uploaded, and kept in this browser. MBTiles (SQLite) is not read: convert it to .pmtiles first (pmtiles convert chart.mbtiles chart.pmtiles).'),
     ),
   );
 
@@ -89,6 +90,10 @@ function boot(): void {
 
   const timeline = new GanttTimeline($('#timeline'));
   initResizer(map, timeline);
+  const panels = initPanelToggles($('.layout'), $('.center'), () => {
+    map.invalidateSize({ pan: false });
+    timeline.redraw();
+  });
 
   installShortcuts({
     plan: planCtl.plan,
@@ -109,6 +114,8 @@ function boot(): void {
     fitTasks,
     home: () => map.setView(HOME, HOME_ZOOM),
     fitTimeline: () => timeline.fit(),
+    toggleLeft: () => panels.toggle('left'),
+    toggleRight: () => panels.toggle('right'),
   });
 
   store.events.on('mission', ({ reason }) => {

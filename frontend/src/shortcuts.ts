@@ -17,6 +17,8 @@ export interface ShortcutActions {
   fitTasks: () => void;
   home: () => void;
   fitTimeline: () => void;
+  toggleLeft: () => void;
+  toggleRight: () => void;
 }
 
 export const SHORTCUTS: [string, string][] = [
@@ -34,6 +36,8 @@ export const SHORTCUTS: [string, string][] = [
   ['F', 'Fit the map to the tasks'],
   ['H', 'Back to the harbour'],
   ['T', 'Fit the timeline to the plan'],
+  ['[', 'Hide or show the left panel (mission, fleet, tasks)'],
+  [']', 'Hide or show the right panel (plan, execution)'],
   ['Esc', 'Stop drawing / leave the current mode'],
   ['?', 'Show or hide this help'],
 ];
@@ -96,6 +100,14 @@ export function installShortcuts(a: ShortcutActions): void {
     if (ctrl && (key === 'y' || key === 'Y')) {
       e.preventDefault();
       a.redo();
+      return;
+    }
+    // [ and ] need AltGr on many layouts (Portuguese among them), which Windows reports as Ctrl+Alt
+    const altGr = e.getModifierState?.('AltGraph') ?? false;
+    if ((key === '[' || key === ']') && (altGr || (!ctrl && !e.altKey))) {
+      e.preventDefault();
+      if (key === '[') a.toggleLeft();
+      else a.toggleRight();
       return;
     }
     if (ctrl || e.altKey) return;

@@ -8,6 +8,7 @@ import type {
   Mission,
   PlanDocument,
   PlanSummary,
+  ReplanProposal,
   Role,
   VehicleState,
 } from './api/types';
@@ -38,6 +39,8 @@ export interface ExecState {
   /** tasks whose data were delivered (communicate ended) */
   delivered: Set<string>;
   connected: boolean;
+  /** the server's latest replan proposal (attached to a drift alert), not switched to */
+  proposal: ReplanProposal | null;
 }
 
 export interface StoreEvents extends Record<string, unknown> {
@@ -53,6 +56,7 @@ export interface StoreEvents extends Record<string, unknown> {
   execTick: ExecState;
   execEvent: { exec: ExecState; event: ExecutionEvent };
   alert: Alert;
+  proposal: { exec: ExecState; proposal: ReplanProposal | null };
   saved: string;
   busy: { what: string; on: boolean };
   drawMode: string | null;
@@ -204,6 +208,14 @@ export function installTestHook(): void {
     },
     get comparePlanId(): string | null {
       return store.comparePlan?.id ?? null;
+    },
+    /** where the compared plan starts on the timeline, s (a replan proposal starts at its at_s) */
+    get compareOffset(): number | null {
+      const c = store.comparePlan;
+      return c ? store.exec?.planStart[c.id] ?? 0 : null;
+    },
+    get proposal(): ReplanProposal | null {
+      return store.exec?.proposal ? clone(store.exec.proposal) : null;
     },
     get executionId(): string | null {
       return store.exec?.id ?? null;

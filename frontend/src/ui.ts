@@ -106,6 +106,24 @@ export function pickFile(accept: string, testid: string): Promise<{ name: string
   });
 }
 
+/** Opens the file chooser; resolves with the File itself (for binary files), or null when cancelled. */
+export function pickLocalFile(accept: string, testid: string): Promise<File | null> {
+  return new Promise((resolve) => {
+    const input = h('input', { type: 'file', accept, style: 'display:none', 'data-testid': testid });
+    document.body.append(input);
+    input.addEventListener('change', () => {
+      const f = input.files?.[0] ?? null;
+      input.remove();
+      resolve(f);
+    });
+    input.addEventListener('cancel', () => {
+      input.remove();
+      resolve(null);
+    });
+    input.click();
+  });
+}
+
 export function numberInput(attrs: Attrs & { value: number | string }, onCommit: (v: number) => void): HTMLInputElement {
   const el = h('input', { type: 'number', inputmode: 'decimal', ...attrs }) as HTMLInputElement;
   el.addEventListener('change', () => {

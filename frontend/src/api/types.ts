@@ -223,6 +223,20 @@ export interface DiscrepancyRow {
 
 export type ExecutionStatus = 'running' | 'done' | 'aborted' | string;
 
+/** A replan proposal the execution manager attaches to a drift alert: a stored, solved plan of a
+ * stored mission, planned from the fleet's state at `at_s` and not switched to. The plan's times
+ * count from `at_s`; `predicted_end_s` and `current_predicted_end_s` are execution (sim) times. */
+export interface ReplanProposal {
+  at_s: number;
+  plan_id: string;
+  mission_id: string;
+  makespan_s: number;
+  predicted_end_s: number;
+  current_predicted_end_s: number | null;
+  gain_s: number | null;
+  message: string;
+}
+
 export interface ExecutionDoc {
   id: string;
   plan_id: string;
@@ -231,6 +245,7 @@ export interface ExecutionDoc {
   vehicles: Record<string, VehicleState>;
   discrepancy: DiscrepancyRow[];
   delivered_tasks?: string[];
+  proposal?: ReplanProposal | null;
   [extra: string]: unknown;
 }
 
@@ -285,7 +300,8 @@ export type ExecutionMessage =
   | { type: 'alert'; message: string; predicted_delay_s?: number | null; vehicle?: string | null; sim_time_s?: number; threshold_s?: number }
   | { type: 'done'; status: ExecutionStatus; discrepancy?: DiscrepancyRow[]; delivered_tasks?: string[]; message?: string | null; sim_time_s?: number }
   | { type: 'replanned' | 'replan_failed'; plan_id: string; mission_id?: string; at_s?: number; status?: string; message?: string | null }
-  | { type: 'plan'; plan_id: string; [k: string]: unknown };
+  | { type: 'plan'; plan_id: string; [k: string]: unknown }
+  | ({ type: 'proposal'; execution_id?: string; seq?: number } & ReplanProposal);
 
 export type ProgressMessage =
   | { type: 'started'; plan_id: string; engine: string; time_limit_s?: number }

@@ -24,6 +24,19 @@ export function fmtClock(s: number): string {
   return neg ? `-${body}` : body;
 }
 
+/** Always hours, minutes and seconds, two digits each: 01:02:03 (hours grow past 99 as needed). */
+export function fmtHms(s: number | null | undefined): string {
+  if (s === null || s === undefined || !Number.isFinite(s)) return '—';
+  const neg = s < 0;
+  let t = Math.round(Math.abs(s));
+  const h = Math.floor(t / 3600);
+  t -= h * 3600;
+  const m = Math.floor(t / 60);
+  const sec = t - m * 60;
+  const body = `${String(h).padStart(2, '0')}:${String(m).padStart(2, '0')}:${String(sec).padStart(2, '0')}`;
+  return neg ? `-${body}` : body;
+}
+
 export function fmtDistance(m: number | null | undefined): string {
   if (m === null || m === undefined || !Number.isFinite(m)) return '—';
   return m >= 1000 ? `${(m / 1000).toFixed(2)} km` : `${Math.round(m)} m`;

@@ -30,6 +30,7 @@ export function createMap(container: HTMLElement): L.Map {
   const panes: [string, number][] = [
     ['basemap', 200],
     ['detail', 210],
+    ['chartTiles', 220],
     ['charts', 250],
     ['labels', 260],
     ['coverage', 350],

@@ -1,8 +1,9 @@
 // Execution panel: dispatch (time scale, sea state, seed), live status, vehicles, alerts with a
 // drift threshold, the discrepancy table, abort, and "replan from here" with phase-2 contacts.
 import type { SeaState } from '../api/types';
-import { abort, detach, dispatch, driftSettings, replan, replanTasks, watch } from '../execution';
+import { abort, detach, dispatch, driftSettings, hideProposal, replan, replanTasks, showProposal, watch } from '../execution';
 import { fmtClock, fmtNum } from '../lib/format';
+import { proposalStale, proposalText } from '../lib/proposal';
 import { store } from '../state';
 import { api } from '../api/client';
 import { clear, h, reportError, section, setOperatorControls, toast } from '../ui';
@@ -33,6 +34,10 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   const threshold = h('input', { type: 'number', min: 1, step: 10, value: driftSettings.threshold_s, 'data-testid': 'drift-threshold', 'aria-label': 'Drift alert threshold, s' }) as HTMLInputElement;
   const alertsBox = h('ol', { class: 'alerts', 'data-testid': 'alerts' });
   const alertBanner = h('div', { class: 'alert-banner', 'data-testid': 'alert-banner', hidden: true, role: 'alert' });
+  const proposalText_ = h('p', { class: 'proposal-text', 'data-testid': 'proposal-text' });
+  const proposalShow = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'proposal-show', title: 'Draw the proposed plan on the map and the timeline, next to the current one' }, 'Show');
+  const proposalReplan = h('button', { class: 'btn btn-small btn-primary op', type: 'button', 'data-testid': 'proposal-replan', title: 'Replan from the fleet’s state now (plans afresh, with the engine and time limit below)' }, 'Replan now');
+  const proposalBox = h('div', { class: 'proposal', 'data-testid': 'proposal', hidden: true, role: 'status' }, proposalText_, h('div', { class: 'btn-row' }, proposalShow, proposalReplan));
   const discBox = h('div', { 'data-testid': 'discrepancy-table' });
   const replanEngine = engineSelect('replan-engine');
   const replanLimit = h('input', { type: 'number', class: 'op', min: 1, max: 600, value: 10, 'data-testid': 'replan-time-limit', 'aria-label': 'Replan time limit, s' }) as HTMLInputElement;
@@ -54,6 +59,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
       h('h3', {}, 'Alerts'),
       h('label', { class: 'inline' }, 'Alert when an action drifts more than (s)', threshold),
       alertsBox,
+      proposalBox,
       h('h3', {}, 'Planned vs actual (per vehicle and action)'),
       discBox,
       h('h3', {}, 'Replan from here'),
@@ -100,7 +106,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     if (v > 0) driftSettings.threshold_s = v;
   });
   addContact.addEventListener('click', () => deps.drawContact());
-  replanBtn.addEventListener('click', async () => {
+  const doReplan = async () => {
     const lim = Number(replanLimit.value);
     const plan = await replan(replanEngine.value || 'auto', lim > 0 ? lim : 10);
     clear(replanResult);
@@ -108,6 +114,22 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
       replanResult.append(
         h('p', { 'data-testid': 'replan-plan', 'data-plan-id': plan.id, 'data-mission-id': plan.mission_id }, `New plan ${plan.id} (${plan.status}) for new mission ${plan.mission_id}. The execution continues on it.`),
       );
+  };
+  replanBtn.addEventListener('click', () => void doReplan());
+  proposalReplan.addEventListener('click', () => void doReplan());
+  proposalShow.addEventListener('click', async () => {
+    const p = store.exec?.proposal;
+    if (!p) return;
+    if (store.comparePlan?.id === p.plan_id) hideProposal();
+    else {
+      proposalShow.disabled = true;
+      try {
+        await showProposal();
+      } finally {
+        proposalShow.disabled = false;
+      }
+    }
+    renderProposal();
   });
 
   let bannerTimer = 0;
@@ -174,6 +196,28 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     for (const a of e.alerts.slice(0, 30)) alertsBox.append(h('li', { class: `alert alert-${a.source}`, 'data-testid': 'alert-item' }, h('b', {}, fmtClock(a.at_s)), ` ${a.message}`, a.delay_s != null && a.source === 'server' ? ` (predicted delay ${Math.round(a.delay_s)} s)` : ''));
   };
 
+  /** The latest replan proposal, while it still applies (no replan since it was made). */
+  const renderProposal = () => {
+    const e = store.exec;
+    const p = e?.proposal ?? null;
+    if (!e || !p || proposalStale(p, e.planStart, e.planId)) {
+      if (p && store.comparePlan?.id === p.plan_id && e && proposalStale(p, e.planStart, e.planId)) hideProposal();
+      proposalBox.hidden = true;
+      return;
+    }
+    proposalBox.hidden = false;
+    proposalBox.dataset.planId = p.plan_id;
+    proposalBox.dataset.missionId = p.mission_id;
+    proposalBox.dataset.atS = String(p.at_s);
+    const better = p.gain_s !== null && p.gain_s > 0;
+    proposalBox.className = `proposal${better ? ' better' : ''}`;
+    proposalText_.textContent = proposalText(p) + (e.status === 'running' ? '' : ' · the execution has ended');
+    proposalText_.title = `${p.message} · plan ${p.plan_id} of mission ${p.mission_id}, planned from ${fmtClock(p.at_s)} (makespan ${Math.round(p.makespan_s)} s)`;
+    const shown = store.comparePlan?.id === p.plan_id;
+    proposalShow.textContent = shown ? 'Hide' : 'Show';
+    proposalShow.dataset.shown = String(shown);
+  };
+
   const renderDiscrepancy = () => {
     clear(discBox);
     const e = store.exec;
@@ -202,6 +246,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     dispatchBtn.disabled = store.readOnly || !store.plan || store.plan.status !== 'solved' || running;
     abortBtn.disabled = store.readOnly || !running;
     replanBtn.disabled = store.readOnly || !e;
+    proposalReplan.disabled = store.readOnly || !e;
     addContact.disabled = store.readOnly || !e;
     detachBtn.disabled = !e;
   };
@@ -211,8 +256,15 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     renderAlerts();
     renderDiscrepancy();
     renderReplan();
+    renderProposal();
     syncControls();
   });
+  store.events.on('proposal', ({ exec, proposal }) => {
+    if (exec !== store.exec) return;
+    renderProposal();
+    if (proposal && !proposalBox.hidden) toast(proposalText(proposal), 'info', 6000);
+  });
+  store.events.on('compare', () => renderProposal());
   store.events.on('execTick', () => renderStatus());
   store.events.on('execEvent', () => renderReplan());
   store.events.on('mission', () => renderReplan());
@@ -220,11 +272,15 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   store.events.on('role', syncControls);
   store.events.on('busy', (b) => {
     if (b.what === 'replan') replanBtn.textContent = b.on ? 'Replanning…' : 'Replan from here';
-    if (b.what === 'replan' && b.on) replanBtn.disabled = true;
-    else syncControls();
+    if (b.what === 'replan') proposalReplan.textContent = b.on ? 'Replanning…' : 'Replan now';
+    if (b.what === 'replan' && b.on) {
+      replanBtn.disabled = true;
+      proposalReplan.disabled = true;
+    } else syncControls();
   });
   renderStatus(true);
   renderAlerts();
   renderDiscrepancy();
+  renderProposal();
   syncControls();
 }

@@ -1,0 +1,64 @@
+import { describe, expect, it } from 'vitest';
+import { fmtHms } from '../src/lib/format';
+import { parsePanelState, togglePanel } from '../src/lib/panels';
+import { fmtGain, parseProposal, proposalStale, proposalText } from '../src/lib/proposal';
+
+const msg = {
+  type: 'proposal',
+  at_s: 1800.5,
+  plan_id: 'p-abc',
+  mission_id: 'm-def',
+  makespan_s: 3600,
+  predicted_end_s: 5400.5,
+  current_predicted_end_s: 5800.5,
+  gain_s: 400,
+  message: 'a replan from 1800 s would end at 5400 s (the current plan is predicted to end at 5800 s)',
+};
+
+describe('replan proposals', () => {
+  it('formats clock times as HH:MM:SS', () => {
+    expect(fmtHms(0)).toBe('00:00:00');
+    expect(fmtHms(5400.5)).toBe('01:30:01');
+    expect(fmtHms(3599.4)).toBe('00:59:59');
+    expect(fmtHms(100 * 3600)).toBe('100:00:00');
+    expect(fmtHms(-61)).toBe('-00:01:01');
+    expect(fmtHms(null)).toBe('—');
+  });
+  it('reads a proposal from the WebSocket message or the execution document', () => {
+    const p = parseProposal(msg)!;
+    expect(p.plan_id).toBe('p-abc');
+    expect(p.gain_s).toBe(400);
+    expect(parseProposal(null)).toBeNull();
+    expect(parseProposal({ plan_id: 'x' })).toBeNull();
+    // no gain sent: worked out from the two ends
+    expect(parseProposal({ ...msg, gain_s: null })!.gain_s).toBe(400);
+    // no current prediction: no gain either
+    const q = parseProposal({ ...msg, gain_s: null, current_predicted_end_s: null })!;
+    expect(q.gain_s).toBeNull();
+    expect(proposalText(q)).toBe('Replan ready: would end at 01:30:01');
+  });
+  it('says what the operator gains', () => {
+    expect(proposalText(parseProposal(msg)!)).toBe('Replan ready: would end at 01:30:01 (current plan predicted 01:36:41, gain 7 min)');
+    expect(fmtGain(0)).toBe('gain 0 min');
+    expect(fmtGain(-130)).toBe('no gain: 2 min later');
+    expect(fmtGain(null)).toBe('gain unknown');
+  });
+  it('is stale once the execution switched plan after it', () => {
+    const p = parseProposal(msg)!;
+    expect(proposalStale(p, { 'p-1': 0 }, 'p-1')).toBe(false);
+    expect(proposalStale(p, { 'p-1': 0, 'p-2': 1900 }, 'p-2')).toBe(true);
+    expect(proposalStale(p, { 'p-1': 0, 'p-2': 1000 }, 'p-2')).toBe(false);
+  });
+});
+
+describe('side panels', () => {
+  it('remembers which panels are collapsed', () => {
+    expect(parsePanelState(null)).toEqual({ left: false, right: false });
+    expect(parsePanelState('not json')).toEqual({ left: false, right: false });
+    expect(parsePanelState('{"left":true,"right":"yes"}')).toEqual({ left: true, right: false });
+    const s = togglePanel({ left: false, right: false }, 'right');
+    expect(s).toEqual({ left: false, right: true });
+    expect(togglePanel(s, 'right')).toEqual({ left: false, right: false });
+    expect(togglePanel(s, 'left', false)).toEqual({ left: false, right: true });
+  });
+});
