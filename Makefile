@@ -29,6 +29,7 @@ run: setup
 
 test: setup
 	$(VENV)/bin/ruff check .
+	cd frontend && npm test --silent
 	$(VENV)/bin/pytest -q -p no:cacheprovider tests
 
 test-fast: $(VENV)/.installed
