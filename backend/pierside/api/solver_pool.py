@@ -136,7 +136,9 @@ def solve_in_child(
     running = _Running(proc)
     if register:
         register(running)
-    deadline = t0 + time_limit_s + DIAGNOSIS_BUDGET_S + GRACE_S + 5.0
+    # the engine's limit, then (when it finds nothing) a check with the default engine and the
+    # diagnosis budget, then decoding and checking
+    deadline = t0 + time_limit_s + min(time_limit_s, 5.0) + DIAGNOSIS_BUDGET_S + GRACE_S + 5.0
     result: tuple[str, dict[str, str]] | None = None
     try:
         while time.monotonic() < deadline:

@@ -48,11 +48,12 @@ def plan_mission(
     plan_id: str | None = None,
     on_progress: ProgressFn | None = None,
     diagnose: bool = True,
+    bound: bool = True,
 ) -> PlanOutcome:
     t0 = time.monotonic()
     pid = plan_id or new_plan_id()
     try:
-        return _plan(mission, engine, time_limit_s, mission_id, pid, on_progress, diagnose, t0)
+        return _plan(mission, engine, time_limit_s, mission_id, pid, on_progress, diagnose, bound, t0)
     except Exception as e:  # the last line of defence: a bug here is an error plan, not a crash
         doc = PlanDocument(id=pid, mission_id=mission_id, status="error", engine=engine,
                            message=f"internal error while planning: {type(e).__name__}: {e}",
@@ -68,6 +69,7 @@ def _plan(
     pid: str,
     on_progress: ProgressFn | None,
     diagnose: bool,
+    with_bound: bool,
     t0: float,
 ) -> PlanOutcome:
 
@@ -103,7 +105,8 @@ def _plan(
     bound_box: list[float | None] = [None]
     bounder = threading.Thread(target=lambda: bound_box.__setitem__(0, _lower_bound(inst)), daemon=True,
                                name="lower-bound")
-    bounder.start()
+    if with_bound:
+        bounder.start()
     try:
         result = eng.solve(inst, time_limit_s, on_progress)
     except Exception as e:  # an engine bug must not escape the core
@@ -112,7 +115,8 @@ def _plan(
     if "plan" in pddl:
         # the engine's own text keeps its clock; "plan" is written from the re-timed steps on demand
         pddl["engine_plan"] = pddl.pop("plan")
-    bounder.join(timeout=5.0)
+    if with_bound:
+        bounder.join(timeout=5.0)
     bound = bound_box[0]
     if result.lower_bound_s is not None and math.isfinite(result.lower_bound_s):
         bound = max(bound or 0.0, result.lower_bound_s)
@@ -157,7 +161,8 @@ def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, ti
                          issues=[DiagnosisIssue(kind="engine_failure", message=reason)])
 
     def solve(m: Mission, limit: float) -> bool:
-        out = plan_mission(m, engine=helper, time_limit_s=limit, diagnose=False)
+        # the diagnosis only asks "is there a plan": no bound, no nested diagnosis
+        out = plan_mission(m, engine=helper, time_limit_s=limit, diagnose=False, bound=False)
         return out.plan.status == "solved"
 
     # an engine that failed where the default one succeeds is not a property of the mission
