@@ -5,6 +5,7 @@ headless Debian Chromium driven by Playwright. Every request the page makes must
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import socket
@@ -162,6 +163,15 @@ class Console:
     def draw_point(self, at: tuple[float, float]) -> None:
         self.page.click("[data-testid=draw-point]")
         self.click_map(*at)
+
+    def import_mission(self, tmp_path: Path, doc: dict) -> None:
+        """Load a mission document through the console's own Import button."""
+        f = tmp_path / f"{doc['name']}.json"
+        f.write_text(json.dumps(doc))
+        with self.page.expect_file_chooser() as fc:
+            self.page.click("[data-testid=import-mission]")
+        fc.value.set_files(str(f))
+        self.page.wait_for_function("(n) => window.pierside.mission.tasks.length === n", arg=len(doc["tasks"]))
 
     def mission(self) -> dict:
         return self.page.evaluate("window.pierside.mission")

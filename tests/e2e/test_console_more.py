@@ -20,15 +20,6 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "domains" / "examples"
 HOME = (-8.7005, 41.1845)  # lon, lat: the console's harbour view
 
 
-def _import_mission(console, tmp_path: Path, doc: dict) -> None:
-    f = tmp_path / f"{doc['name']}.json"
-    f.write_text(json.dumps(doc))
-    with console.page.expect_file_chooser() as fc:
-        console.page.click("[data-testid=import-mission]")
-    fc.value.set_files(str(f))
-    console.page.wait_for_function("(n) => window.pierside.mission.tasks.length === n", arg=len(doc["tasks"]))
-
-
 # ---- replan proposals ----------------------------------------------------------------------------
 
 CLOCK = r"\d{2,}:\d{2}:\d{2}"
@@ -36,7 +27,7 @@ CLOCK = r"\d{2,}:\d{2}:\d{2}"
 
 def test_a_drift_alert_comes_with_a_replan_proposal_to_compare(console, tmp_path):
     page = console.open().login().page
-    _import_mission(console, tmp_path, json.loads((EXAMPLES / "leixoes-phase1.json").read_text()))
+    console.import_mission(tmp_path, json.loads((EXAMPLES / "leixoes-phase1.json").read_text()))
     first = console.plan(time_limit=3)
     assert first["status"] == "solved"
     assert page.is_hidden("[data-testid=proposal]")

@@ -23,20 +23,11 @@ def _shots(tmp_path: Path) -> Path:
     return d
 
 
-def _import(console, tmp_path: Path, doc: dict) -> None:
-    f = tmp_path / f"{doc['name']}.json"
-    f.write_text(json.dumps(doc))
-    with console.page.expect_file_chooser() as fc:
-        console.page.click("[data-testid=import-mission]")
-    fc.value.set_files(str(f))
-    console.page.wait_for_function("(n) => window.pierside.mission.tasks.length === n", arg=len(doc["tasks"]))
-
-
 def test_walk_through_the_leixoes_trial(console, tmp_path):
     shots = _shots(tmp_path)
     page = console.open().login().page
     phase1 = json.loads((EXAMPLES / "leixoes-phase1.json").read_text())
-    _import(console, tmp_path, phase1)
+    console.import_mission(tmp_path, phase1)
     page.wait_for_selector("path.coverage-line", state="attached")
     page.wait_for_timeout(800)
     page.screenshot(path=str(shots / "01-mission.png"))
@@ -54,7 +45,7 @@ def test_walk_through_the_leixoes_trial(console, tmp_path):
     low["name"] = "leixoes-low-battery"
     for v in low["vehicles"]:
         v["battery_wh"] = 9
-    _import(console, tmp_path, low)
+    console.import_mission(tmp_path, low)
     bad = console.plan(time_limit=2)
     assert bad["status"] != "solved"
     page.wait_for_selector("[data-testid=diagnosis]")
@@ -63,7 +54,7 @@ def test_walk_through_the_leixoes_trial(console, tmp_path):
     page.screenshot(path=str(shots / "03-diagnosis.png"))
 
     # dispatch the phase-1 plan and watch it
-    _import(console, tmp_path, phase1)
+    console.import_mission(tmp_path, phase1)
     first = console.plan(time_limit=3)
     assert first["status"] == "solved"
     page.fill("[data-testid=dispatch-time-scale]", "150")

@@ -18,7 +18,7 @@ import psycopg
 
 from .base import NotFound
 from .migrations import POSTGRES_MIGRATIONS
-from .sql import SqlStore, run_script
+from .sql import SqlStore
 
 # any constant: the key of the advisory lock that serialises migrations
 _MIGRATION_LOCK = 0x50494552  # "PIER"
@@ -106,16 +106,7 @@ class PostgresStore(SqlStore):
         self._pool = _Pool(database_url, pool_size)
         with self._tx() as c:
             c.execute("SELECT pg_advisory_xact_lock(%s)", (_MIGRATION_LOCK,))
-            c.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
-            row = c.execute("SELECT version FROM schema_version").fetchone()
-            current = row[0] if row else 0
-            for version, sql in POSTGRES_MIGRATIONS:
-                if version > current:
-                    run_script(c, sql)
-                    current = version
-            c.execute("DELETE FROM schema_version")
-            c.execute("INSERT INTO schema_version (version) VALUES (%s)", (current,))
-        self.schema_version = current
+            self.schema_version = self._migrate(c, POSTGRES_MIGRATIONS)
 
     # -- plumbing -------------------------------------------------------------------------------
     @contextmanager

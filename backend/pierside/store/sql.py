@@ -48,6 +48,19 @@ class SqlStore:
     def close(self) -> None:
         raise NotImplementedError
 
+    def _migrate(self, c: Any, migrations: list[tuple[int, str]]) -> int:
+        """Apply the numbered migrations newer than the stored version, inside the open transaction."""
+        c.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
+        row = c.execute("SELECT version FROM schema_version").fetchone()
+        current = row[0] if row else 0
+        for version, sql in migrations:
+            if version > current:
+                run_script(c, sql)
+                current = version
+        c.execute("DELETE FROM schema_version")
+        c.execute(self._q("INSERT INTO schema_version (version) VALUES (?)"), (current,))
+        return current
+
     def _q(self, sql: str) -> str:
         return sql if self.param == "?" else sql.replace("?", self.param)
 

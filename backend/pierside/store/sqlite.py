@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .base import NotFound
 from .migrations import MIGRATIONS
-from .sql import SqlStore, run_script
+from .sql import SqlStore
 
 
 class SqliteStore(SqlStore):
@@ -21,16 +21,7 @@ class SqliteStore(SqlStore):
         self._local = threading.local()
         self._lock = threading.RLock()
         with self._tx() as c:
-            c.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)")
-            row = c.execute("SELECT version FROM schema_version").fetchone()
-            current = row[0] if row else 0
-            for version, sql in MIGRATIONS:
-                if version > current:
-                    run_script(c, sql)
-                    current = version
-            c.execute("DELETE FROM schema_version")
-            c.execute("INSERT INTO schema_version (version) VALUES (?)", (current,))
-        self.schema_version = current
+            self.schema_version = self._migrate(c, MIGRATIONS)
 
     # -- plumbing -------------------------------------------------------------------------------
     def _conn(self) -> sqlite3.Connection:
