@@ -233,21 +233,15 @@ class FleetSimulator:
                     padding_s: float | None = None) -> None:
         """Continue from where every vehicle is on a new plan (its t = 0 is now). A step in
         progress is abandoned; steps not started are cancelled."""
-        for rec in self.records.values():
-            if rec.status == "running":
-                rec.status = "abandoned"
-                rec.actual_end_s = self.t
-                self._event("abandoned", rec)
-            elif rec.status == "pending":
-                rec.status = "cancelled"
+        self._stop_steps()
         if timed is not None:
             self.timed = timed
         if padding_s is not None:
             self.padding_s = float(padding_s)
         self._load(plan, mission)
 
-    def hold(self) -> None:
-        """Abort: every vehicle stops where it is; running steps are abandoned."""
+    def _stop_steps(self) -> None:
+        """A step in progress is abandoned (its data does not count); steps not started are cancelled."""
         for rec in self.records.values():
             if rec.status == "running":
                 rec.status = "abandoned"
@@ -255,6 +249,10 @@ class FleetSimulator:
                 self._event("abandoned", rec)
             elif rec.status == "pending":
                 rec.status = "cancelled"
+
+    def hold(self) -> None:
+        """Abort: every vehicle stops where it is; running steps are abandoned."""
+        self._stop_steps()
         for v in self.vehicles.values():
             if v.status == "active":
                 v.status = "aborted"

@@ -1,25 +1,23 @@
 // Number and time formatting for the operator (metres, seconds, watt-hours).
 
+/** Whole seconds split into sign, hours, minutes and seconds. */
+function splitHms(s: number): { neg: boolean; h: number; m: number; sec: number } {
+  const t = Math.round(Math.abs(s));
+  const h = Math.floor(t / 3600);
+  const m = Math.floor((t - h * 3600) / 60);
+  return { neg: s < 0, h, m, sec: t - h * 3600 - m * 60 };
+}
+
 export function fmtDuration(s: number | null | undefined): string {
   if (s === null || s === undefined || !Number.isFinite(s)) return '—';
-  const neg = s < 0;
-  let t = Math.round(Math.abs(s));
-  const h = Math.floor(t / 3600);
-  t -= h * 3600;
-  const m = Math.floor(t / 60);
-  const sec = t - m * 60;
+  const { neg, h, m, sec } = splitHms(s);
   const body = h > 0 ? `${h}h ${String(m).padStart(2, '0')}m ${String(sec).padStart(2, '0')}s` : m > 0 ? `${m}m ${String(sec).padStart(2, '0')}s` : `${sec}s`;
   return neg ? `-${body}` : body;
 }
 
 /** Clock-style elapsed time: 1:02:03 or 2:03. */
 export function fmtClock(s: number): string {
-  const neg = s < 0;
-  let t = Math.round(Math.abs(s));
-  const h = Math.floor(t / 3600);
-  t -= h * 3600;
-  const m = Math.floor(t / 60);
-  const sec = t - m * 60;
+  const { neg, h, m, sec } = splitHms(s);
   const body = h > 0 ? `${h}:${String(m).padStart(2, '0')}:${String(sec).padStart(2, '0')}` : `${m}:${String(sec).padStart(2, '0')}`;
   return neg ? `-${body}` : body;
 }
@@ -27,12 +25,7 @@ export function fmtClock(s: number): string {
 /** Always hours, minutes and seconds, two digits each: 01:02:03 (hours grow past 99 as needed). */
 export function fmtHms(s: number | null | undefined): string {
   if (s === null || s === undefined || !Number.isFinite(s)) return '—';
-  const neg = s < 0;
-  let t = Math.round(Math.abs(s));
-  const h = Math.floor(t / 3600);
-  t -= h * 3600;
-  const m = Math.floor(t / 60);
-  const sec = t - m * 60;
+  const { neg, h, m, sec } = splitHms(s);
   const body = `${String(h).padStart(2, '0')}:${String(m).padStart(2, '0')}:${String(sec).padStart(2, '0')}`;
   return neg ? `-${body}` : body;
 }

@@ -13,7 +13,7 @@ from ...execution import imc_export
 from ...execution.manager import DEFAULT_ALERT_DELAY_S, MAX_TIME_SCALE, ConflictError, ExecutionManager
 from ...models.mission import Mission, Task
 from ...models.plan import PlanDocument
-from ..deps import Operator, State, StoreDep, websocket_role
+from ..deps import Operator, State, StoreDep, websocket_allowed
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
 from .plans import engine_or_422
@@ -259,7 +259,7 @@ async def evaluate_plan(plan_id: str, state: State,
 async def execution_ws(ws: WebSocket, execution_id: str) -> None:
     """`state` first, then every `state`, `event`, `alert` of the execution, and `done` at its end."""
     state = ws.app.state.pierside
-    if websocket_role(ws) == "anonymous" and not state.settings.loopback:
+    if not websocket_allowed(ws):
         await ws.close(code=4401)
         return
     mgr = state.executions

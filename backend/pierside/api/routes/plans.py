@@ -13,7 +13,7 @@ from ...core.engines import registry
 from ...core.pddl_plan import pddl_texts
 from ...models.mission import Mission
 from ...models.plan import PlanDocument
-from ..deps import Operator, State, StoreDep, websocket_role
+from ..deps import Operator, State, StoreDep, websocket_allowed
 from ..planning import prefer_robust, progress_topic, run_plan
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
@@ -151,7 +151,7 @@ async def get_pddl(plan_id: str, store: StoreDep) -> PddlTexts:
 async def progress(ws: WebSocket, mission_id: str) -> None:
     """Anytime progress of the solves of a mission: `started`, `progress` per improvement, `done`."""
     state = ws.app.state.pierside
-    if websocket_role(ws) == "anonymous" and not state.settings.loopback:
+    if not websocket_allowed(ws):
         await ws.close(code=4401)
         return
     await ws.accept()
