@@ -106,6 +106,13 @@ class Fleet(Protocol):
         actual times (see `simulator.FleetSimulator._event`)."""
         ...
 
+    def drain_notices(self) -> list[dict[str, Any]]:
+        """What the vehicles' link said since the last call, for the operator: dicts with `kind`
+        (dispatched | dispatch_failed | plan_completed | plan_failed | vehicle_error |
+        contact_lost | contact_regained | entity_missing), `vehicle`, `system`, `message`, `t_s`.
+        The simulated fleet has none."""
+        ...
+
     async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
         """Go on with a new plan from where every vehicle is (its t = 0 is now)."""
         ...
