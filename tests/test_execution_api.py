@@ -377,29 +377,44 @@ def test_schema_lists_the_routes(client):
 
 
 # -- restarts and access ----------------------------------------------------------------------
-def test_restart_marks_running_executions_interrupted(tmp_path):
+def test_restart_resumes_running_executions_and_interrupts_only_what_cannot_go_on(tmp_path):
     doc = mixed_mission()
     with make_client(tmp_path) as c:
         mid = c.post("/api/missions", json=doc, headers=OP).json()["id"]
         pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=OP).json()["id"]
-        eid = start(c, pid, time_scale=200)["id"]
+        eid = start(c, pid, time_scale=500)["id"]
+        gone = start(c, pid, time_scale=500)["id"]
         wait_for(c, eid, lambda v: v["progress"]["steps_done"] >= 1)
-    # a process that died without shutting down leaves `running` in the store
+        left_at = c.get(f"/api/executions/{eid}").json()["sim_time_s"]
     store = SqliteStore(tmp_path / "pierside.sqlite3")
+    # a row of a version that kept no fleet state cannot go on
     store.save_execution(ExecutionRecord("x-crashed", pid, "running", {"sim_time_s": 12.0, "records": []},
                                          "2026-01-01T00:00:00+00:00", "2026-01-01T00:00:00+00:00"))
+    # nor one whose plan is gone from the store
+    rec = store.get_execution(gone)
+    rec.state["plans"][0]["plan_id"] = "p-deleted"
+    store.save_execution(rec)
     store.close()
     with make_client(tmp_path) as c:
         v = c.get(f"/api/executions/{eid}").json()
-        assert v["status"] == "interrupted"
-        assert v["sim_time_s"] > 0 and v["vehicles"]
-        assert any(e["type"] == "event" for e in c.get(f"/api/executions/{eid}/events").json())
-        crashed = c.get("/api/executions/x-crashed").json()
-        assert crashed["status"] == "interrupted" and crashed["sim_time_s"] == 12.0
-        assert c.post(f"/api/executions/{eid}/replan", json={}, headers=OP).status_code == 409
-        assert c.post(f"/api/executions/{eid}/abort", headers=OP).status_code == 409
-        msgs = watch(c, eid)
-        assert [m["type"] for m in msgs] == ["state", "done"] and msgs[-1]["status"] == "interrupted"
+        assert v["status"] == "running" and v["sim_time_s"] >= left_at - 2.0 * 2, v["status"]
+        msgs = watch(c, eid, timeout_s=60)
+        assert msgs[-1]["type"] == "done" and msgs[-1]["status"] == "done"
+        v = c.get(f"/api/executions/{eid}").json()
+        assert sorted(v["delivered_tasks"]) == sorted(t["id"] for t in doc["tasks"])
+        stored = c.get(f"/api/executions/{eid}/events").json()
+        assert [s["seq"] for s in stored] == list(range(1, len(stored) + 1))
+        steps = [(s["kind"], s["step"]) for s in stored if s["type"] == "event"]
+        assert len(steps) == len(set(steps)), "an event was said twice"
+        for bad in ("x-crashed", gone):
+            x = c.get(f"/api/executions/{bad}").json()
+            assert x["status"] == "interrupted" and "restart" in x["message"], x
+            assert c.post(f"/api/executions/{bad}/replan", json={}, headers=OP).status_code == 409
+            assert c.post(f"/api/executions/{bad}/abort", headers=OP).status_code == 409
+            again = watch(c, bad)
+            assert [m["type"] for m in again] == ["state", "done"] and again[-1]["status"] == "interrupted"
+            assert c.get(f"/api/executions/{bad}/events").json()[-1] == again[-1]
+        assert c.get("/api/executions/x-crashed").json()["sim_time_s"] == 12.0
 
 
 def test_off_loopback_needs_a_token(tmp_path):

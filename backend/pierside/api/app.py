@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import importlib
 import logging
 import re
 import threading
@@ -21,10 +20,14 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from .. import __version__
 from ..config import Settings, load_settings
+from ..execution.fleets import Fleets
+from ..execution.manager import ExecutionManager
 from ..store import open_store
 from .bus import EventBus
 from .deps import AppState, Reader
-from .routes import missions, plans, system, tools
+from .openapi import with_message_schemas
+from .planning import PoolPlanner
+from .routes import executions, missions, plans, system, tools
 from .solver_pool import SolverPool, warm_up
 
 log = logging.getLogger("pierside")
@@ -116,18 +119,8 @@ class _TooLarge(Exception):
     pass
 
 
-def _execution_module():
-    try:
-        return importlib.import_module("pierside.execution.manager"), importlib.import_module(
-            "pierside.api.routes.executions")
-    except ImportError as e:
-        log.warning("execution support not loaded: %s", e)
-        return None, None
-
-
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or load_settings()
-    manager_mod, exec_routes = _execution_module()
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -137,18 +130,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             log.warning("marked %d interrupted solve(s) from a previous run", stale)
         bus = EventBus()
         bus.bind(asyncio.get_running_loop())
-        state = AppState(settings=settings, store=store, bus=bus,
-                         pool=SolverPool(settings.max_solves, settings.max_queue))
+        pool = SolverPool(settings.max_solves, settings.max_queue)
+        # the executive gets its parts here; it knows nothing of the api
+        executions = ExecutionManager(store=store, publisher=bus, planner=PoolPlanner(store, bus, pool),
+                                      fleets=Fleets(), max_time_limit_s=settings.max_time_limit_s)
+        state = AppState(settings=settings, store=store, bus=bus, pool=pool, executions=executions)
         app.state.pierside = state
         threading.Thread(target=warm_up, daemon=True, name="forkserver-warm-up").start()
-        if manager_mod is not None:
-            state.executions = manager_mod.ExecutionManager(state)
-            await state.executions.startup()
+        await executions.startup()
         try:
             yield
         finally:
-            if state.executions is not None:
-                await state.executions.shutdown()
+            await executions.shutdown()
             store.close()
 
     app = FastAPI(
@@ -179,10 +172,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # system's routes choose their own guard (health and whoami stay open); the rest need a reader off loopback
     app.include_router(system.router)
-    for r in (missions.router, plans.router, tools.router):
+    for r in (missions.router, plans.router, tools.router, executions.router):
         app.include_router(r, dependencies=[Reader])
-    if exec_routes is not None:
-        app.include_router(exec_routes.router, dependencies=[Reader])
+    with_message_schemas(app)
     _mount_console(app, settings.frontend_dist)
     app.add_middleware(GuardMiddleware)
     return app

@@ -1,7 +1,9 @@
 """In-process publish/subscribe between producers (solver pool, simulator) and WebSockets.
 
-Topics are strings (`execution:<id>`, `progress:<mission id>`). A slow subscriber loses its
-oldest messages rather than slowing the producer: a console that lags sees fewer frames.
+Topics are strings (`execution:<id>`, `progress:<mission id>`); messages are the wire form
+(`models.execution.wire`) of the `models.execution` message models, so what a subscriber gets is
+sent as it is. A slow subscriber loses its oldest messages rather than slowing the producer: a
+console that lags sees fewer frames.
 """
 
 from __future__ import annotations
@@ -35,9 +37,6 @@ class EventBus:
         """Call from any thread (worker threads, the solver pool's reader)."""
         if self._loop is not None and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self.publish, topic, message)
-
-    def subscribers(self, topic: str) -> int:
-        return len(self._subs.get(topic, ()))
 
     @asynccontextmanager
     async def subscribe(self, topic: str) -> AsyncIterator[asyncio.Queue[dict[str, Any]]]:

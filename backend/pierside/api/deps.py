@@ -23,14 +23,15 @@ import json
 import logging
 import os
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import Depends, HTTPException, Request, WebSocket, WebSocketException, status
+from fastapi import Depends, HTTPException, Request, WebSocketException, status
 from starlette.requests import HTTPConnection
 
 from ..config import Settings
+from ..execution.manager import ExecutionManager
 from ..store import Store
 from .bus import EventBus
 from .solver_pool import SolverPool
@@ -47,9 +48,7 @@ class AppState:
     store: Store
     bus: EventBus
     pool: SolverPool
-    # the execution manager (pierside.execution.manager.ExecutionManager), set at start-up
-    executions: Any = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    executions: ExecutionManager
 
 
 def _state_of(app: Any) -> AppState:
@@ -176,20 +175,6 @@ def require_operator(request: Request) -> None:
             detail="this request changes things: send 'Authorization: Bearer <operator token>'",
             headers={"WWW-Authenticate": "Bearer"},
         )
-
-
-def websocket_role(ws: WebSocket) -> Role:
-    token = _bearer(ws.headers.get("authorization")) or ws.query_params.get("token")
-    return role_for_token(_state_of(ws.app).settings, token)
-
-
-def may_read(settings: Settings, role: Role) -> bool:
-    """Reads: anyone on a loopback host, observers and operators elsewhere."""
-    return settings.loopback or role != "anonymous"
-
-
-def websocket_allowed(ws: WebSocket) -> bool:
-    return may_read(_state_of(ws.app).settings, websocket_role(ws))
 
 
 def require_reader(conn: HTTPConnection) -> None:

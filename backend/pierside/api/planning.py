@@ -6,9 +6,13 @@ import asyncio
 import time
 
 from ..core.planner import PlanOutcome, new_plan_id
+from ..models.execution import PlanningDone, PlanningProgress, PlanningStarted, wire
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
+from ..store import Store
+from .bus import EventBus
 from .deps import AppState
+from .solver_pool import SolverPool
 
 
 def progress_topic(mission_id: str) -> str:
@@ -19,32 +23,51 @@ async def run_plan(
     state: AppState, *, mission: Mission, mission_id: str, engine: str, time_limit_s: float
 ) -> PlanOutcome:
     """Raises solver_pool.Busy when over capacity; otherwise always returns a stored plan."""
+    return await solve_and_store(state.store, state.bus, state.pool, mission=mission, mission_id=mission_id,
+                                 engine=engine, time_limit_s=time_limit_s)
+
+
+async def solve_and_store(store: Store, bus: EventBus, pool: SolverPool, *, mission: Mission, mission_id: str,
+                          engine: str, time_limit_s: float) -> PlanOutcome:
     plan_id = new_plan_id()
     topic = progress_topic(mission_id)
     t0 = time.monotonic()
 
     def on_progress(t_s: float, makespan_s: float) -> None:
-        state.bus.publish_threadsafe(topic, {"type": "progress", "plan_id": plan_id, "engine": engine,
-                                             "t_s": round(t_s, 3), "makespan_s": round(makespan_s, 3)})
+        bus.publish_threadsafe(topic, wire(PlanningProgress(plan_id=plan_id, engine=engine, t_s=round(t_s, 3),
+                                                            makespan_s=round(makespan_s, 3))))
 
-    state.pool.ensure_capacity(time_limit_s)
-    state.bus.publish(topic, {"type": "started", "plan_id": plan_id, "engine": engine,
-                              "time_limit_s": time_limit_s})
+    pool.ensure_capacity(time_limit_s)
+    bus.publish(topic, wire(PlanningStarted(plan_id=plan_id, engine=engine, time_limit_s=time_limit_s)))
     # a placeholder row: a server killed mid-solve leaves it, and start-up marks it interrupted
-    state.store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "solving", "engine": engine,
-                           "solve_time_s": 0.0})
+    store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "solving", "engine": engine,
+                     "solve_time_s": 0.0})
     try:
-        out = await state.pool.solve(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                                     plan_id=plan_id, on_progress=on_progress)
+        out = await pool.solve(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
+                               plan_id=plan_id, on_progress=on_progress)
     except BaseException:
-        state.store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "error", "engine": engine,
-                               "solve_time_s": round(time.monotonic() - t0, 3),
-                               "message": "the solve did not run (server busy or shutting down)"})
+        store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "error", "engine": engine,
+                         "solve_time_s": round(time.monotonic() - t0, 3),
+                         "message": "the solve did not run (server busy or shutting down)"})
         raise
-    state.store.save_plan(out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
-    state.bus.publish(topic, {"type": "done", "plan_id": plan_id, "status": out.plan.status,
-                              "makespan_s": out.plan.makespan_s})
+    store.save_plan(out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
+    bus.publish(topic, wire(PlanningDone(plan_id=plan_id, status=out.plan.status, makespan_s=out.plan.makespan_s)))
     return out
+
+
+class PoolPlanner:
+    """The executive's planner (`execution.manager.Planner`): the solver pool, plans stored and
+    their progress published as for any other solve."""
+
+    def __init__(self, store: Store, bus: EventBus, pool: SolverPool) -> None:
+        self.store, self.bus, self.pool = store, bus, pool
+
+    async def plan(self, mission: Mission, mission_id: str, engine: str, time_limit_s: float) -> PlanOutcome:
+        return await solve_and_store(self.store, self.bus, self.pool, mission=mission, mission_id=mission_id,
+                                     engine=engine, time_limit_s=time_limit_s)
+
+    def ensure_capacity(self, time_limit_s: float) -> None:
+        self.pool.ensure_capacity(time_limit_s)
 
 
 async def prefer_robust(state: AppState, *, mission: Mission, mission_id: str, new: PlanDocument, runs: int,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Callable, Iterable
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 from fastapi import WebSocket, WebSocketDisconnect
@@ -28,14 +28,14 @@ async def stream_topic(
     bus: EventBus,
     topic: str,
     *,
-    first: Callable[[], Iterable[dict[str, Any]]] | None = None,
+    first: Callable[[], Awaitable[list[dict[str, Any]]]] | None = None,
     last: Callable[[dict[str, Any]], bool] = lambda m: False,
 ) -> None:
     """`first` runs after subscribing, so nothing published in between is missed."""
     async with bus.subscribe(topic) as q:
 
         async def pump() -> None:
-            for m in first() if first else ():
+            for m in await first() if first else ():
                 await ws.send_json(m)
                 if last(m):
                     return

@@ -1,32 +1,40 @@
-"""Executions: a simulated fleet running a stored plan in (scaled) real time, replanning, robustness.
+"""The executive: a fleet running a stored plan in (scaled) real time, replanning, robustness.
 
-One asyncio task per running execution advances the simulator so that `time_scale` simulated
-seconds pass per real second (fixed sim steps of `simulator.DEFAULT_DT_S`; at most ~25 ms of
-stepping per 50 ms tick, so a busy simulation slips rather than starving the server; the slip
-is reported as `lag_s`). Everything it says goes on the bus topic `execution:<id>`:
+The executive drives a `fleet.Fleet` and asks nothing of what it is: the simulated fleet
+(`simulator.FleetSimulator`) or real vehicles (`imc_fleet.ImcFleet`). Its parts are handed in
+when the app is built: the `Planner`, the store, the `Publisher` (the bus), the clock and the
+`fleet.FleetProvider`.
 
-- `state`: the contract's vehicles map and sim_time_s, every 2 s of simulated time but at most
-  5 times per real second (a modem's rate, and what a console can draw);
+One asyncio task per running execution moves the fleet's clock on so that `time_scale` fleet
+seconds pass per real second (`Fleet.advance`, at most ~25 ms of work per 50 ms tick, so a busy
+simulation slips rather than starving the server; the slip is reported as `lag_s`). Everything
+it says is a `models.execution` message on the bus topic `execution:<id>`:
+
+- `state`: the vehicles and the fleet's time, every 2 s of fleet time but at most 5 times per
+  real second (a modem's rate, and what a console can draw);
 - `event`: a step started, ended (with planned and actual times and the difference), was
   abandoned (abort, replan, empty battery); also `replanned`, `replan_failed`, `battery_empty`;
 - `alert`: a vehicle's predicted delay (its remaining steps at the durations seen so far in this
   execution, the robustness priors until there are 3 of a kind) passed the operator's threshold
-  `alert_delay_s` (again at 2x, 3x, ...);
-- `done`: the execution ended (status done or aborted), with the discrepancy table.
+  `alert_delay_s` (again at 2x, 3x, ...); `proposal`: a replan ready to look at;
+- `vehicle`: what a real vehicle's link said (dispatched, failed, contact lost, ...);
+- `done`: the execution ended (done, aborted, failed), with the discrepancy table.
 
-Events and alerts are persisted (`store.append_events`, about twice a second and at every end);
-a snapshot (vehicles, every step's record, plans, parameters) is saved every 2 real seconds and
-at every change of status, so a reader never depends on the process that ran it.
+Persistence (`writer.ExecutionWriter`, off the event loop, in order): every message but `state`
+is stored with its `seq` about twice a second; a snapshot (the view, every step's record, the
+fleet's whole state, the last `seq`) every 2 real seconds and at every change of status, in one
+transaction with the messages up to it.
 
-Restart (`startup`): an execution the store still says is `running` was left by a process that
-died. We mark it `interrupted`, keeping its last persisted snapshot and events: nothing that was
-persisted is lost and nothing is replayed. (Resuming would need the simulator's full internal
-state, including its random streams; a restarted sim would silently diverge.) `shutdown` does the
-same, orderly, for the executions running at that moment.
+Restart (`startup`): an execution the store says is `running` goes on from its last snapshot:
+the provider rebuilds its fleet (the simulator from its saved state, random streams included;
+real vehicles are followed again from their telemetry), the messages stored after the snapshot's
+`seq` are dropped (the resumed run says them again, the same), and its loop starts again at the
+snapshot's time. Only what cannot go on (a plan gone from the store, a snapshot that does not
+fit) becomes `interrupted`. `shutdown` leaves a snapshot of every running execution for that.
 
-Replanning (`replan`): the simulated clock is paused while the planner runs (the fleet waits
-where it is), the new mission is built from the fleet's state at that instant, and when a plan
-is found every vehicle switches to it; if none is found the old plan continues. Choices:
+Replanning (`replan`): the fleet's clock is paused while the planner runs (a simulated fleet
+waits where it is), the new mission is built from the fleet's state at that instant, and when a
+plan is found every vehicle switches to it; if none is found the old plan continues. Choices:
 
 - an action in progress is abandoned (a survey is redone whole, a sample again, a communicate
   again): the contract's plans start every vehicle at t = 0 and data counts only for a finished
@@ -44,38 +52,54 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import importlib
-import inspect
 import logging
 import math
 import re
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Protocol
 
-from ..core.planner import PlanOutcome, new_plan_id
-from ..models.mission import Mission
+from pydantic import BaseModel
+
+from ..core.planner import PlanOutcome
+from ..models.execution import (
+    AlertMessage,
+    DoneMessage,
+    EventMessage,
+    ExecutionStatus,
+    ExecutionSummary,
+    ExecutionView,
+    ProposalMessage,
+    StateMessage,
+    VehicleMessage,
+    parse_message,
+    wire,
+)
+from ..models.mission import Mission, Task
 from ..models.plan import PlanDocument
-from ..store.base import ExecutionRecord
+from ..store.base import ExecutionRecord, Store
 from . import robustness
-from .sea import SEA_STATES, Sea
-from .simulator import DEFAULT_DT_S, FleetSimulator, StepRecord, discrepancy_table
+from .fleet import Fleet, FleetOptions, FleetProvider
+from .simulator import DEFAULT_DT_S, discrepancy_table
+from .writer import ExecutionWriter
 
 log = logging.getLogger("pierside.execution")
 
 TICK_S = 0.05
 STEP_BUDGET_S = 0.025
+SLIP_S = 50 * DEFAULT_DT_S  # fleet seconds behind before the clock slips instead of bursting later
 STATE_SIM_S = 2.0
 STATE_REAL_S = 0.2
 PERSIST_EVENTS_S = 0.5
 PERSIST_STATE_S = 2.0
 PREDICT_REAL_S = 0.5
-MAX_TIME_SCALE = 10_000.0
+FLUSH_WAIT_S = 5.0
 MAX_RUNNING = 32
 DEFAULT_ALERT_DELAY_S = 600.0
-# a replan proposal per alert, at most this often in simulated time, planned this quickly
+# a replan proposal per alert, at most this often in fleet time, planned this quickly
 PROPOSAL_EVERY_SIM_S = 600.0
 PROPOSAL_TIME_LIMIT_S = 3.0
 # a held task's hand-over: long enough to be a real step, short enough to cost nothing
@@ -86,12 +110,34 @@ class ConflictError(ValueError):
     """The request does not fit the execution's or the plan's state (HTTP 409)."""
 
 
+class UnknownVehicle(ValueError):
+    """A request names a vehicle the execution does not have (HTTP 422 naming it)."""
+
+    def __init__(self, index: int, vehicle: str) -> None:
+        super().__init__(f"no vehicle {vehicle!r} in this execution")
+        self.index = index
+
+
+class Planner(Protocol):
+    """Plans a mission and stores the plan (the api builds it around its solver pool)."""
+
+    async def plan(self, mission: Mission, mission_id: str, engine: str, time_limit_s: float) -> PlanOutcome: ...
+
+    def ensure_capacity(self, time_limit_s: float) -> None:
+        """Raise (the pool's Busy) when a solve of this length cannot be taken now."""
+        ...
+
+
+class Publisher(Protocol):
+    def publish(self, topic: str, message: dict[str, Any]) -> None: ...
+
+
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
-def _topic(eid: str) -> str:
-    return f"execution:{eid}"
+def topic(execution_id: str) -> str:
+    return f"execution:{execution_id}"
 
 
 @dataclass
@@ -100,20 +146,17 @@ class _Run:
     plan_id: str
     original_plan_id: str
     mission_id: str
-    sim: FleetSimulator
-    time_scale: float
-    seed: int
-    sea: str
-    timed: bool
-    padding_s: float
+    fleet: Fleet
+    options: FleetOptions
     alert_delay_s: float
     created_at: str
-    status: str = "running"
+    writer: ExecutionWriter
+    status: ExecutionStatus = "running"
     message: str | None = None
     task: asyncio.Task[None] | None = None
     paused: bool = False
     replanning: bool = False
-    pending_events: list[dict[str, Any]] = field(default_factory=list)
+    pending: list[dict[str, Any]] = field(default_factory=list)  # stored messages not yet handed to the writer
     seq: int = 0
     alert_level: dict[str, int] = field(default_factory=dict)
     alerts: list[dict[str, Any]] = field(default_factory=list)
@@ -121,41 +164,45 @@ class _Run:
     prediction: dict[str, Any] = field(default_factory=dict)
     lag_s: float = 0.0
     updated_at: str = ""
-    finished_at_s: float | None = None
     proposal: dict[str, Any] | None = None
     proposing: bool = False
+    done_message: dict[str, Any] | None = None
+    learnt: set[tuple[int, int]] = field(default_factory=set)  # records the learner has counted
 
 
 class ExecutionManager:
-    def __init__(self, state: Any, *, propose_on_alert: bool = True) -> None:
-        self.state = state
-        self.runs: dict[str, _Run] = {}
+    def __init__(self, *, store: Store, publisher: Publisher, planner: Planner, fleets: FleetProvider,
+                 clock: Callable[[], float] = time.monotonic, max_time_limit_s: float = 300.0,
+                 propose_on_alert: bool = True) -> None:
+        self.store = store
+        self.publisher = publisher
+        self.planner = planner
+        self.fleets = fleets
+        self.clock = clock
+        self.max_time_limit_s = max_time_limit_s
         self.propose_on_alert = propose_on_alert
+        self.runs: dict[str, _Run] = {}
+        self.learner = robustness.DurationLearner()
         self._background: set[asyncio.Task[None]] = set()
-
-    @property
-    def store(self) -> Any:
-        return self.state.store
-
-    @property
-    def bus(self) -> Any:
-        return self.state.bus
 
     # -- lifecycle ------------------------------------------------------------------------------
     async def startup(self) -> int:
-        """Executions left `running` by a previous process -> `interrupted` (their last snapshot kept)."""
-        n = 0
-        for rec in self.store.list_executions(status="running"):
-            st = dict(rec.state)
-            st["message"] = "interrupted: the server stopped while this execution ran; its last snapshot is kept"
-            st["interrupted_at"] = _now()
-            self.store.save_execution(ExecutionRecord(rec.id, rec.plan_id, "interrupted", st, rec.created_at, _now()))
-            n += 1
-        if n:
-            log.info("marked %d execution(s) interrupted", n)
-        return n
+        """Read the learnt factors once; go on with the executions a previous process left running.
+        Returns how many were resumed."""
+        await asyncio.to_thread(self.learner.load, self.store)
+        resumed = 0
+        for rec in await asyncio.to_thread(self.store.list_executions, "running"):
+            try:
+                await self._resume(rec)
+                resumed += 1
+            except (KeyError, ValueError) as e:
+                await self._interrupt(rec, f"interrupted: the execution could not go on after a restart ({e})")
+        if resumed:
+            log.info("resumed %d execution(s)", resumed)
+        return resumed
 
     async def shutdown(self) -> None:
+        """Stop every loop and leave a snapshot of each running execution (the next start resumes it)."""
         tasks = list(self._background)
         for t in tasks:
             t.cancel()
@@ -168,22 +215,61 @@ class ExecutionManager:
                 await t
         for run in self.runs.values():
             if run.status == "running":
-                run.status = "interrupted"
-                run.message = "interrupted: the server shut down while this execution ran"
-                self._drain(run)
-                self._emit_other(run, "done", {"status": run.status, "sim_time_s": round(run.sim.t, 3),
-                                               "discrepancy": run.sim.discrepancy(), "message": run.message})
-            with contextlib.suppress(Exception):
-                self._persist(run, events=True)
+                self._emit_fleet(run)
+                self._snapshot(run)
+            await run.writer.close()
         self.runs.clear()
 
+    async def _interrupt(self, rec: ExecutionRecord, message: str) -> None:
+        st = dict(rec.state)
+        seq = int(st.get("seq") or 0) + 1
+        done = DoneMessage(execution_id=rec.id, seq=seq, status="interrupted", sim_time_s=st.get("sim_time_s") or 0.0,
+                           planned_makespan_s=st.get("planned_makespan_s"),
+                           discrepancy=discrepancy_table(st.get("records") or []),
+                           delivered_tasks=st.get("delivered_tasks") or [], message=message)
+        st.update(message=message, interrupted_at=_now(), seq=seq)
+        st.pop("fleet_state", None)
+        summary = dict(rec.summary or {})
+        await asyncio.to_thread(self.store.save_execution,
+                                ExecutionRecord(rec.id, rec.plan_id, "interrupted", st, rec.created_at, _now(),
+                                                summary, robustness.ratios_from_records(st.get("records") or [])),
+                                [wire(done)])
+        log.warning("execution %s: %s", rec.id, message)
+
+    async def _resume(self, rec: ExecutionRecord) -> None:
+        st = rec.state
+        if "fleet_state" not in st:
+            raise ValueError("it was stored without its fleet's state")
+        plans = [await asyncio.to_thread(self.load_plan, p["plan_id"], solved_only=False) for p in st["plans"]]
+        options = self._options_of(st)
+        fleet = self.fleets.restore(st["fleet_state"], plans, options)
+        seq = int(st["seq"])
+        dropped = await asyncio.to_thread(self.store.truncate_events, rec.id, seq)
+        run = _Run(id=rec.id, plan_id=rec.plan_id, original_plan_id=st["original_plan_id"],
+                   mission_id=st["mission_id"], fleet=fleet, options=options, alert_delay_s=st["alert_delay_s"],
+                   created_at=rec.created_at, writer=ExecutionWriter(self.store, rec.id), seq=seq,
+                   alert_level=dict(st.get("alert_level") or {}), alerts=list(st.get("alerts") or []),
+                   replans=list(st.get("replans") or []), proposal=st.get("proposal"), message=st.get("message"),
+                   updated_at=rec.updated_at)
+        self.runs[run.id] = run
+        run.task = asyncio.create_task(self._loop(run), name=f"execution-{run.id}")
+        log.info("execution %s resumed at %.1f s (seq %d, %d later message(s) dropped)", run.id, fleet.t, seq,
+                 dropped)
+
+    @staticmethod
+    def _options_of(st: dict[str, Any]) -> FleetOptions:
+        return FleetOptions(kind=st.get("fleet", "sim"), time_scale=float(st["time_scale"]), seed=int(st["seed"]),
+                            sea=st["sea"], timed=bool(st.get("timed")), padding_s=float(st.get("padding_s") or 0.0),
+                            bindings=dict(st.get("bindings") or {}))
+
     # -- loading ------------------------------------------------------------------------------
-    def load_plan(self, plan_id: str) -> tuple[PlanDocument, Mission]:
-        """The stored plan and its mission. KeyError: unknown plan (or mission gone)."""
+    def load_plan(self, plan_id: str, *, solved_only: bool = True) -> tuple[PlanDocument, Mission]:
+        """The stored plan and its mission (blocking: call it in a thread). KeyError: unknown plan
+        (or mission gone); ConflictError: not solved."""
         doc = self.store.get_plan(plan_id)
         if doc is None:
             raise KeyError(f"no plan {plan_id!r}")
-        if doc.get("status") != "solved":
+        if solved_only and doc.get("status") != "solved":
             raise ConflictError(f"plan {plan_id} is {doc.get('status')}: only a solved plan can be executed, "
                                 "evaluated or exported")
         plan = PlanDocument.model_validate(doc)
@@ -193,106 +279,136 @@ class ExecutionManager:
         return plan, Mission.model_validate(mrec.doc)
 
     # -- start ----------------------------------------------------------------------------------
-    async def start(self, plan_id: str, time_scale: float = 60.0, seed: int = 1, sea: str = "realistic", *,
-                    alert_delay_s: float = DEFAULT_ALERT_DELAY_S, timed: bool = False,
-                    padding_s: float = 0.0) -> dict[str, Any]:
-        if not (0 < float(time_scale) <= MAX_TIME_SCALE) or not math.isfinite(float(time_scale)):
-            raise ValueError(f"time_scale must be in (0, {MAX_TIME_SCALE:g}]")
-        if sea not in SEA_STATES:
-            raise ValueError(f"sea must be one of {', '.join(SEA_STATES)}")
-        if padding_s < 0 or alert_delay_s <= 0:
-            raise ValueError("padding_s must be >= 0 and alert_delay_s > 0")
-        plan, mission = self.load_plan(plan_id)
-        if plan.status != "solved":
-            raise ConflictError(f"plan {plan_id} is {plan.status}: only a solved plan can be executed")
+    async def start(self, plan_id: str, options: FleetOptions, *,
+                    alert_delay_s: float = DEFAULT_ALERT_DELAY_S) -> ExecutionView:
+        """A new execution of the plan. KeyError, ConflictError, ValueError (options), and from the
+        provider BindingError (bindings that do not fit) and DispatchError (a vehicle refused)."""
+        if alert_delay_s <= 0:
+            raise ValueError("alert_delay_s must be > 0")
+        plan, mission = await asyncio.to_thread(self.load_plan, plan_id)
         if sum(1 for r in self.runs.values() if r.status == "running") >= MAX_RUNNING:
             raise ConflictError(f"{MAX_RUNNING} executions are running already; abort one first")
-        sim = FleetSimulator(plan, mission, sea=Sea(sea, int(seed)), seed=int(seed), timed=timed,
-                             padding_s=padding_s, dt=DEFAULT_DT_S)
+        fleet = self.fleets.create(plan, mission, options)
+        try:
+            await fleet.dispatch()
+        except BaseException:
+            with contextlib.suppress(Exception):  # stop what was sent before the refusal
+                await fleet.hold(None)
+            raise
         eid = "x-" + uuid.uuid4().hex[:12]
         t = _now()
-        run = _Run(id=eid, plan_id=plan.id, original_plan_id=plan.id, mission_id=plan.mission_id, sim=sim,
-                   time_scale=float(time_scale), seed=int(seed), sea=sea, timed=bool(timed),
-                   padding_s=float(padding_s), alert_delay_s=float(alert_delay_s), created_at=t, updated_at=t)
+        run = _Run(id=eid, plan_id=plan.id, original_plan_id=plan.id, mission_id=plan.mission_id, fleet=fleet,
+                   options=options, alert_delay_s=float(alert_delay_s), created_at=t, updated_at=t,
+                   writer=ExecutionWriter(self.store, eid))
         self.runs[eid] = run
-        self._persist(run)
+        self._emit_fleet(run)
+        self._snapshot(run)
         run.task = asyncio.create_task(self._loop(run), name=f"execution-{eid}")
         return self.view(run)
 
     # -- the loop -------------------------------------------------------------------------------
     async def _loop(self, run: _Run) -> None:
-        sim = run.sim
-        base_real, base_sim = time.monotonic(), sim.t
-        last_state_real = -1e9
-        last_state_sim = -1e9
-        last_events_real = last_persist_real = last_predict_real = time.monotonic()
+        fleet = run.fleet
+        clock = self.clock
+        base_real, base_t = clock(), fleet.t
+        last_events = last_persist = last_predict = clock()
         try:
             self._publish_state(run)
-            last_state_real, last_state_sim = time.monotonic(), sim.t
+            last_state_real, last_state_t = clock(), fleet.t
             while run.status == "running":
                 await asyncio.sleep(TICK_S)
                 if run.status != "running":
                     break
-                now = time.monotonic()
+                now = clock()
                 if run.paused:
-                    base_real, base_sim = now, sim.t
-                    continue
-                target = base_sim + (now - base_real) * run.time_scale
-                t_budget = time.perf_counter() + STEP_BUDGET_S
-                n = 0
-                while sim.t + sim.dt <= target + 1e-9 and not sim.done:
-                    sim.step()
-                    n += 1
-                    if n % 32 == 0 and time.perf_counter() > t_budget:
-                        break
-                behind = target - sim.t
-                run.lag_s = round(max(0.0, behind) / run.time_scale, 3)
-                if behind > 50 * sim.dt:  # cannot keep up: slip instead of bursting later
-                    base_real, base_sim = now, sim.t
-                evs = sim.drain_events()
-                ended = any(e["kind"] in ("end", "abandoned") for e in evs)
-                self._emit(run, evs)
-                if ended or now - last_predict_real >= PREDICT_REAL_S or sim.done:
+                    base_real, base_t = now, fleet.t
+                target = base_t + (now - base_real) * run.options.time_scale
+                fleet.advance(target, time.perf_counter() + STEP_BUDGET_S)
+                behind = target - fleet.t
+                run.lag_s = round(max(0.0, behind) / run.options.time_scale, 3)
+                if behind > SLIP_S:  # cannot keep up: slip instead of bursting later
+                    base_real, base_t = now, fleet.t
+                ended = self._emit_fleet(run)
+                if ended or now - last_predict >= PREDICT_REAL_S or fleet.done:
                     self._check_alerts(run)
-                    last_predict_real = now
-                if sim.done:
+                    last_predict = now
+                if fleet.failure is not None:
+                    run.message = fleet.failure
+                    self._finish(run, "failed")
+                    break
+                if fleet.done:
                     self._finish(run, "done")
                     break
-                if sim.t - last_state_sim >= STATE_SIM_S and now - last_state_real >= STATE_REAL_S:
+                if fleet.t - last_state_t >= STATE_SIM_S and now - last_state_real >= STATE_REAL_S:
                     self._publish_state(run)
-                    last_state_real, last_state_sim = now, sim.t
-                if now - last_events_real >= PERSIST_EVENTS_S:
-                    self._flush_events(run)
-                    last_events_real = now
-                if now - last_persist_real >= PERSIST_STATE_S:
-                    self._persist(run)
-                    last_persist_real = now
+                    last_state_real, last_state_t = now, fleet.t
+                if now - last_persist >= PERSIST_STATE_S:
+                    self._snapshot(run)
+                    last_persist = last_events = now
+                elif now - last_events >= PERSIST_EVENTS_S:
+                    self._hand_over(run)
+                    last_events = now
         except asyncio.CancelledError:
             raise
-        except Exception as e:  # a simulator bug must not kill the server; say so in the execution
+        except Exception as e:  # a fleet bug must not kill the server; say so in the execution
             log.exception("execution %s failed", run.id)
-            run.message = f"the simulator failed: {type(e).__name__}: {e}"
+            run.message = f"the executive failed: {type(e).__name__}: {e}"
             with contextlib.suppress(Exception):
-                self._finish(run, "aborted")
+                await fleet.hold(None)
+            with contextlib.suppress(Exception):
+                self._finish(run, "failed")
 
-    def _emit(self, run: _Run, evs: list[dict[str, Any]]) -> None:
-        topic = _topic(run.id)
-        for e in evs:
-            doc = {"type": "event", **e}
-            run.pending_events.append(doc)
-            run.seq += 1
-            self.bus.publish(topic, {**doc, "execution_id": run.id, "seq": run.seq})
+    # -- messages -------------------------------------------------------------------------------
+    def _say(self, run: _Run, msg: BaseModel) -> dict[str, Any]:
+        """A stored message: numbered, kept for the writer, published."""
+        doc = wire(msg)
+        run.pending.append(doc)
+        self.publisher.publish(topic(run.id), doc)
+        return doc
 
-    def _emit_other(self, run: _Run, type_: str, body: dict[str, Any]) -> None:
-        doc = {"type": type_, **body}
-        run.pending_events.append(doc)
+    def _next(self, run: _Run) -> dict[str, Any]:
         run.seq += 1
-        self.bus.publish(_topic(run.id), {**doc, "execution_id": run.id, "seq": run.seq})
+        return {"execution_id": run.id, "seq": run.seq}
+
+    def _emit_fleet(self, run: _Run) -> bool:
+        """The fleet's step events and the link's notices since last time; True if a step ended."""
+        ended = False
+        for e in run.fleet.drain_events():
+            ended |= e["kind"] in ("end", "abandoned")
+            self._say(run, EventMessage(**self._next(run), **e))
+        for n in run.fleet.drain_notices():
+            self._say(run, VehicleMessage(**self._next(run), **n))
+        return ended
+
+    def _state_message(self, run: _Run) -> StateMessage:
+        fleet = run.fleet
+        return StateMessage(execution_id=run.id, status=run.status, sim_time_s=round(fleet.t, 3),
+                            vehicles=fleet.vehicle_views(), progress=fleet.progress(), plan_id=run.plan_id,
+                            predicted_delay_s=run.prediction.get("predicted_delay_s"), replanning=run.replanning)
+
+    def _publish_state(self, run: _Run) -> None:
+        self.publisher.publish(topic(run.id), wire(self._state_message(run)))
+
+    def _finish(self, run: _Run, status: ExecutionStatus) -> None:
+        fleet = run.fleet
+        self._emit_fleet(run)
+        run.status = status
+        self._check_alerts(run)
+        done = DoneMessage(**self._next(run), status=status, sim_time_s=round(fleet.t, 3),
+                           makespan_s=round(fleet.actual_makespan(), 3),
+                           planned_makespan_s=round(fleet.planned_makespan(), 3), discrepancy=fleet.discrepancy(),
+                           delivered_tasks=sorted(fleet.delivered()), message=run.message)
+        self._publish_state(run)
+        run.done_message = self._say(run, done)
+        fresh = [r for k, r in fleet.records.items() if k not in run.learnt]
+        run.learnt.update(fleet.records)
+        self.learner.add(robustness.ratios_from_records(fresh))
+        self._snapshot(run)
 
     def _check_alerts(self, run: _Run) -> None:
-        sim = run.sim
-        factors = robustness.live_factors(sim.records.values())
-        pred = sim.predict(factors)
+        fleet = run.fleet
+        factors = robustness.live_factors(fleet.records.values())
+        pred = fleet.predict(factors)
         pred["factors"] = {k: round(v, 4) for k, v in factors.items()}
         run.prediction = pred
         thr = run.alert_delay_s
@@ -301,15 +417,14 @@ class ExecutionManager:
             level = int(delay // thr) if delay >= thr else 0
             prev = run.alert_level.get(vid, 0)
             if level > prev:
-                alert = {"vehicle": vid, "predicted_delay_s": delay, "threshold_s": thr,
-                         "predicted_end_s": p["predicted_end_s"], "planned_end_s": p["planned_end_s"],
-                         "predicted_makespan_s": pred["predicted_makespan_s"],
-                         "planned_makespan_s": pred["planned_makespan_s"], "sim_time_s": round(sim.t, 3),
-                         "plan_id": run.plan_id,
-                         "message": f"{vid} is predicted {delay:.0f} s late (threshold {thr:.0f} s)"}
-                run.alerts.append(alert)
-                run.alerts = run.alerts[-50:]
-                self._emit_other(run, "alert", alert)
+                msg = AlertMessage(**self._next(run), vehicle=vid, predicted_delay_s=delay, threshold_s=thr,
+                                   predicted_end_s=p["predicted_end_s"], planned_end_s=p["planned_end_s"],
+                                   predicted_makespan_s=pred["predicted_makespan_s"],
+                                   planned_makespan_s=pred["planned_makespan_s"], sim_time_s=round(fleet.t, 3),
+                                   plan_id=run.plan_id,
+                                   message=f"{vid} is predicted {delay:.0f} s late (threshold {thr:.0f} s)")
+                self._say(run, msg)
+                run.alerts = [*run.alerts, msg.model_dump(exclude={"type", "execution_id", "seq"})][-50:]
                 self._maybe_propose(run)
             if level != prev and (level > prev or delay < 0.8 * thr * max(prev, 1)):
                 run.alert_level[vid] = level
@@ -319,8 +434,8 @@ class ExecutionManager:
         alert, stored, but not switched to (the operator decides; `replan` plans afresh then)."""
         if run.proposing or run.replanning or run.status != "running" or not self.propose_on_alert:
             return
-        last = run.proposal.get("at_s") if run.proposal else None
-        if last is not None and run.sim.t - last < PROPOSAL_EVERY_SIM_S:
+        last = run.proposal["at_s"] if run.proposal else None
+        if last is not None and run.fleet.t - last < PROPOSAL_EVERY_SIM_S:
             return
         run.proposing = True
         task = asyncio.get_running_loop().create_task(self._propose(run))
@@ -329,197 +444,186 @@ class ExecutionManager:
 
     async def _propose(self, run: _Run) -> None:
         try:
-            at = run.sim.t
-            predicted = (run.prediction or {}).get("predicted_makespan_s")
+            at = run.fleet.t
+            predicted = run.prediction.get("predicted_makespan_s")
             mission = Mission.model_validate(self.replan_mission(run))
-            ensure = getattr(self.state.pool, "ensure_capacity", None)
-            if ensure is not None:
-                ensure(PROPOSAL_TIME_LIMIT_S)
-            mission_id = "m-" + uuid.uuid4().hex[:12]
-            self.store.create_mission(mission_id, mission.model_dump(mode="json", by_alias=True, exclude_none=True))
-            plan = (await self._plan(mission, mission_id, "auto", PROPOSAL_TIME_LIMIT_S)).plan
+            self.planner.ensure_capacity(PROPOSAL_TIME_LIMIT_S)
+            mission_id = await self._store_mission(mission)
+            plan = (await self.planner.plan(mission, mission_id, "auto", PROPOSAL_TIME_LIMIT_S)).plan
             if plan.status != "solved" or plan.makespan_s is None:
                 return
             end = at + plan.makespan_s
-            run.proposal = {
-                "at_s": round(at, 3), "plan_id": plan.id, "mission_id": mission_id, "makespan_s": plan.makespan_s,
-                "predicted_end_s": round(end, 3), "current_predicted_end_s": predicted,
-                "gain_s": round(predicted - end, 3) if predicted is not None else None,
-                "message": (f"a replan from {at:.0f} s would end at {end:.0f} s"
-                            + (f" (the current plan is predicted to end at {predicted:.0f} s)"
-                               if predicted is not None else "")),
-            }
-            self._emit_other(run, "proposal", run.proposal)
+            msg = ProposalMessage(
+                **self._next(run), at_s=round(at, 3), plan_id=plan.id, mission_id=mission_id,
+                makespan_s=plan.makespan_s, predicted_end_s=round(end, 3), current_predicted_end_s=predicted,
+                gain_s=round(predicted - end, 3) if predicted is not None else None,
+                message=(f"a replan from {at:.0f} s would end at {end:.0f} s"
+                         + (f" (the current plan is predicted to end at {predicted:.0f} s)"
+                            if predicted is not None else "")))
+            run.proposal = msg.model_dump(exclude={"type", "execution_id", "seq"})
+            self._say(run, msg)
         except Exception as e:  # busy planner, a mission that cannot be built: no proposal, no harm
             log.info("no replan proposal for %s: %s", run.id, e)
         finally:
             run.proposing = False
 
-    def _publish_state(self, run: _Run) -> None:
-        sim = run.sim
-        msg = {"type": "state", "execution_id": run.id, "status": run.status, "sim_time_s": round(sim.t, 3),
-               "vehicles": sim.vehicle_views(), "progress": sim.progress(), "plan_id": run.plan_id,
-               "predicted_delay_s": run.prediction.get("predicted_delay_s"), "replanning": run.replanning}
-        self.bus.publish(_topic(run.id), msg)
-
-    def _finish(self, run: _Run, status: str) -> None:
-        sim = run.sim
-        self._emit(run, sim.drain_events())
-        run.status = status
-        run.finished_at_s = sim.t
-        run.updated_at = _now()
-        self._check_alerts(run)
-        body = {"status": status, "sim_time_s": round(sim.t, 3), "makespan_s": round(sim.actual_makespan(), 3),
-                "planned_makespan_s": round(sim.planned_makespan(), 3), "discrepancy": sim.discrepancy(),
-                "delivered_tasks": sorted(sim.delivered()), "message": run.message}
-        self._publish_state(run)
-        self._emit_other(run, "done", body)
-        self._persist(run, events=True)
-
     # -- persistence ----------------------------------------------------------------------------
-    def _flush_events(self, run: _Run) -> None:
-        if run.pending_events:
-            evs, run.pending_events = run.pending_events, []
-            try:
-                self.store.append_events(run.id, evs)
-            except Exception:
-                run.pending_events = evs + run.pending_events
-                raise
+    def _hand_over(self, run: _Run) -> None:
+        if run.pending:
+            evs, run.pending = run.pending, []
+            run.writer.put(evs)
 
-    def _persist(self, run: _Run, *, events: bool = True) -> None:
-        if events:
-            self._flush_events(run)
+    def _snapshot(self, run: _Run) -> None:
+        """The snapshot and every message up to it, to the writer (one transaction)."""
         run.updated_at = _now()
-        self.store.save_execution(ExecutionRecord(run.id, run.plan_id, run.status, self._state_doc(run),
-                                                  run.created_at, run.updated_at))
-
-    def _drain(self, run: _Run) -> None:
-        self._emit(run, run.sim.drain_events())
-
-    def _state_doc(self, run: _Run) -> dict[str, Any]:
-        snap = run.sim.snapshot()
-        return {
-            **snap,
-            "original_plan_id": run.original_plan_id,
-            "mission_id": run.mission_id,
-            "time_scale": run.time_scale, "seed": run.seed, "sea": run.sea, "timed": run.timed,
-            "padding_s": run.padding_s, "alert_delay_s": run.alert_delay_s,
-            "message": run.message, "alerts": run.alerts[-20:], "replans": run.replans, "proposal": run.proposal,
+        view = self.view(run)
+        fleet = run.fleet
+        state = {
+            **view.model_dump(mode="json", exclude={"id", "plan_id", "status", "created_at", "updated_at",
+                                                    "steps", "lag_s", "replanning"}),
+            "records": [r.to_dict() for r in fleet.records.values()],
+            "seq": run.seq,
+            "alert_level": dict(run.alert_level),
             "prediction": {k: v for k, v in run.prediction.items() if k != "vehicles"},
-            "planned_makespan_s": round(run.sim.planned_makespan(), 3),
-            "actual_makespan_s": round(run.sim.actual_makespan(), 3) if run.status != "running" else None,
-            "delivered_tasks": sorted(run.sim.delivered()),
-            "progress": run.sim.progress(),
         }
+        if run.status == "running":
+            state["fleet_state"] = fleet.snapshot()
+        summary = view.model_dump(mode="json", include=set(ExecutionSummary.model_fields)
+                                  - {"id", "plan_id", "status", "created_at", "updated_at"})
+        ratios = robustness.ratios_from_records(fleet.records.values()) if run.status != "running" else None
+        evs, run.pending = run.pending, []
+        run.writer.put(evs, ExecutionRecord(run.id, run.plan_id, run.status, state, run.created_at, run.updated_at,
+                                            summary, ratios))
 
     # -- reading --------------------------------------------------------------------------------
-    def view(self, run: _Run, *, steps: bool = False) -> dict[str, Any]:
-        sim = run.sim
-        pred = run.prediction or sim.predict(robustness.live_factors(sim.records.values()))
-        out = {
-            "id": run.id, "plan_id": run.plan_id, "original_plan_id": run.original_plan_id,
-            "mission_id": run.mission_id, "status": run.status, "sim_time_s": round(sim.t, 3),
-            "vehicles": sim.vehicle_views(), "discrepancy": sim.discrepancy(),
-            "time_scale": run.time_scale, "seed": run.seed, "sea": run.sea, "timed": run.timed,
-            "padding_s": run.padding_s, "alert_delay_s": run.alert_delay_s,
-            "progress": sim.progress(), "delivered_tasks": sorted(sim.delivered()),
-            "held_tasks": {k: sorted(v) for k, v in sim.held().items() if v},
-            "planned_makespan_s": round(sim.planned_makespan(), 3),
-            "predicted_makespan_s": pred.get("predicted_makespan_s"),
-            "predicted_delay_s": pred.get("predicted_delay_s"),
-            "actual_makespan_s": round(sim.actual_makespan(), 3) if run.status != "running" else None,
-            "plans": list(sim.plans), "replans": run.replans, "replanning": run.replanning,
-            "alerts": run.alerts[-20:], "lag_s": run.lag_s, "message": run.message,
-            "proposal": run.proposal,
-            "created_at": run.created_at, "updated_at": run.updated_at,
-        }
-        if steps:
-            out["steps"] = [r.to_dict() for r in sim.records.values()]
-        return out
+    def view(self, run: _Run, *, steps: bool = False) -> ExecutionView:
+        fleet = run.fleet
+        pred = run.prediction or fleet.predict(robustness.live_factors(fleet.records.values()))
+        o = run.options
+        return ExecutionView(
+            id=run.id, plan_id=run.plan_id, original_plan_id=run.original_plan_id, mission_id=run.mission_id,
+            status=run.status, fleet=fleet.kind, bindings=dict(o.bindings), sim_time_s=round(fleet.t, 3),
+            vehicles=fleet.vehicle_views(), discrepancy=fleet.discrepancy(), time_scale=o.time_scale, seed=o.seed,
+            sea=o.sea, timed=o.timed, padding_s=o.padding_s, alert_delay_s=run.alert_delay_s,
+            progress=fleet.progress(), delivered_tasks=sorted(fleet.delivered()),
+            held_tasks={k: sorted(v) for k, v in fleet.held().items() if v},
+            planned_makespan_s=round(fleet.planned_makespan(), 3),
+            predicted_makespan_s=pred.get("predicted_makespan_s"), predicted_delay_s=pred.get("predicted_delay_s"),
+            actual_makespan_s=round(fleet.actual_makespan(), 3) if run.status != "running" else None,
+            plans=list(fleet.plans), replans=run.replans, replanning=run.replanning, alerts=run.alerts[-20:],
+            lag_s=run.lag_s, message=run.message, proposal=run.proposal, created_at=run.created_at,
+            updated_at=run.updated_at, steps=[r.to_dict() for r in fleet.records.values()] if steps else None)
 
     @staticmethod
-    def _view_from_record(rec: ExecutionRecord, *, steps: bool = False) -> dict[str, Any]:
-        st = rec.state or {}
+    def _view_from_record(rec: ExecutionRecord, *, steps: bool = False) -> ExecutionView:
+        st = rec.state
         records = st.get("records") or []
-        out = {
-            "id": rec.id, "plan_id": rec.plan_id, "original_plan_id": st.get("original_plan_id", rec.plan_id),
-            "mission_id": st.get("mission_id"), "status": rec.status, "sim_time_s": st.get("sim_time_s", 0.0),
-            "vehicles": st.get("vehicles") or {}, "discrepancy": discrepancy_table(records),
-            "time_scale": st.get("time_scale"), "seed": st.get("seed"), "sea": st.get("sea"),
-            "timed": st.get("timed", False), "padding_s": st.get("padding_s", 0.0),
-            "alert_delay_s": st.get("alert_delay_s"), "progress": st.get("progress"),
-            "delivered_tasks": st.get("delivered_tasks") or [],
-            "held_tasks": {k: v.get("holding") for k, v in (st.get("vehicles") or {}).items() if v.get("holding")},
-            "planned_makespan_s": st.get("planned_makespan_s"),
-            "predicted_makespan_s": (st.get("prediction") or {}).get("predicted_makespan_s"),
-            "predicted_delay_s": (st.get("prediction") or {}).get("predicted_delay_s"),
-            "actual_makespan_s": st.get("actual_makespan_s"),
-            "plans": st.get("plans") or [], "replans": st.get("replans") or [], "replanning": False,
-            "alerts": st.get("alerts") or [], "lag_s": 0.0, "message": st.get("message"),
-            "proposal": st.get("proposal"),
-            "created_at": rec.created_at, "updated_at": rec.updated_at,
-        }
-        if steps:
-            out["steps"] = records
-        return out
+        keep = set(ExecutionView.model_fields) - {"steps", "discrepancy"}
+        return ExecutionView.model_validate({
+            "original_plan_id": rec.plan_id, "sim_time_s": 0.0,
+            **{k: v for k, v in st.items() if k in keep},
+            "id": rec.id, "plan_id": rec.plan_id, "status": rec.status, "created_at": rec.created_at,
+            "updated_at": rec.updated_at, "discrepancy": discrepancy_table(records), "replanning": False,
+            "lag_s": 0.0, "steps": records if steps else None})
 
-    def get(self, execution_id: str, *, steps: bool = False) -> dict[str, Any]:
+    async def get(self, execution_id: str, *, steps: bool = False) -> ExecutionView:
         run = self.runs.get(execution_id)
         if run is not None:
             return self.view(run, steps=steps)
-        rec = self.store.get_execution(execution_id)
+        rec = await asyncio.to_thread(self.store.get_execution, execution_id)
         if rec is None:
             raise KeyError(f"no execution {execution_id!r}")
         return self._view_from_record(rec, steps=steps)
 
-    def list(self, status: str | None = None) -> list[dict[str, Any]]:
+    async def list(self, status: ExecutionStatus | None = None) -> list[ExecutionSummary]:
+        rows = await asyncio.to_thread(self.store.list_execution_summaries, None)
         out = []
-        for rec in self.store.list_executions(status=None):
-            run = self.runs.get(rec.id)
-            st = rec.state or {}
-            item = {
-                "id": rec.id, "plan_id": run.plan_id if run else rec.plan_id,
-                "status": run.status if run else rec.status,
-                "sim_time_s": round(run.sim.t, 3) if run else st.get("sim_time_s"),
-                "sea": st.get("sea"), "time_scale": st.get("time_scale"), "seed": st.get("seed"),
-                "progress": run.sim.progress() if run else st.get("progress"),
-                "created_at": rec.created_at, "updated_at": run.updated_at if run else rec.updated_at,
-            }
-            if status is None or item["status"] == status:
+        for row in rows:
+            run = self.runs.get(row.id)
+            if run is not None:
+                item = ExecutionSummary(id=run.id, plan_id=run.plan_id, status=run.status, fleet=run.fleet.kind,
+                                        sim_time_s=round(run.fleet.t, 3), sea=run.options.sea,
+                                        time_scale=run.options.time_scale, seed=run.options.seed,
+                                        progress=run.fleet.progress(), created_at=run.created_at,
+                                        updated_at=run.updated_at)
+            else:
+                known = {k: v for k, v in row.summary.items() if k in ExecutionSummary.model_fields}
+                item = ExecutionSummary.model_validate({**known, "id": row.id, "plan_id": row.plan_id,
+                                                        "status": row.status, "created_at": row.created_at,
+                                                        "updated_at": row.updated_at})
+            if status is None or item.status == status:
                 out.append(item)
-        out.sort(key=lambda x: x["created_at"], reverse=True)
         return out
 
-    def events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]:
+    async def events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]:
+        """The stored messages after `after`, in order (a live execution's are written first)."""
         run = self.runs.get(execution_id)
         if run is not None:
-            self._flush_events(run)
-        elif self.store.get_execution(execution_id) is None:
+            self._hand_over(run)
+            await run.writer.flush(FLUSH_WAIT_S)
+        elif await asyncio.to_thread(self.store.get_execution, execution_id) is None:
             raise KeyError(f"no execution {execution_id!r}")
-        return self.store.list_events(execution_id, after=after, limit=limit)
+        rows = await asyncio.to_thread(self.store.list_events, execution_id, after, limit)
+        return [parse_message({"execution_id": execution_id, **r}) for r in rows]
 
-    def exists(self, execution_id: str) -> bool:
-        return execution_id in self.runs or self.store.get_execution(execution_id) is not None
-
-    def is_live(self, execution_id: str) -> bool:
+    async def opening(self, execution_id: str) -> list[dict[str, Any]]:
+        """What a WebSocket is sent first: the state, and for an execution that is over, the same
+        `done` the live stream ended with."""
+        view = await self.get(execution_id)
+        state = wire(StateMessage(execution_id=execution_id, status=view.status, sim_time_s=view.sim_time_s,
+                                  vehicles=view.vehicles, progress=view.progress, plan_id=view.plan_id,
+                                  predicted_delay_s=view.predicted_delay_s, replanning=view.replanning))
+        if view.status == "running":
+            return [state]
         run = self.runs.get(execution_id)
-        return run is not None and run.status == "running"
+        if run is not None and run.done_message is not None:
+            return [state, run.done_message]
+        rows = await asyncio.to_thread(self._last_done, execution_id)
+        if rows:
+            return [state, rows]
+        return [state, wire(DoneMessage(execution_id=execution_id, status=view.status, sim_time_s=view.sim_time_s,
+                                        makespan_s=view.actual_makespan_s, planned_makespan_s=view.planned_makespan_s,
+                                        discrepancy=view.discrepancy, delivered_tasks=view.delivered_tasks,
+                                        message=view.message))]
+
+    def _last_done(self, execution_id: str) -> dict[str, Any] | None:
+        rec = self.store.get_execution(execution_id)
+        seq = int((rec.state if rec else {}).get("seq") or 0)
+        rows = self.store.list_events(execution_id, after=max(0, seq - 1), limit=1) if seq else []
+        if rows and rows[0].get("type") == "done":
+            return parse_message({"execution_id": execution_id, **rows[0]})
+        return None
+
+    async def exists(self, execution_id: str) -> bool:
+        return execution_id in self.runs or await asyncio.to_thread(self.store.get_execution,
+                                                                    execution_id) is not None
 
     # -- abort ----------------------------------------------------------------------------------
-    async def abort(self, execution_id: str) -> dict[str, Any]:
+    async def abort(self, execution_id: str, vehicles: list[str] | None = None) -> ExecutionView:
+        """Stop the named vehicles (all by default); the execution ends when all are stopped."""
         run = self.runs.get(execution_id)
         if run is None:
-            rec = self.store.get_execution(execution_id)
+            rec = await asyncio.to_thread(self.store.get_execution, execution_id)
             if rec is None:
                 raise KeyError(f"no execution {execution_id!r}")
             if rec.status == "aborted":
                 return self._view_from_record(rec)
             raise ConflictError(f"execution {execution_id} is {rec.status}: nothing to abort")
-        if run.status == "aborted":
+        if run.status == "aborted" and not vehicles:
             return self.view(run)
         if run.status != "running":
             raise ConflictError(f"execution {execution_id} is {run.status}: nothing to abort")
-        run.sim.hold()
+        known = run.fleet.vehicle_views()
+        for i, v in enumerate(vehicles or []):
+            if v not in known:
+                raise UnknownVehicle(i, v)
+        names = set(vehicles or known)
+        if names != set(known):
+            await run.fleet.hold(names)
+            self._emit_fleet(run)
+            self._snapshot(run)
+            return self.view(run)
+        await run.fleet.hold(None)
         run.message = "aborted by the operator; the fleet holds its last state"
         self._finish(run, "aborted")
         if run.task is not None and not run.task.done() and run.task is not asyncio.current_task():
@@ -529,20 +633,21 @@ class ExecutionManager:
         return self.view(run)
 
     # -- replan ---------------------------------------------------------------------------------
-    def replan_mission(self, run: _Run, tasks: list[Any] | None = None) -> dict[str, Any]:
+    def replan_mission(self, run: _Run, tasks: list[Task] | None = None) -> dict[str, Any]:
         """The mission document of the fleet's state now (see the module's docstring)."""
-        sim = run.sim
-        m = sim.mission
+        fleet = run.fleet
+        m = fleet.mission
         doc = m.model_dump(mode="json", by_alias=True, exclude_none=True)
-        delivered = sim.delivered()
-        held = sim.held()
+        delivered = fleet.delivered()
+        held = fleet.held()
         held_any = set().union(*held.values()) if held else set()
+        views = fleet.vehicle_views()
         for v in doc["vehicles"]:
-            sv = sim.vehicles[v["id"]]
-            lon, lat = sim.lonlat(v["id"])
+            lon, lat = fleet.lonlat(v["id"])
+            battery = fleet.battery_wh(v["id"])
             v["position"] = [round(lon, 8), round(lat, 8)]
-            v["battery_wh"] = max(0.0, math.floor(sv.battery * 1000.0) / 1000.0)
-            if sv.status == "battery_empty" or sv.battery <= 1e-3:
+            v["battery_wh"] = max(0.0, math.floor(battery * 1000.0) / 1000.0)
+            if views[v["id"]]["status"] == "battery_empty" or battery <= 1e-3:
                 v["available"] = False
         old = {t.id: t.model_dump(mode="json", exclude_none=True) for t in m.tasks}
         positions = {v["id"]: v["position"] for v in doc["vehicles"]}
@@ -555,64 +660,49 @@ class ExecutionManager:
         if tasks is None:
             new_tasks = [d for tid, d in old.items() if tid not in delivered]
         else:
-            new_tasks = [t.model_dump(mode="json", exclude_none=True) if hasattr(t, "model_dump") else dict(t)
-                         for t in tasks]
-            given = {t.get("id") for t in new_tasks}
+            new_tasks = [t.model_dump(mode="json", exclude_none=True) for t in tasks]
+            given = {t["id"] for t in new_tasks}
             # data held on board must still be delivered, whatever replaces the remaining tasks
             new_tasks += [old[tid] for tid in sorted(held_any - delivered) if tid in old and tid not in given]
         doc["tasks"] = new_tasks
         base = re.sub(r"\s*\(replan at \d+ s\)$", "", m.name)[:170]
-        doc["name"] = f"{base} (replan at {int(sim.t)} s)"
+        doc["name"] = f"{base} (replan at {int(fleet.t)} s)"
         return doc
 
-    async def _plan(self, mission: Mission, mission_id: str, engine: str, time_limit_s: float) -> PlanOutcome:
-        try:
-            planning = importlib.import_module("pierside.api.planning")
-            run_plan = getattr(planning, "run_plan", None)
-        except ImportError:
-            run_plan = None
-        if run_plan is not None:
-            res = run_plan(self.state, mission=mission, mission_id=mission_id, engine=engine,
-                           time_limit_s=time_limit_s)
-            if inspect.isawaitable(res):
-                res = await res
-            return res
-        outcome = await self.state.pool.solve(mission, engine=engine, time_limit_s=time_limit_s,
-                                              mission_id=mission_id, plan_id=new_plan_id())
-        self.store.save_plan(outcome.plan.model_dump(mode="json", by_alias=True), outcome.pddl)
-        return outcome
+    async def _store_mission(self, mission: Mission) -> str:
+        mission_id = "m-" + uuid.uuid4().hex[:12]
+        await asyncio.to_thread(self.store.create_mission, mission_id,
+                                mission.model_dump(mode="json", by_alias=True, exclude_none=True))
+        return mission_id
 
     async def replan(self, execution_id: str, engine: str = "auto", time_limit_s: float = 10.0,
-                     tasks: list[Any] | None = None) -> PlanOutcome:
+                     tasks: list[Task] | None = None) -> PlanOutcome:
+        """Plan again from the fleet's state; switch to the plan when solved. A mission the tasks
+        make invalid raises pydantic's ValidationError (the route's 422 naming `tasks`)."""
         run = self.runs.get(execution_id)
         if run is None:
-            rec = self.store.get_execution(execution_id)
+            rec = await asyncio.to_thread(self.store.get_execution, execution_id)
             if rec is None:
                 raise KeyError(f"no execution {execution_id!r}")
-            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer simulated: "
+            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer followed: "
                                 "plan its mission again instead")
         if run.replanning:
             raise ConflictError(f"execution {execution_id} is already replanning")
-        limit = float(getattr(self.state.settings, "max_time_limit_s", 300.0) or 300.0)
-        time_limit_s = min(float(time_limit_s), limit)
+        time_limit_s = min(float(time_limit_s), self.max_time_limit_s)
         run.paused = True
         run.replanning = True
-        self._emit(run, run.sim.drain_events())
-        at = run.sim.t
+        self._emit_fleet(run)
+        at = run.fleet.t
         status_before = run.status
         try:
-            doc = self.replan_mission(run, tasks)
-            mission = Mission.model_validate(doc)  # a ValidationError is a ValueError: 422
-            ensure = getattr(self.state.pool, "ensure_capacity", None)
-            if ensure is not None:
-                ensure(time_limit_s)  # Busy before anything is stored
-            mission_id = "m-" + uuid.uuid4().hex[:12]
-            self.store.create_mission(mission_id, mission.model_dump(mode="json", by_alias=True, exclude_none=True))
+            mission = Mission.model_validate(self.replan_mission(run, tasks))
+            self.planner.ensure_capacity(time_limit_s)  # Busy before anything is stored
+            mission_id = await self._store_mission(mission)
             try:
-                outcome = await self._plan(mission, mission_id, engine, time_limit_s)
+                outcome = await self.planner.plan(mission, mission_id, engine, time_limit_s)
             except BaseException:
                 with contextlib.suppress(Exception):
-                    self.store.delete_mission(mission_id)
+                    await asyncio.to_thread(self.store.delete_mission, mission_id)
                 raise
             plan = outcome.plan
             entry = {"at_s": round(at, 3), "plan_id": plan.id, "mission_id": mission_id, "status": plan.status,
@@ -622,62 +712,40 @@ class ExecutionManager:
                                       "available": v.available} for v in mission.vehicles}}
             aborted_meanwhile = status_before == "running" and run.status == "aborted"
             if plan.status == "solved" and not aborted_meanwhile:
-                self._switch(run, plan, mission, mission_id)
+                await self._switch(run, plan, mission, mission_id)
                 entry["switched"] = True
             run.replans.append(entry)
-            self._emit_other(run, "event",
-                             {"kind": "replanned" if entry["switched"] else "replan_failed",
-                              **{k: v for k, v in entry.items() if k != "fleet"}, "sim_time_s": round(run.sim.t, 3),
-                              "actual_s": round(run.sim.t, 3),
-                              "message": plan.message or (f"switched to plan {plan.id}" if entry["switched"]
-                                                          else f"no new plan ({plan.status}); the old one goes on")})
-            self._persist(run)
+            t = round(run.fleet.t, 3)
+            self._say(run, EventMessage(
+                **self._next(run), kind="replanned" if entry["switched"] else "replan_failed",
+                **{k: v for k, v in entry.items() if k != "fleet"}, sim_time_s=t, actual_s=t,
+                message=plan.message or (f"switched to plan {plan.id}" if entry["switched"]
+                                         else f"no new plan ({plan.status}); the old one goes on")))
+            self._snapshot(run)
             return outcome
         finally:
             run.paused = False
             run.replanning = False
 
-    def _switch(self, run: _Run, plan: PlanDocument, mission: Mission, mission_id: str) -> None:
-        sim = run.sim
-        sim.switch_plan(plan, mission)
-        for v in sim.vehicles.values():  # a vehicle stopped by an abort resumes on the new plan
-            if v.status == "aborted":
-                v.status = "active" if v.queue else "done"
-        self._emit(run, sim.drain_events())
+    async def _switch(self, run: _Run, plan: PlanDocument, mission: Mission, mission_id: str) -> None:
+        await run.fleet.switch_plan(plan, mission)
+        self._emit_fleet(run)
         run.plan_id = plan.id
         run.mission_id = mission_id
         run.alert_level.clear()
         run.prediction = {}
         run.message = None
-        if run.status != "running":
+        if run.status != "running":  # an aborted execution goes on with the new plan
             run.status = "running"
-            run.finished_at_s = None
+            run.done_message = None
             run.task = asyncio.create_task(self._loop(run), name=f"execution-{run.id}")
 
     # -- robustness -----------------------------------------------------------------------------
     def evaluate(self, plan: PlanDocument, mission: Mission, runs: int = 50, seeds: list[int] | None = None,
                  sea: str = "realistic", deadline_s: float | None = None, *, timed: bool = False,
                  padding_s: float = 0.0) -> dict[str, Any]:
-        """Monte-Carlo robustness of a plan (no real time): see `robustness.evaluate`."""
+        """Monte-Carlo robustness of a plan (no real time; blocking): see `robustness.evaluate`."""
         rep = robustness.evaluate(plan, mission, runs=runs, seeds=seeds, sea=sea, deadline_s=deadline_s,
                                   timed=timed, padding_s=padding_s)
-        rep["learnt_factors"] = robustness.duration_factors(self.store)
+        rep["learnt_factors"] = self.learner.factors()
         return rep
-
-    async def evaluate_plan(self, plan_id: str, runs: int = 50, seeds: list[int] | None = None,
-                            sea: str = "realistic", deadline_s: float | None = None, *, timed: bool = False,
-                            padding_s: float = 0.0) -> dict[str, Any]:
-        plan, mission = self.load_plan(plan_id)
-        if plan.status != "solved":
-            raise ConflictError(f"plan {plan_id} is {plan.status}: only a solved plan can be evaluated")
-        return await asyncio.to_thread(self.evaluate, plan, mission, runs, seeds, sea, deadline_s,
-                                       timed=timed, padding_s=padding_s)
-
-    def records(self, execution_id: str) -> list[StepRecord]:
-        run = self.runs.get(execution_id)
-        if run is not None:
-            return list(run.sim.records.values())
-        rec = self.store.get_execution(execution_id)
-        if rec is None:
-            raise KeyError(execution_id)
-        return [StepRecord.from_dict(r) for r in rec.state.get("records") or []]

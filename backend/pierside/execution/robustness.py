@@ -18,6 +18,7 @@ durations, and then evaluating corresponding plans might help". Here:
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Iterable, Sequence
@@ -27,6 +28,8 @@ from ..models.mission import Mission
 from ..models.plan import PlanDocument
 from .sea import SEA_STATES
 from .simulator import FleetSimulator, StepRecord
+
+log = logging.getLogger("pierside.execution")
 
 ACTIONS = ("move", "survey", "sample", "communicate")
 SCENARIOS = ("optimistic", "realistic", "pessimistic")
@@ -85,15 +88,41 @@ def factors_from_ratios(ratios: dict[str, list[float]]) -> dict[str, dict[str, A
 
 
 def duration_factors(store: Any | None = None) -> dict[str, dict[str, Any]]:
-    """Per action type: {optimistic, realistic, pessimistic, samples, source} multipliers."""
-    records: list[dict[str, Any]] = []
+    """Per action type: {optimistic, realistic, pessimistic, samples, source} multipliers, from
+    every finished execution in `store` (one pass; the executive keeps a `DurationLearner`)."""
+    learner = DurationLearner()
     if store is not None:
+        learner.load(store)
+    return learner.factors()
+
+
+class DurationLearner:
+    """The learnt duration factors, kept up to date as executions finish instead of being
+    recomputed from the whole history on every question."""
+
+    def __init__(self) -> None:
+        self._ratios: dict[str, list[float]] = {a: [] for a in ACTIONS}
+        self._factors: dict[str, dict[str, Any]] | None = None
+
+    def load(self, store: Any) -> None:
+        """Read every finished execution's ratios once (call it off the event loop)."""
         try:
-            for rec in store.list_executions():
-                records.extend(rec.state.get("records") or [])
+            rows = store.execution_ratios()
         except Exception:  # a store that cannot answer leaves the priors
-            records = []
-    return factors_from_ratios(ratios_from_records(records))
+            log.exception("the learnt duration factors could not be read; the priors stand")
+            return
+        for row in rows:
+            self.add(row["ratios"] if "ratios" in row else ratios_from_records(row["records"]))
+
+    def add(self, ratios: dict[str, list[float]]) -> None:
+        for a in ACTIONS:
+            self._ratios[a].extend(ratios.get(a) or [])
+        self._factors = None
+
+    def factors(self) -> dict[str, dict[str, Any]]:
+        if self._factors is None:
+            self._factors = factors_from_ratios(self._ratios)
+        return self._factors
 
 
 def live_factors(records: Iterable[StepRecord], min_samples: int = 3) -> dict[str, float]:

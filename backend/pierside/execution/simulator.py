@@ -32,8 +32,9 @@ from __future__ import annotations
 
 import math
 import random
+import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from ..core.geo import LocalFrame
 from ..models.mission import Mission
@@ -164,6 +165,8 @@ def _angle_between(a: tuple[float, float], b: tuple[float, float], c: tuple[floa
 
 
 class FleetSimulator:
+    kind: Literal["sim"] = "sim"
+
     def __init__(
         self,
         plan: PlanDocument,
@@ -226,23 +229,21 @@ class FleetSimulator:
                 queue.append(_Man(m, (no, m.step), self.frame.to_xy(m.lonlat), pts, arrival, float(pw)))
             veh.queue, veh.mi, veh.phases, veh.pi = queue, 0, [], 0
             veh.payload_on = None
-            if veh.status in ("idle", "active", "done"):
+            if veh.status in ("idle", "active", "done", "aborted"):
                 veh.status = "active" if queue else "done"
 
-    def switch_plan(self, plan: PlanDocument, mission: Mission, *, timed: bool | None = None,
-                    padding_s: float | None = None) -> None:
+    def _switch(self, plan: PlanDocument, mission: Mission) -> None:
         """Continue from where every vehicle is on a new plan (its t = 0 is now). A step in
-        progress is abandoned; steps not started are cancelled."""
-        self._stop_steps()
-        if timed is not None:
-            self.timed = timed
-        if padding_s is not None:
-            self.padding_s = float(padding_s)
+        progress is abandoned; steps not started are cancelled; a vehicle stopped by an abort
+        goes on with the new plan."""
+        self._stop_steps(None)
         self._load(plan, mission)
 
-    def _stop_steps(self) -> None:
+    def _stop_steps(self, vehicles: set[str] | None) -> None:
         """A step in progress is abandoned (its data does not count); steps not started are cancelled."""
         for rec in self.records.values():
+            if vehicles is not None and rec.vehicle not in vehicles:
+                continue
             if rec.status == "running":
                 rec.status = "abandoned"
                 rec.actual_end_s = self.t
@@ -250,14 +251,46 @@ class FleetSimulator:
             elif rec.status == "pending":
                 rec.status = "cancelled"
 
-    def hold(self) -> None:
-        """Abort: every vehicle stops where it is; running steps are abandoned."""
-        self._stop_steps()
-        for v in self.vehicles.values():
+    def stop(self, vehicles: set[str] | None = None) -> None:
+        """Abort: the named vehicles (all when None) stop where they are; their running steps are
+        abandoned."""
+        self._stop_steps(vehicles)
+        for vid, v in self.vehicles.items():
+            if vehicles is not None and vid not in vehicles:
+                continue
             if v.status == "active":
                 v.status = "aborted"
             v.ground_speed = 0.0
             v.payload_on = None
+
+    # -- the fleet boundary (fleet.Fleet): nothing to send, the simulator is here -----------------
+    @property
+    def failure(self) -> str | None:
+        return None  # a simulated vehicle never reports a failure; an empty battery is not one
+
+    async def dispatch(self) -> None:
+        return None
+
+    async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
+        self._switch(plan, mission)
+
+    async def hold(self, vehicles: set[str] | None = None) -> None:
+        self.stop(vehicles)
+
+    def drain_notices(self) -> list[dict[str, Any]]:
+        return []
+
+    def battery_wh(self, vehicle: str) -> float:
+        return self.vehicles[vehicle].battery
+
+    def advance(self, target_t: float, deadline: float) -> None:
+        """Step to `target_t` (whole steps), giving up at `time.perf_counter()` >= `deadline`."""
+        n = 0
+        while self.t + self.dt <= target_t + 1e-9 and not self.done:
+            self.step()
+            n += 1
+            if n % 32 == 0 and time.perf_counter() > deadline:
+                return
 
     # -- stepping ---------------------------------------------------------------------------
     @property
@@ -644,14 +677,85 @@ class FleetSimulator:
         return {"vehicles": per, "predicted_makespan_s": round(pm, 3), "planned_makespan_s": round(planned, 3),
                 "predicted_delay_s": round(pm - planned, 3)}
 
+    # -- restart ------------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
-        """What the manager persists (records, data, plans): enough to show and to learn from."""
+        """The whole state, JSON-able and exact (floats unrounded, every random stream's state):
+        `restore` goes on from it as if the run had never stopped. The sea keeps no state (its
+        field is a pure function of its seed) and each maneuver's queue is rebuilt from the plans."""
         return {
-            "sim_time_s": round(self.t, 3),
-            "vehicles": self.vehicle_views(),
-            "records": [r.to_dict() for r in self.records.values()],
-            "plans": list(self.plans),
+            "t": self.t,
+            "timed": self.timed,
+            "padding_s": self.padding_s,
+            "plans": [dict(p) for p in self.plans],
+            "records": [_record_state(r) for r in self.records.values()],
+            "delivered_at": dict(self.delivered_at),
+            "events": list(self.events),
+            "vehicles": {vid: _vehicle_state(v) for vid, v in self.vehicles.items()},
         }
+
+    @classmethod
+    def restore(cls, snap: dict[str, Any], plans: list[tuple[PlanDocument, Mission]], *, sea: Sea | str,
+                seed: int, dt: float = DEFAULT_DT_S) -> FleetSimulator:
+        """The simulator `snapshot` saw, from it and the plans it had switched in, in order.
+        ValueError when they do not fit each other."""
+        switched = snap["plans"]
+        if len(switched) != len(plans) or not plans:
+            raise ValueError(f"the snapshot followed {len(switched)} plan(s); {len(plans)} given")
+        first, rest = plans[0], plans[1:]
+        sim = cls(first[0], first[1], sea=sea, seed=seed, timed=switched[0]["timed"],
+                  padding_s=switched[0]["padding_s"], dt=dt)
+        for entry, (plan, mission) in zip(switched[1:], rest, strict=True):
+            # rebuilding each plan where it was switched in gives the maneuver queues they had
+            sim.t, sim.timed, sim.padding_s = entry["offset_s"], entry["timed"], entry["padding_s"]
+            sim._load(plan, mission)
+        sim.t, sim.timed, sim.padding_s = float(snap["t"]), bool(snap["timed"]), float(snap["padding_s"])
+        sim.plans = [dict(p) for p in switched]
+        sim.records = {}
+        for d in snap["records"]:
+            rec = StepRecord(**d)
+            sim.records[(rec.plan_no, rec.step)] = rec
+        sim.delivered_at = dict(snap["delivered_at"])
+        sim.events = list(snap["events"])
+        if set(snap["vehicles"]) != set(sim.vehicles):
+            raise ValueError("the snapshot's vehicles are not the plan's")
+        for vid, st in snap["vehicles"].items():
+            _set_vehicle_state(sim.vehicles[vid], st)
+        return sim
+
+
+_PHASE_FIELDS = _Phase.__slots__
+_VEHICLE_FIELDS = ("x", "y", "depth", "battery", "heading", "ground_speed", "mi", "pi", "status",
+                   "energy_used_wh", "distance_m", "payload_on")
+
+
+def _record_state(r: StepRecord) -> dict[str, Any]:
+    return {k: getattr(r, k) for k in StepRecord.__dataclass_fields__}
+
+
+def _vehicle_state(v: _Vehicle) -> dict[str, Any]:
+    version, internal, gauss = v.rng.getstate()
+    return {
+        **{k: getattr(v, k) for k in _VEHICLE_FIELDS},
+        "gust": list(v.gust), "held": sorted(v.held), "delivered": sorted(v.delivered),
+        "phases": [{k: getattr(ph, k) for k in _PHASE_FIELDS} for ph in v.phases],
+        "rng": [version, list(internal), gauss],
+    }
+
+
+def _set_vehicle_state(v: _Vehicle, st: dict[str, Any]) -> None:
+    for k in _VEHICLE_FIELDS:
+        setattr(v, k, st[k])
+    v.gust = (st["gust"][0], st["gust"][1])
+    v.held, v.delivered = set(st["held"]), set(st["delivered"])
+    v.phases = []
+    for d in st["phases"]:
+        ph = _Phase(d["kind"])
+        for k in _PHASE_FIELDS:
+            setattr(ph, k, d[k])
+        ph.wps = [(p[0], p[1]) for p in d["wps"]]
+        v.phases.append(ph)
+    version, internal, gauss = st["rng"]
+    v.rng.setstate((version, tuple(internal), gauss))
 
 
 def discrepancy_table(records: Any) -> list[dict[str, Any]]:

@@ -22,8 +22,20 @@ class MissionRecord:
 class ExecutionRecord:
     id: str
     plan_id: str
-    status: str  # running | done | aborted | interrupted
-    state: dict[str, Any]  # the executive's snapshot (sim time, vehicles, progress)
+    status: str  # running | done | aborted | interrupted | failed
+    state: dict[str, Any]  # the executive's snapshot (sim time, vehicles, progress, the fleet's state)
+    created_at: str
+    updated_at: str
+    summary: dict[str, Any] | None = None  # what a listing shows (kept in its own column)
+    ratios: dict[str, list[float]] | None = None  # finished: actual/planned per action type
+
+
+@dataclass
+class ExecutionSummaryRow:
+    id: str
+    plan_id: str
+    status: str
+    summary: dict[str, Any]
     created_at: str
     updated_at: str
 
@@ -50,10 +62,22 @@ class Store(Protocol):
     def mark_stale_solves(self) -> int: ...
 
     # executions
-    def save_execution(self, rec: ExecutionRecord) -> None: ...
+    def save_execution(self, rec: ExecutionRecord, events: list[dict[str, Any]] | None = None) -> None:
+        """The snapshot and the events up to it, in one transaction."""
+        ...
     def get_execution(self, execution_id: str) -> ExecutionRecord | None: ...
     def list_executions(self, status: str | None = None) -> list[ExecutionRecord]: ...
-    def append_events(self, execution_id: str, events: list[dict[str, Any]]) -> None: ...
+    def list_execution_summaries(self, status: str | None = None) -> list[ExecutionSummaryRow]: ...
+    def execution_ratios(self) -> list[dict[str, Any]]:
+        """Finished executions' {"ratios": ...}; ones stored before ratios were kept give {"records": ...}."""
+        ...
+    def append_events(self, execution_id: str, events: list[dict[str, Any]]) -> None:
+        """Events carrying `seq` are stored at that seq (a retried write stores nothing twice);
+        others after the last one."""
+        ...
     def list_events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]: ...
+    def truncate_events(self, execution_id: str, after: int) -> int:
+        """Drop the events after `after` (a restart resumes from the snapshot holding that seq)."""
+        ...
 
     def close(self) -> None: ...

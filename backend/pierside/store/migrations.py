@@ -1,4 +1,8 @@
-"""Numbered schema migrations, applied in order inside one transaction. Only ever append."""
+"""Numbered schema migrations, applied in order inside one transaction. Only ever append.
+
+4: an execution's summary (what GET /api/executions lists, without parsing its whole state) and
+its steps' actual/planned ratios once finished (what the learnt duration factors are made of).
+"""
 
 MIGRATIONS: list[tuple[int, str]] = [
     (
@@ -52,6 +56,14 @@ MIGRATIONS: list[tuple[int, str]] = [
         3,
         """
         ALTER TABLE plan_pddl ADD COLUMN engine_plan TEXT;
+        """,
+    ),
+    (
+        4,
+        """
+        ALTER TABLE executions ADD COLUMN summary TEXT;
+        ALTER TABLE executions ADD COLUMN ratios TEXT;
+        CREATE INDEX executions_by_created ON executions (created_at);
         """,
     ),
 ]
@@ -111,6 +123,14 @@ POSTGRES_MIGRATIONS: list[tuple[int, str]] = [
         3,
         """
         ALTER TABLE plan_pddl ADD COLUMN engine_plan TEXT;
+        """,
+    ),
+    (
+        4,
+        """
+        ALTER TABLE executions ADD COLUMN summary TEXT;
+        ALTER TABLE executions ADD COLUMN ratios TEXT;
+        CREATE INDEX executions_by_created ON executions (created_at);
         """,
     ),
 ]

@@ -13,7 +13,7 @@ from contextlib import AbstractContextManager
 from datetime import UTC, datetime
 from typing import Any
 
-from .base import ExecutionRecord, MissionRecord, NotFound
+from .base import ExecutionRecord, ExecutionSummaryRow, MissionRecord, NotFound
 
 INTERRUPTED = "interrupted: the server stopped while this plan was being solved"
 
@@ -155,40 +155,88 @@ class SqlStore:
         return len(rows)
 
     # -- executions -----------------------------------------------------------------------------
-    _EXEC = "SELECT id, plan_id, status, state, created_at, updated_at FROM executions"
+    _EXEC = "SELECT id, plan_id, status, state, created_at, updated_at, summary, ratios FROM executions"
 
-    def save_execution(self, rec: ExecutionRecord) -> None:
+    def save_execution(self, rec: ExecutionRecord, events: list[dict[str, Any]] | None = None) -> None:
         with self._tx() as c:
+            if events:
+                self._append(c, rec.id, events)
             c.execute(self._q(
-                "INSERT INTO executions (id, plan_id, status, state, created_at, updated_at) "
-                "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (id) DO UPDATE SET plan_id = excluded.plan_id, "
-                "status = excluded.status, state = excluded.state, updated_at = excluded.updated_at"),
-                (rec.id, rec.plan_id, rec.status, dumps(rec.state), rec.created_at, rec.updated_at))
+                "INSERT INTO executions (id, plan_id, status, state, created_at, updated_at, summary, ratios) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT (id) DO UPDATE SET plan_id = excluded.plan_id, "
+                "status = excluded.status, state = excluded.state, updated_at = excluded.updated_at, "
+                "summary = excluded.summary, ratios = excluded.ratios"),
+                (rec.id, rec.plan_id, rec.status, dumps(rec.state), rec.created_at, rec.updated_at,
+                 None if rec.summary is None else dumps(rec.summary),
+                 None if rec.ratios is None else dumps(rec.ratios)))
+
+    @staticmethod
+    def _record(r: Any) -> ExecutionRecord:
+        return ExecutionRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5],
+                               json.loads(r[6]) if r[6] else None, json.loads(r[7]) if r[7] else None)
 
     def get_execution(self, execution_id: str) -> ExecutionRecord | None:
         r = self._row(self._EXEC + " WHERE id = ?", (execution_id,))
-        return ExecutionRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5]) if r else None
+        return self._record(r) if r else None
 
     def list_executions(self, status: str | None = None) -> list[ExecutionRecord]:
         rows = (self._rows(self._EXEC + " WHERE status = ? ORDER BY created_at, id", (status,)) if status
                 else self._rows(self._EXEC + " ORDER BY created_at, id"))
-        return [ExecutionRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5]) for r in rows]
+        return [self._record(r) for r in rows]
+
+    def list_execution_summaries(self, status: str | None = None) -> list[ExecutionSummaryRow]:
+        # the state column is read only for rows written before summaries were kept
+        sql = ("SELECT id, plan_id, status, created_at, updated_at, summary, "
+               "CASE WHEN summary IS NULL THEN state END FROM executions")
+        rows = (self._rows(sql + " WHERE status = ? ORDER BY created_at DESC, id", (status,)) if status
+                else self._rows(sql + " ORDER BY created_at DESC, id"))
+        return [ExecutionSummaryRow(r[0], r[1], r[2], json.loads(r[5]) if r[5] else _legacy_summary(r[6]),
+                                    r[3], r[4]) for r in rows]
+
+    def execution_ratios(self) -> list[dict[str, Any]]:
+        rows = self._rows("SELECT ratios, CASE WHEN ratios IS NULL THEN state END FROM executions "
+                          "WHERE status <> 'running'")
+        return [{"ratios": json.loads(r[0])} if r[0] else {"records": json.loads(r[1]).get("records") or []}
+                for r in rows]
+
+    def _append(self, c: Any, execution_id: str, events: list[dict[str, Any]]) -> None:
+        self._lock_events(c, execution_id)
+        if all("seq" in e for e in events):
+            rows = [(execution_id, int(e["seq"]), dumps({k: v for k, v in e.items() if k != "seq"}))
+                    for e in events]
+        else:
+            start = c.execute(self._q("SELECT COALESCE(MAX(seq), 0) FROM execution_events WHERE execution_id = ?"),
+                              (execution_id,)).fetchone()[0]
+            rows = [(execution_id, start + i + 1, dumps(e)) for i, e in enumerate(events)]
+        c.executemany(self._q("INSERT INTO execution_events (execution_id, seq, doc) VALUES (?, ?, ?) "
+                              "ON CONFLICT (execution_id, seq) DO NOTHING"), rows)
 
     def append_events(self, execution_id: str, events: list[dict[str, Any]]) -> None:
         if not events:
             return
-        docs = [dumps(e) for e in events]
         with self._tx() as c:
-            self._lock_events(c, execution_id)
-            start = c.execute(self._q("SELECT COALESCE(MAX(seq), 0) FROM execution_events WHERE execution_id = ?"),
-                              (execution_id,)).fetchone()[0]
-            c.executemany(self._q("INSERT INTO execution_events (execution_id, seq, doc) VALUES (?, ?, ?)"),
-                          [(execution_id, start + i + 1, d) for i, d in enumerate(docs)])
+            self._append(c, execution_id, events)
 
     def list_events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]:
+        # seq is a 64-bit integer in both stores: a larger `after` means nothing after it
+        after = max(0, min(int(after), MAX_SEQ))
+        limit = max(0, min(int(limit), MAX_SEQ))
         rows = self._rows("SELECT seq, doc FROM execution_events WHERE execution_id = ? AND seq > ? "
                           "ORDER BY seq LIMIT ?", (execution_id, after, limit))
         return [{"seq": r[0], **json.loads(r[1])} for r in rows]
+
+    def truncate_events(self, execution_id: str, after: int) -> int:
+        with self._tx() as c:
+            return c.execute(self._q("DELETE FROM execution_events WHERE execution_id = ? AND seq > ?"),
+                             (execution_id, int(after))).rowcount
+
+
+MAX_SEQ = 2**63 - 1
+
+
+def _legacy_summary(state: str | None) -> dict[str, Any]:
+    st = json.loads(state) if state else {}
+    return {k: st.get(k) for k in ("sim_time_s", "sea", "time_scale", "seed", "progress")}
 
 
 def run_script(c: Any, sql: str) -> None:

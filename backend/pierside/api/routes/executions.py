@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import asyncio
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, Query, WebSocket, status
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, WebSocket, status
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ...execution import imc_export
-from ...execution.manager import DEFAULT_ALERT_DELAY_S, MAX_TIME_SCALE, ConflictError, ExecutionManager
-from ...models.mission import Mission, Task
+from ...execution.fleet import BindingError, DispatchError, FleetOptions
+from ...execution.fleets import MAX_TIME_SCALE
+from ...execution.manager import DEFAULT_ALERT_DELAY_S, ConflictError, ExecutionManager, UnknownVehicle, topic
+from ...models.execution import ExecutionMessage, ExecutionStatus, ExecutionSummary, ExecutionView, FleetName
+from ...models.mission import Identifier, Mission, Task
 from ...models.plan import PlanDocument
-from ..deps import Operator, State, StoreDep, websocket_allowed
+from ...store.sql import MAX_SEQ
+from ..deps import AppState, Operator, State, StoreDep
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
 from .plans import engine_or_422
@@ -23,10 +27,19 @@ router = APIRouter(tags=["executions"])
 Sea = Literal["calm", "realistic", "rough"]
 
 
-# -- bodies and answers -----------------------------------------------------------------------------
+# -- bodies --------------------------------------------------------------------------------------
+MAX_TASKS = 1000  # as many as a mission holds
+SystemName = Annotated[str, Field(min_length=1, max_length=64, description="An IMC system name (GET /api/systems)")]
+
+
 class ExecutionRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    time_scale: float = Field(60.0, gt=0, le=MAX_TIME_SCALE, description="Simulated seconds per real second")
+    fleet: FleetName = Field("sim", description="`sim`: the simulated fleet; `imc`: real vehicles over IMC")
+    vehicles: dict[Identifier, SystemName] = Field(
+        default_factory=dict, max_length=64,
+        description="fleet imc: each plan vehicle -> the IMC system it is sent to (every plan vehicle with steps)")
+    time_scale: float = Field(60.0, gt=0, le=MAX_TIME_SCALE,
+                              description="sim: simulated seconds per real second; imc: the vehicles' time multiplier")
     seed: int = Field(1, ge=0, le=2**31 - 1, description="The sea's and the vehicles' random seed")
     sea: Sea = Field("realistic", description="Sea state: currents, GPS fix times, turns")
     alert_delay_s: float = Field(DEFAULT_ALERT_DELAY_S, gt=0, le=7 * 86400,
@@ -35,50 +48,21 @@ class ExecutionRequest(BaseModel):
     padding_s: float = Field(0.0, ge=0, le=3600, description="Slack per action for a timed plan, s")
 
 
+class AbortRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    vehicles: list[Identifier] | None = Field(
+        None, min_length=1, max_length=64, description="Stop these plan vehicles only (default: all, ending it)")
+
+
 class ReplanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     engine: str = Field("auto", min_length=1, max_length=64, description="`auto` or a name from GET /api/engines")
     time_limit_s: float = Field(10.0, gt=0, le=300, description="The engine's time limit, s")
-    tasks: list[Task] | None = Field(None, max_length=1000,
-                                     description="When given, replaces the remaining tasks (new contacts)")
-
-
-class VehicleState(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    position: list[float] = Field(description="[lon, lat]")
-    depth_m: float
-    battery_wh: float
-    action: str | None = Field(None, description="move | survey | sample | communicate | wait; null when idle")
-    task: str | None = None
-    heading_deg: float | None = None
-
-
-class DiscrepancyRow(BaseModel):
-    vehicle: str
-    action: str
-    count: int
-    mean_s: float = Field(description="Mean of actual minus planned duration, s")
-    std_s: float = Field(description="Standard deviation of actual minus planned duration, s")
-
-
-class ExecutionView(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    id: str
-    plan_id: str
-    status: Literal["running", "done", "aborted", "interrupted"]
-    sim_time_s: float
-    vehicles: dict[str, VehicleState]
-    discrepancy: list[DiscrepancyRow]
-
-
-class ExecutionSummary(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    id: str
-    plan_id: str
-    status: str
-    sim_time_s: float | None = None
-    created_at: str
-    updated_at: str
+    tasks: list[Task] | None = Field(
+        None, max_length=MAX_TASKS,
+        description=("When given, replaces the remaining tasks (new contacts). Together with the data held on "
+                     "board they make the new mission: its rules apply (unique ids, payloads some vehicle "
+                     "carries); a mission they break is refused with 422 naming `tasks`"))
 
 
 class Evaluation(BaseModel):
@@ -95,11 +79,13 @@ class Evaluation(BaseModel):
 
 
 # -- helpers ------------------------------------------------------------------------------------
-def _manager(state: Any) -> ExecutionManager:
-    mgr = state.executions
-    if mgr is None:
-        raise HTTPException(503, detail="executions are not available on this server")
-    return mgr
+ExecutionId = Annotated[str, Path(min_length=1, max_length=64)]
+PlanId = Annotated[str, Path(min_length=1, max_length=64)]
+def _manager(request: Request) -> ExecutionManager:
+    return request.app.state.pierside.executions
+
+
+_MGR = Annotated[ExecutionManager, Depends(_manager)]
 
 
 def _msg(e: BaseException) -> str:
@@ -119,86 +105,125 @@ def _plan_and_mission(store: Any, plan_id: str) -> tuple[PlanDocument, Mission]:
     return plan, Mission.model_validate(rec.doc)
 
 
-def _validation_422(e: ValidationError, prefix: str) -> HTTPException:
-    return HTTPException(422, detail=[{"loc": ["body", prefix, *[str(x) for x in err.get("loc", ())]],
-                                       "msg": err.get("msg", ""), "type": err.get("type", "value_error")}
-                                      for err in e.errors()])
+def _tasks_422(e: ValidationError) -> HTTPException:
+    """The new mission broke a rule: only `tasks` came from the caller, so the error names it."""
+    detail = []
+    for err in e.errors():
+        loc = [str(x) for x in err.get("loc", ())]
+        detail.append({"loc": ["body", "tasks", *(loc[1:] if loc[:1] == ["tasks"] else loc)],
+                       "msg": err.get("msg", ""), "type": err.get("type", "value_error")})
+    return HTTPException(422, detail=detail)
+
+
+def _body_422(field: str, msg: str, *more: str | int) -> HTTPException:
+    return HTTPException(422, detail=[{"loc": ["body", field, *more], "msg": msg, "type": "value_error"}])
+
+
+# the execution routes that take what POST /api/plans/{plan_id}/executions answers (for stateful clients)
+_EXECUTION_LINKS = {
+    name: {"operationRef": f"#/paths/{path.replace('/', '~1')}/{method}",
+           "parameters": {"execution_id": "$response.body#/id"}}
+    for name, path, method in (
+        ("GetExecution", "/api/executions/{execution_id}", "get"),
+        ("GetExecutionEvents", "/api/executions/{execution_id}/events", "get"),
+        ("AbortExecution", "/api/executions/{execution_id}/abort", "post"),
+        ("ReplanExecution", "/api/executions/{execution_id}/replan", "post"),
+    )
+}
 
 
 # -- routes -------------------------------------------------------------------------------------
 @router.post("/api/plans/{plan_id}/executions", status_code=status.HTTP_201_CREATED, response_model=ExecutionView,
              dependencies=[Operator],
-             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
-                        409: {"description": "the plan is not solved, or too many executions run"}})
-async def start_execution(plan_id: str, state: State, body: ExecutionRequest | None = None) -> dict[str, Any]:
-    """The simulated fleet starts executing the plan, `time_scale` simulated seconds per real second."""
+             responses={201: {"description": "the execution, running", "links": _EXECUTION_LINKS},
+                        401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
+                        409: {"description": ("the plan is not solved, too many executions run, a bound system is "
+                                              "not heard or runs another plan, or a vehicle refused the plan "
+                                              "(its own words in `detail`; send again)")},
+                        422: {"description": "invalid body; a plan vehicle left unbound is named in `loc`"}})
+async def start_execution(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest | None = None) -> ExecutionView:
+    """The fleet starts executing the plan: the simulated one, `time_scale` simulated seconds per real
+    second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`)."""
     body = body or ExecutionRequest()
-    mgr = _manager(state)
+    options = FleetOptions(kind=body.fleet, time_scale=body.time_scale, seed=body.seed, sea=body.sea,
+                           timed=body.timed, padding_s=body.padding_s, bindings=dict(body.vehicles))
+    if body.fleet not in mgr.fleets.kinds():
+        raise _body_422("fleet", f"fleet {body.fleet!r} is not available on this server (no IMC link configured)")
     try:
-        return await mgr.start(plan_id, body.time_scale, body.seed, body.sea, alert_delay_s=body.alert_delay_s,
-                               timed=body.timed, padding_s=body.padding_s)
+        return await mgr.start(plan_id, options, alert_delay_s=body.alert_delay_s)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
     except ConflictError as e:
+        raise HTTPException(409, detail=str(e)) from None
+    except BindingError as e:
+        if e.conflict:
+            raise HTTPException(409, detail=str(e)) from None
+        raise _body_422("vehicles", str(e), e.vehicle) from None
+    except DispatchError as e:
         raise HTTPException(409, detail=str(e)) from None
     except ValueError as e:
         raise HTTPException(422, detail=[{"loc": ["body"], "msg": str(e), "type": "value_error"}]) from None
 
 
 @router.get("/api/executions", response_model=list[ExecutionSummary])
-async def list_executions(state: State, status_: str | None = Query(None, alias="status",
-                                                                      pattern="^(running|done|aborted|interrupted)$")
-                          ) -> list[dict[str, Any]]:
-    return _manager(state).list(status_)
+async def list_executions(mgr: _MGR, status_: ExecutionStatus | None = Query(None, alias="status")
+                          ) -> list[ExecutionSummary]:
+    """Every execution, newest first."""
+    return await mgr.list(status_)
 
 
 @router.get("/api/executions/{execution_id}", response_model=ExecutionView,
             responses={404: {"description": "no such execution"}})
-async def get_execution(execution_id: str, state: State,
-                        steps: bool = Query(False, description="Include every step's planned and actual times")
-                        ) -> dict[str, Any]:
+async def get_execution(execution_id: ExecutionId, mgr: _MGR,
+                        steps: bool = Query(False, description="Include every step's record")) -> ExecutionView:
     try:
-        return _manager(state).get(execution_id, steps=steps)
+        return await mgr.get(execution_id, steps=steps)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
 
 
-@router.get("/api/executions/{execution_id}/events", responses={404: {"description": "no such execution"}})
-async def execution_events(execution_id: str, state: State, after: int = Query(0, ge=0),
+@router.get("/api/executions/{execution_id}/events", response_model=list[ExecutionMessage],
+            responses={404: {"description": "no such execution"}})
+async def execution_events(execution_id: ExecutionId, mgr: _MGR, after: int = Query(0, ge=0, le=MAX_SEQ),
                            limit: int = Query(10000, ge=1, le=100000)) -> list[dict[str, Any]]:
-    """Every event, alert and end so far, in order, each with its `seq` (pass `after` to page)."""
+    """Every stored message (events, alerts, proposals, vehicle notices, the end), in order, each with
+    its `seq` (pass `after` to page)."""
     try:
-        return _manager(state).events(execution_id, after=after, limit=limit)
+        return await mgr.events(execution_id, after=after, limit=limit)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
 
 
 @router.post("/api/executions/{execution_id}/abort", response_model=ExecutionView, dependencies=[Operator],
              responses={401: {"description": "no or wrong operator token"},
-                        404: {"description": "no such execution"}, 409: {"description": "not running"}})
-async def abort_execution(execution_id: str, state: State) -> dict[str, Any]:
-    """Stop it; the fleet holds its last state."""
+                        404: {"description": "no such execution"}, 409: {"description": "not running"},
+                        422: {"description": "a vehicle the execution does not have"}})
+async def abort_execution(execution_id: ExecutionId, mgr: _MGR, body: AbortRequest | None = None) -> ExecutionView:
+    """Stop it (or only `vehicles`); the stopped vehicles hold where they are."""
     try:
-        return await _manager(state).abort(execution_id)
+        return await mgr.abort(execution_id, body.vehicles if body else None)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
     except ConflictError as e:
         raise HTTPException(409, detail=str(e)) from None
+    except UnknownVehicle as e:
+        raise _body_422("vehicles", str(e), e.index) from None
 
 
 @router.post("/api/executions/{execution_id}/replan", status_code=status.HTTP_201_CREATED,
              response_model=PlanDocument, response_model_by_alias=True, dependencies=[Operator],
              responses={401: {"description": "no or wrong operator token"},
                         404: {"description": "no such execution"},
-                        409: {"description": "no longer simulated, or already replanning"},
+                        409: {"description": "no longer followed, or already replanning"},
+                        422: {"description": "invalid body, or `tasks` that make an invalid mission"},
                         503: {"description": "planner busy; see Retry-After"}})
-async def replan_execution(execution_id: str, state: State, body: ReplanRequest | None = None
+async def replan_execution(execution_id: ExecutionId, mgr: _MGR, body: ReplanRequest | None = None
                            ) -> PlanDocument | JSONResponse:
-    """Plan again from the fleet's state now; the execution switches to the new plan when solved.
-    The answer is the new plan document; its `mission_id` is a new mission holding that state."""
+    """Plan again from the fleet's state now; the execution switches to the new plan when solved (real
+    vehicles are sent it). The answer is the new plan document; its `mission_id` is a new mission
+    holding that state."""
     body = body or ReplanRequest()
-    mgr = _manager(state)
-    if not mgr.exists(execution_id):
+    if not await mgr.exists(execution_id):
         raise HTTPException(404, detail=f"no execution {execution_id!r}")
     engine = await asyncio.to_thread(engine_or_422, body.engine)
     try:
@@ -210,9 +235,9 @@ async def replan_execution(execution_id: str, state: State, body: ReplanRequest 
     except ConflictError as e:
         raise HTTPException(409, detail=str(e)) from None
     except ValidationError as e:
-        raise _validation_422(e, "mission") from None
-    except ValueError as e:
-        raise HTTPException(422, detail=[{"loc": ["body", "tasks"], "msg": str(e), "type": "value_error"}]) from None
+        raise _tasks_422(e) from None
+    except DispatchError as e:
+        raise HTTPException(409, detail=str(e)) from None
     return out.plan
 
 
@@ -239,7 +264,7 @@ async def vehicle_imc(plan_id: str, vehicle: str, store: StoreDep,
 
 @router.get("/api/plans/{plan_id}/evaluate", response_model=Evaluation,
             responses={404: {"description": "no such plan"}, 409: {"description": "plan not solved"}})
-async def evaluate_plan(plan_id: str, state: State,
+async def evaluate_plan(plan_id: PlanId, state: State, mgr: _MGR,
                         runs: int = Query(50, ge=1, le=500, description="Simulated runs (seeds seed..seed+runs-1)"),
                         sea: Sea = Query("realistic"),
                         seed: int = Query(1, ge=0, le=2**31 - 1, description="First seed"),
@@ -248,8 +273,7 @@ async def evaluate_plan(plan_id: str, state: State,
                         timed: bool = Query(False), padding_s: float = Query(0.0, ge=0, le=3600)
                         ) -> dict[str, Any]:
     """Robustness: Monte-Carlo of the plan in the simulated sea, as fast as possible."""
-    plan, mission = _plan_and_mission(state.store, plan_id)
-    mgr = _manager(state)
+    plan, mission = await asyncio.to_thread(_plan_and_mission, state.store, plan_id)
     seeds = list(range(seed, seed + runs))
     return await asyncio.to_thread(mgr.evaluate, plan, mission, runs, seeds, sea, deadline_s,
                                    timed=timed, padding_s=padding_s)
@@ -257,27 +281,13 @@ async def evaluate_plan(plan_id: str, state: State,
 
 @router.websocket("/ws/executions/{execution_id}")
 async def execution_ws(ws: WebSocket, execution_id: str) -> None:
-    """`state` first, then every `state`, `event`, `alert` of the execution, and `done` at its end."""
-    state = ws.app.state.pierside
-    if not websocket_allowed(ws):
-        await ws.close(code=4401)
-        return
+    """`state` first, then every message of the execution (`models.execution.ExecutionMessage`), and
+    `done` at its end; an execution that is over sends `state` and the `done` it ended with."""
+    state: AppState = ws.app.state.pierside
     mgr = state.executions
     await ws.accept()
-    if mgr is None or not mgr.exists(execution_id):
+    if not await mgr.exists(execution_id):
         await ws.close(code=4404, reason="no such execution")
         return
-
-    def first() -> list[dict[str, Any]]:
-        view = mgr.get(execution_id)
-        snap = {"type": "state", "execution_id": execution_id, "status": view["status"],
-                "sim_time_s": view["sim_time_s"], "vehicles": view["vehicles"], "progress": view.get("progress"),
-                "plan_id": view["plan_id"], "predicted_delay_s": view.get("predicted_delay_s")}
-        if view["status"] == "running":
-            return [snap]
-        return [snap, {"type": "done", "execution_id": execution_id, "status": view["status"],
-                       "sim_time_s": view["sim_time_s"], "discrepancy": view["discrepancy"],
-                       "delivered_tasks": view.get("delivered_tasks"), "message": view.get("message")}]
-
-    await stream_topic(ws, state.bus, f"execution:{execution_id}", first=first,
-                       last=lambda m: m.get("type") == "done")
+    await stream_topic(ws, state.bus, topic(execution_id), first=lambda: mgr.opening(execution_id),
+                       last=lambda m: m["type"] == "done")

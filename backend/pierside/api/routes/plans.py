@@ -13,7 +13,7 @@ from ...core.engines import registry
 from ...core.pddl_plan import pddl_texts
 from ...models.mission import Mission
 from ...models.plan import PlanDocument
-from ..deps import Operator, State, StoreDep, websocket_allowed
+from ..deps import Operator, State, StoreDep
 from ..planning import prefer_robust, progress_topic, run_plan
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
@@ -149,10 +149,8 @@ async def get_pddl(plan_id: str, store: StoreDep) -> PddlTexts:
 
 @router.websocket("/ws/missions/{mission_id}/progress")
 async def progress(ws: WebSocket, mission_id: str) -> None:
-    """Anytime progress of the solves of a mission: `started`, `progress` per improvement, `done`."""
+    """Anytime progress of the solves of a mission (`models.execution.PlanningMessage`): `started`,
+    `progress` per improvement, `done`. (The router's reader guard lets only readers in.)"""
     state = ws.app.state.pierside
-    if not websocket_allowed(ws):
-        await ws.close(code=4401)
-        return
     await ws.accept()
     await stream_topic(ws, state.bus, progress_topic(mission_id))

@@ -1,0 +1,333 @@
+"""What the executive shows and says: execution views and every WebSocket message, as models.
+
+The execution routes answer these models and the WebSockets send them; the console's types are
+generated from the OpenAPI document, where each message appears as a named schema (see
+`api/openapi.py`). Messages are built here and serialised one way (`wire`), for live streams,
+stored events and replays alike.
+
+Times are seconds of the execution's clock (simulated seconds on the simulated fleet, the
+vehicles' own seconds on real ones) since it started; positions are WGS84 [lon, lat].
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+ExecutionStatus = Literal["running", "done", "aborted", "interrupted", "failed"]
+FleetName = Literal["sim", "imc"]
+StepStatus = Literal["pending", "running", "done", "abandoned", "cancelled"]
+VehicleStatus = Literal["idle", "active", "done", "battery_empty", "aborted", "failed"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# -- views --------------------------------------------------------------------------------------
+class VehicleView(_Model):
+    """One vehicle as the executive sees it now."""
+
+    position: list[float] = Field(description="[lon, lat]")
+    depth_m: float
+    battery_wh: float
+    action: str | None = Field(None, description="move | survey | sample | communicate | wait; null when idle")
+    task: str | None = None
+    heading_deg: float | None = None
+    speed_mps: float | None = Field(None, description="Speed over ground")
+    step: int | None = Field(None, description="The plan step in progress")
+    maneuver: str | None = Field(None, description="The IMC maneuver in progress (Goto, FollowPath, ...)")
+    phase: str | None = Field(None, description="dive | transit | survey | surface | gps-fix | loiter | wait ...")
+    payload_on: str | None = None
+    status: VehicleStatus | None = None
+    holding: list[str] = Field(default_factory=list, description="Tasks whose data is on board, not delivered")
+    delivered: list[str] = Field(default_factory=list, description="Tasks whose data it delivered")
+    energy_used_wh: float | None = None
+    distance_m: float | None = None
+    # real vehicles (fleet imc)
+    system: str | None = Field(None, description="The IMC system this plan vehicle is bound to")
+    op_mode: str | None = Field(None, description="VehicleState op mode (SERVICE, MANEUVER, ERROR, ...)")
+    plan_state: str | None = Field(None, description="PlanControlState state (READY, EXECUTING, BLOCKED, ...)")
+    last_heard_s: float | None = Field(None, description="Seconds since the system was last heard")
+    altitude_m: float | None = Field(None, description="Height above the bottom, where measured")
+
+
+class StepRecordView(_Model):
+    """One plan step: planned and actual times (plan_no: which plan switched in, 0 the first)."""
+
+    plan_no: int
+    plan_id: str
+    step: int
+    vehicle: str
+    action: str
+    task: str | None = None
+    planned_start_s: float
+    planned_duration_s: float
+    actual_start_s: float | None = None
+    actual_end_s: float | None = None
+    status: StepStatus
+    waited_s: float = 0.0
+
+
+class DiscrepancyRow(_Model):
+    """The paper's Table I: actual minus planned duration per vehicle and action type."""
+
+    vehicle: str
+    action: str
+    count: int
+    mean_s: float = Field(description="Mean of actual minus planned duration, s")
+    std_s: float = Field(description="Standard deviation of actual minus planned duration, s")
+
+
+class Progress(_Model):
+    steps_done: int
+    steps_total: int
+    fraction: float
+    delivered_tasks: list[str] = Field(default_factory=list)
+    tasks_total: int
+
+
+class Alert(_Model):
+    """A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...)."""
+
+    vehicle: str
+    predicted_delay_s: float
+    threshold_s: float
+    predicted_end_s: float
+    planned_end_s: float
+    predicted_makespan_s: float
+    planned_makespan_s: float
+    sim_time_s: float
+    plan_id: str
+    message: str
+
+
+class Proposal(_Model):
+    """A replan planned from the fleet's state at an alert, stored but not switched to."""
+
+    at_s: float
+    plan_id: str
+    mission_id: str
+    makespan_s: float
+    predicted_end_s: float
+    current_predicted_end_s: float | None = None
+    gain_s: float | None = None
+    message: str
+
+
+class FleetAtReplan(_Model):
+    position: list[float]
+    battery_wh: float
+    available: bool
+
+
+class ReplanEntry(_Model):
+    """One replan: when, the plan it gave, and whether the execution switched to it."""
+
+    at_s: float
+    plan_id: str
+    mission_id: str
+    status: str
+    engine: str
+    makespan_s: float | None = None
+    tasks: int
+    switched: bool
+    fleet: dict[str, FleetAtReplan] = Field(default_factory=dict)
+
+
+class PlanSwitch(_Model):
+    """A plan the fleet followed, from `offset_s` of the execution's clock."""
+
+    plan_id: str
+    mission_id: str
+    offset_s: float
+    timed: bool = False
+    padding_s: float = 0.0
+
+
+class ExecutionView(_Model):
+    id: str
+    plan_id: str = Field(description="The plan executed now (the latest switched in)")
+    original_plan_id: str
+    mission_id: str | None = None
+    status: ExecutionStatus
+    fleet: FleetName = "sim"
+    bindings: dict[str, str] = Field(default_factory=dict, description="imc: plan vehicle -> IMC system name")
+    sim_time_s: float
+    vehicles: dict[str, VehicleView] = Field(default_factory=dict)
+    discrepancy: list[DiscrepancyRow] = Field(default_factory=list)
+    time_scale: float | None = None
+    seed: int | None = None
+    sea: str | None = None
+    timed: bool = False
+    padding_s: float = 0.0
+    alert_delay_s: float | None = None
+    progress: Progress | None = None
+    delivered_tasks: list[str] = Field(default_factory=list)
+    held_tasks: dict[str, list[str]] = Field(default_factory=dict)
+    planned_makespan_s: float | None = None
+    predicted_makespan_s: float | None = None
+    predicted_delay_s: float | None = None
+    actual_makespan_s: float | None = Field(None, description="Set once the execution is over")
+    plans: list[PlanSwitch] = Field(default_factory=list)
+    replans: list[ReplanEntry] = Field(default_factory=list)
+    replanning: bool = False
+    alerts: list[Alert] = Field(default_factory=list)
+    lag_s: float = Field(0.0, description="How far the fleet's clock is behind the wall clock, real s")
+    message: str | None = None
+    proposal: Proposal | None = None
+    created_at: str
+    updated_at: str
+    steps: list[StepRecordView] | None = Field(None, description="Every step's record (with ?steps=true)")
+
+
+class ExecutionSummary(_Model):
+    id: str
+    plan_id: str
+    status: ExecutionStatus
+    fleet: FleetName = "sim"
+    sim_time_s: float | None = None
+    sea: str | None = None
+    time_scale: float | None = None
+    seed: int | None = None
+    progress: Progress | None = None
+    created_at: str
+    updated_at: str
+
+
+# -- execution messages (WebSocket /ws/executions/{id}, GET /api/executions/{id}/events) -----------
+class _Message(_Model):
+    execution_id: str
+    seq: int | None = Field(None, description="Position in the execution's stored stream (null: not stored)")
+
+
+class StateMessage(_Message):
+    """The fleet now: first on connecting, then every 2 s of execution time (at most 5 per s)."""
+
+    type: Literal["state"] = "state"
+    status: ExecutionStatus
+    sim_time_s: float
+    vehicles: dict[str, VehicleView]
+    progress: Progress | None = None
+    plan_id: str
+    predicted_delay_s: float | None = None
+    replanning: bool = False
+
+
+EventKind = Literal["start", "end", "abandoned", "replanned", "replan_failed", "battery_empty"]
+
+
+class EventMessage(_Message):
+    """A step started, ended or was abandoned; a replan switched (or not); a battery ran out."""
+
+    type: Literal["event"] = "event"
+    kind: EventKind
+    vehicle: str | None = None
+    action: str | None = None
+    task: str | None = None
+    step: int | None = None
+    plan_id: str | None = None
+    planned_start_s: float | None = None
+    planned_end_s: float | None = None
+    actual_s: float
+    sim_time_s: float
+    actual_start_s: float | None = None
+    actual_duration_s: float | None = None
+    planned_duration_s: float | None = None
+    delta_s: float | None = Field(None, description="Actual minus planned duration, s")
+    late_s: float | None = Field(None, description="Actual minus planned end, s")
+    # replanned | replan_failed
+    at_s: float | None = None
+    mission_id: str | None = None
+    status: str | None = None
+    engine: str | None = None
+    makespan_s: float | None = None
+    tasks: int | None = None
+    switched: bool | None = None
+    message: str | None = None
+
+
+class AlertMessage(Alert, _Message):
+    type: Literal["alert"] = "alert"
+
+
+class ProposalMessage(Proposal, _Message):
+    type: Literal["proposal"] = "proposal"
+
+
+class DoneMessage(_Message):
+    """The execution ended; live and replayed streams end with it alike."""
+
+    type: Literal["done"] = "done"
+    status: ExecutionStatus
+    sim_time_s: float
+    makespan_s: float | None = None
+    planned_makespan_s: float | None = None
+    discrepancy: list[DiscrepancyRow] = Field(default_factory=list)
+    delivered_tasks: list[str] = Field(default_factory=list)
+    message: str | None = None
+
+
+VehicleNoticeKind = Literal["dispatched", "dispatch_failed", "plan_completed", "plan_failed", "vehicle_error",
+                            "contact_lost", "contact_regained", "entity_missing"]
+
+
+class VehicleMessage(_Message):
+    """What a real vehicle's link said (fleet imc), for the operator."""
+
+    type: Literal["vehicle"] = "vehicle"
+    kind: VehicleNoticeKind
+    vehicle: str
+    system: str | None = None
+    message: str
+    t_s: float
+
+
+ExecutionMessage = Annotated[
+    StateMessage | EventMessage | AlertMessage | ProposalMessage | DoneMessage | VehicleMessage,
+    Field(discriminator="type"),
+]
+EXECUTION_MESSAGES = TypeAdapter(ExecutionMessage)
+
+
+# -- planning progress (WebSocket /ws/missions/{id}/progress) ----------------------------------------
+class PlanningStarted(_Model):
+    type: Literal["started"] = "started"
+    plan_id: str
+    engine: str
+    time_limit_s: float
+
+
+class PlanningProgress(_Model):
+    """An improvement: the engine's best makespan so far, `t_s` into the solve."""
+
+    type: Literal["progress"] = "progress"
+    plan_id: str
+    engine: str
+    t_s: float
+    makespan_s: float
+
+
+class PlanningDone(_Model):
+    type: Literal["done"] = "done"
+    plan_id: str
+    status: str
+    makespan_s: float | None = None
+
+
+PlanningMessage = Annotated[PlanningStarted | PlanningProgress | PlanningDone, Field(discriminator="type")]
+PLANNING_MESSAGES = TypeAdapter(PlanningMessage)
+
+MESSAGE_SCHEMAS: dict[str, TypeAdapter[Any]] = {"ExecutionMessage": EXECUTION_MESSAGES,
+                                                "PlanningMessage": PLANNING_MESSAGES}
+
+
+def wire(msg: BaseModel) -> dict[str, Any]:
+    """The one serialisation of a message: what the bus carries, the store keeps, the socket sends."""
+    return msg.model_dump(mode="json")
+
+
+def parse_message(doc: dict[str, Any]) -> dict[str, Any]:
+    """A stored message read back, checked against the union and serialised as it was sent."""
+    return wire(EXECUTION_MESSAGES.validate_python(doc))
