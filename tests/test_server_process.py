@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import http.client
-import importlib.util
 import json
 import os
 import re
@@ -20,13 +19,16 @@ import pg_cluster
 import pytest
 
 from conftest import load_example, random_mission
+from pierside.execution.sea import Sea
+from pierside.execution.simulator import DEFAULT_DT_S, FleetSimulator
+from pierside.models.mission import Mission
+from pierside.models.plan import PlanDocument
 from pierside.store import open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = load_example("paper-example.json")
 HARD = random_mission(40, 3, seed=1)
 TOKEN = "server-test-token-" + "k" * 20
-HAS_EXECUTIONS = importlib.util.find_spec("pierside.execution.manager") is not None
 
 
 class Server:
@@ -295,40 +297,61 @@ def test_raw_traversal_paths_on_the_real_server(servers, tmp_path):
         assert "TOP-SECRET" not in str(body) and "root:" not in str(body), raw
 
 
-@pytest.mark.skipif(not HAS_EXECUTIONS, reason="the execution manager is not there yet")
-def test_sigkill_mid_execution_keeps_its_state_and_events(servers, tmp_path):
+def _wait_execution(s: Server, eid: str, pred, timeout: float = 120) -> dict:
+    t0 = time.monotonic()
+    cur: dict = {}
+    while time.monotonic() - t0 < timeout:
+        cur = s.request("GET", f"/api/executions/{eid}")[1]
+        if pred(cur):
+            return cur
+        time.sleep(0.3)
+    raise AssertionError(f"execution {eid} not there within {timeout} s: {cur}")
+
+
+def _step_events(events: list[dict]) -> list[tuple]:
+    return [(e["kind"], e.get("vehicle"), e.get("step"), e["actual_s"], e.get("delta_s"))
+            for e in events if e["type"] == "event"]
+
+
+def test_sigkill_mid_execution_resumes_it_to_the_same_end(servers, tmp_path):
+    """SIGKILL mid-execution, restart: it goes on from its last snapshot to `done`, and its events and
+    discrepancy are those of the same seed run without a kill (nothing lost, nothing said twice)."""
     s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
     mid = s.request("POST", "/api/missions", PAPER)[1]["id"]
-    plan = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 1})[1]
-    status, ex, _ = s.request("POST", f"/api/plans/{plan['id']}/executions", {"time_scale": 20, "seed": 1,
+    plan = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 5})[1]
+    assert plan["status"] == "solved", plan
+    status, ex, _ = s.request("POST", f"/api/plans/{plan['id']}/executions", {"time_scale": 100, "seed": 1,
                                                                               "sea": "calm"})
     assert status == 201, ex
     eid = ex["id"]
-    t0 = time.monotonic()
-    seen = 0.0
-    while time.monotonic() - t0 < 30:
-        cur = s.request("GET", f"/api/executions/{eid}")[1]
-        seen = cur.get("sim_time_s") or 0.0
-        if seen > 60:
-            break
-        time.sleep(0.3)
-    assert seen > 60, cur
-    time.sleep(1.5)  # let the executive write its state and events down
+    seen = _wait_execution(s, eid, lambda v: v["sim_time_s"] > 600)["sim_time_s"]
+    time.sleep(2.5)  # at least one snapshot after the first steps
     s.kill()
     store = open_store(tmp_path / "data")
     try:
+        killed = store.get_execution(eid)
         events_before = store.list_events(eid)
     finally:
         store.close()
+    assert killed.status == "running" and events_before, "nothing was persisted while it ran"
+    snapshot_seq = killed.state["seq"]
+
     s.start()
-    status, after, _ = s.request("GET", f"/api/executions/{eid}")
+    done = _wait_execution(s, eid, lambda v: v["status"] != "running")
+    assert done["status"] == "done", done
+    assert done["sim_time_s"] > seen
+    status, events, _ = s.request("GET", f"/api/executions/{eid}/events")
     assert status == 200
-    assert after["status"] in ("interrupted", "running"), after
-    assert after["sim_time_s"] >= min(seen, 1.0) and after["vehicles"], after
-    store = open_store(tmp_path / "data")
-    try:
-        events_after = store.list_events(eid)
-    finally:
-        store.close()
-    assert events_before, "no events were persisted while it ran"
-    assert events_after[: len(events_before)] == events_before
+    assert [e["seq"] for e in events] == list(range(1, len(events) + 1))
+    # what was stored up to the snapshot is kept as it was
+    assert [{k: v for k, v in e.items() if k != "execution_id"} for e in events[:snapshot_seq]] == [
+        {k: v for k, v in e.items() if k != "execution_id"} for e in events_before[:snapshot_seq]]
+    assert events[-1]["type"] == "done" and events[-1]["status"] == "done"
+
+    # the same plan and seed, run in one go by the simulator
+    mission = Mission.model_validate(s.request("GET", f"/api/missions/{mid}")[1]["mission"])
+    ref = FleetSimulator(PlanDocument.model_validate(plan), mission, sea=Sea("calm", 1), seed=1, dt=DEFAULT_DT_S)
+    ref.run()
+    assert _step_events(events) == _step_events([{"type": "event", **e} for e in ref.drain_events()])
+    assert done["discrepancy"] == ref.discrepancy()
+    assert done["sim_time_s"] == pytest.approx(ref.t, abs=1e-6)
