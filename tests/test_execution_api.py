@@ -16,6 +16,7 @@ from pierside.config import Settings
 from pierside.core.checker import check_plan
 from pierside.core.geo import distance_m
 from pierside.execution import imc_export
+from pierside.models.execution import ExecutionView
 from pierside.models.mission import Mission
 from pierside.models.plan import PlanDocument
 from pierside.store.base import ExecutionRecord
@@ -310,7 +311,7 @@ def test_replan_refusals(client, planned, monkeypatch):
     assert r.status_code == 422 and "time_limit_s" in r.text
     clash = {"id": "noptilus-1", "type": "sample", "payload": "camera", "point": [-8.70, 41.18]}
     r = client.post(f"/api/executions/{eid}/replan", json={"tasks": [clash]}, headers=OP)
-    assert r.status_code == 422 and "tasks" in r.text
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "tasks"], r.text
     r = client.post(f"/api/executions/{eid}/replan",
                     json={"tasks": [{**clash, "id": "c-x", "payload": "laser"}]}, headers=OP)
     assert r.status_code == 422 and "laser" in r.text
@@ -368,6 +369,76 @@ def test_evaluate_route(client, planned):
     assert client.get("/api/plans/p-nope/evaluate").status_code == 404
 
 
+def test_every_message_and_view_is_a_named_schema(client):
+    doc = client.get("/openapi.json").json()
+    schemas = doc["components"]["schemas"]
+    for name in ("ExecutionView", "ExecutionSummary", "VehicleView", "StepRecordView", "DiscrepancyRow", "Alert",
+                 "Proposal", "ReplanEntry", "StateMessage", "EventMessage", "AlertMessage", "ProposalMessage",
+                 "DoneMessage", "VehicleMessage", "ExecutionMessage", "PlanningStarted", "PlanningProgress",
+                 "PlanningDone", "PlanningMessage"):
+        assert name in schemas, name
+    union = schemas["ExecutionMessage"]
+    assert union["discriminator"]["propertyName"] == "type"
+    assert set(union["discriminator"]["mapping"]) == {"state", "event", "alert", "proposal", "done", "vehicle"}
+    assert set(schemas["PlanningMessage"]["discriminator"]["mapping"]) == {"started", "progress", "done"}
+    for ref in union["discriminator"]["mapping"].values():
+        assert ref.removeprefix("#/components/schemas/") in schemas
+    done = schemas["DoneMessage"]["properties"]
+    assert {"status", "sim_time_s", "makespan_s", "planned_makespan_s", "discrepancy", "delivered_tasks", "message",
+            "seq"} <= set(done)
+    assert schemas["ExecutionView"]["properties"]["status"]["enum"] == ["running", "done", "aborted", "interrupted",
+                                                                        "failed"]
+    assert schemas["ExecutionView"].get("additionalProperties") is False
+    # the start answers the execution's id, and says which routes take it
+    links = doc["paths"]["/api/plans/{plan_id}/executions"]["post"]["responses"]["201"]["links"]
+    for link in links.values():
+        assert link["parameters"] == {"execution_id": "$response.body#/id"}
+        path = link["operationRef"].removeprefix("#/paths/").rsplit("/", 1)[0].replace("~1", "/")
+        assert path in doc["paths"]
+    assert {"GetExecution", "GetExecutionEvents", "AbortExecution", "ReplanExecution"} <= set(links)
+
+
+def test_a_replayed_end_is_the_live_end(client, planned):
+    eid = start(client, planned["plan_id"])["id"]
+    live = watch(client, eid)
+    replayed = watch(client, eid)
+    assert live[-1]["type"] == replayed[-1]["type"] == "done"
+    assert replayed[-1] == live[-1] and live[-1]["seq"] is not None
+    assert client.get(f"/api/executions/{eid}/events").json()[-1] == live[-1]
+    # the view's fields are exactly the model's
+    view = client.get(f"/api/executions/{eid}").json()
+    assert set(view) == set(ExecutionView.model_fields)
+    assert view["fleet"] == "sim" and view["bindings"] == {}
+
+
+def test_events_paging_is_bounded(client, planned):
+    eid = start(client, planned["plan_id"])["id"]
+    watch(client, eid)
+    r = client.get(f"/api/executions/{eid}/events", params={"after": 2930386750684000157696})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "after"]
+    assert client.get(f"/api/executions/{eid}/events", params={"after": 2**63 - 1}).json() == []
+    assert client.get(f"/api/executions/{eid}/events", params={"after": -1}).status_code == 422
+    assert client.get(f"/api/executions/{'x' * 65}/events").status_code == 422
+
+
+def test_start_and_abort_bodies(client, planned):
+    pid = planned["plan_id"]
+    r = client.post(f"/api/plans/{pid}/executions", json={"fleet": "imc", "vehicles": {"noptilus-1": "lauv-1"}},
+                    headers=OP)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "fleet"]  # no IMC link here
+    r = client.post(f"/api/plans/{pid}/executions", json={"fleet": "boat"}, headers=OP)
+    assert r.status_code == 422 and "fleet" in str(r.json()["detail"])
+    eid = start(client, pid, time_scale=50)["id"]
+    vehicles = sorted(client.get(f"/api/executions/{eid}").json()["vehicles"])
+    r = client.post(f"/api/executions/{eid}/abort", json={"vehicles": ["nobody"]}, headers=OP)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "vehicles", 0]
+    assert client.post(f"/api/executions/{eid}/abort", json={"vehicles": []}, headers=OP).status_code == 422
+    r = client.post(f"/api/executions/{eid}/abort", json={"vehicles": [vehicles[0]]}, headers=OP)
+    assert r.status_code == 200 and r.json()["status"] == "running"
+    assert r.json()["vehicles"][vehicles[0]]["status"] in ("aborted", "done")
+    assert client.post(f"/api/executions/{eid}/abort", json={}, headers=OP).json()["status"] == "aborted"
+
+
 def test_schema_lists_the_routes(client):
     paths = client.get("/openapi.json").json()["paths"]
     for p in ("/api/plans/{plan_id}/executions", "/api/executions/{execution_id}", "/api/executions",
@@ -381,7 +452,7 @@ def test_restart_resumes_running_executions_and_interrupts_only_what_cannot_go_o
     doc = mixed_mission()
     with make_client(tmp_path) as c:
         mid = c.post("/api/missions", json=doc, headers=OP).json()["id"]
-        pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=OP).json()["id"]
+        pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 3}, headers=OP).json()["id"]
         eid = start(c, pid, time_scale=500)["id"]
         gone = start(c, pid, time_scale=500)["id"]
         wait_for(c, eid, lambda v: v["progress"]["steps_done"] >= 1)

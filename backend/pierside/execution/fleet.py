@@ -114,7 +114,8 @@ class Fleet(Protocol):
         ...
 
     async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        """Go on with a new plan from where every vehicle is (its t = 0 is now)."""
+        """Go on with a new plan from where every vehicle is (its t = 0 is now). ValueError, with
+        nothing changed, when the fleet cannot follow it; DispatchError when a vehicle refuses it."""
         ...
 
     async def hold(self, vehicles: set[str] | None = None) -> None:

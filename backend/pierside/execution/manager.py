@@ -711,16 +711,20 @@ class ExecutionManager:
                      "fleet": {v.id: {"position": list(v.start), "battery_wh": v.battery_wh,
                                       "available": v.available} for v in mission.vehicles}}
             aborted_meanwhile = status_before == "running" and run.status == "aborted"
+            refused = None
             if plan.status == "solved" and not aborted_meanwhile:
-                await self._switch(run, plan, mission, mission_id)
-                entry["switched"] = True
+                try:
+                    await self._switch(run, plan, mission, mission_id)
+                    entry["switched"] = True
+                except ValueError as e:  # the fleet cannot follow it: the old plan goes on
+                    refused = str(e)
             run.replans.append(entry)
             t = round(run.fleet.t, 3)
             self._say(run, EventMessage(
                 **self._next(run), kind="replanned" if entry["switched"] else "replan_failed",
                 **{k: v for k, v in entry.items() if k != "fleet"}, sim_time_s=t, actual_s=t,
-                message=plan.message or (f"switched to plan {plan.id}" if entry["switched"]
-                                         else f"no new plan ({plan.status}); the old one goes on")))
+                message=refused or plan.message or (f"switched to plan {plan.id}" if entry["switched"]
+                                                    else f"no new plan ({plan.status}); the old one goes on")))
             self._snapshot(run)
             return outcome
         finally:

@@ -236,8 +236,22 @@ class FleetSimulator:
         """Continue from where every vehicle is on a new plan (its t = 0 is now). A step in
         progress is abandoned; steps not started are cancelled; a vehicle stopped by an abort
         goes on with the new plan."""
+        self._check_plan(plan, mission)
         self._stop_steps(None)
         self._load(plan, mission)
+
+    def _check_plan(self, plan: PlanDocument, mission: Mission) -> None:
+        """ValueError, before anything changes, when the fleet cannot follow `plan` (a vehicle it
+        does not have, a step whose maneuvers cannot be built)."""
+        unknown = {s.vehicle for s in plan.steps} - set(self.vehicles)
+        if unknown:
+            raise ValueError(f"the plan has steps for vehicles this fleet does not have: {sorted(unknown)}")
+        try:
+            for vid in {s.vehicle for s in plan.steps}:
+                mv.vehicle_maneuvers(plan, mission, vid, timed=self.timed, padding_s=self.padding_s,
+                                     popup_after_m=self.popup_after_m)
+        except Exception as e:  # noqa: BLE001 - whatever the plan holds, the running fleet goes on unharmed
+            raise ValueError(f"the fleet cannot follow plan {plan.id}: {type(e).__name__}: {e}") from e
 
     def _stop_steps(self, vehicles: set[str] | None) -> None:
         """A step in progress is abandoned (its data does not count); steps not started are cancelled."""
