@@ -179,6 +179,34 @@ def test_executions_and_events_in_order(store):
     assert store.list_events("e-2") == [{"seq": 1, "type": "done"}]
 
 
+def test_snapshots_summaries_and_events_at_their_seq(store):
+    """A snapshot and the events before it in one write; events stored at the seq they carry (a
+    retried write stores nothing twice); a restart drops what came after the snapshot; listing
+    reads the summary column alone; finished executions give their ratios."""
+    evs = [{"type": "event", "seq": i, "n": i} for i in (1, 2, 3)]
+    rec = ExecutionRecord("e-s", "p-1", "running", {"seq": 3, "big": "x" * 1000}, "2026-01-01T00:00:00",
+                          "2026-01-01T00:00:00", {"sim_time_s": 4.0, "sea": "calm"})
+    store.save_execution(rec, evs)
+    store.save_execution(rec, evs)  # the same write again: nothing doubled
+    store.append_events("e-s", [{"type": "event", "seq": 4, "n": 4}, {"type": "event", "seq": 5, "n": 5}])
+    assert [e["seq"] for e in store.list_events("e-s")] == [1, 2, 3, 4, 5]
+    assert store.list_events("e-s")[0] == {"seq": 1, "type": "event", "n": 1}
+    assert store.truncate_events("e-s", 3) == 2
+    assert [e["seq"] for e in store.list_events("e-s")] == [1, 2, 3]
+    assert store.list_events("e-s", after=2**63 - 1) == [] and store.list_events("e-s", after=10**30) == []
+    assert store.get_execution("e-s").summary == {"sim_time_s": 4.0, "sea": "calm"}
+    store.save_execution(ExecutionRecord("e-t", "p-1", "done", {"records": []}, "2026-01-01T00:00:01",
+                                         "2026-01-01T00:00:01", {"sim_time_s": 9.0}, {"move": [1.5, 2.0]}))
+    store.save_execution(ExecutionRecord("e-old", "p-1", "done", {"sim_time_s": 2.0, "records": [{"x": 1}]},
+                                         "2026-01-01T00:00:02", "2026-01-01T00:00:02"))
+    rows = store.list_execution_summaries()
+    assert [r.id for r in rows] == ["e-old", "e-t", "e-s"]  # newest first
+    assert rows[1].summary == {"sim_time_s": 9.0} and rows[0].summary["sim_time_s"] == 2.0  # a row without one
+    assert [r.id for r in store.list_execution_summaries("running")] == ["e-s"]
+    assert sorted(store.execution_ratios(), key=str) == sorted([{"ratios": {"move": [1.5, 2.0]}},
+                                                                 {"records": [{"x": 1}]}], key=str)
+
+
 def test_concurrent_appends_keep_one_sequence(store):
     """Threads appending to one execution get distinct, gap-free seqs; each batch stays contiguous."""
     errors: list[BaseException] = []
