@@ -6,12 +6,15 @@
     pierside imc PLAN.json MISSION.json VEHICLE -o OUT.imc
     pierside split MISSION.json --max-survey-s 1800 -o SPLIT.json
     pierside serve
+    pierside systems [--server URL]
+    pierside dispatch PLAN_ID --bind noptilus-1=lauv-noptilus-1 ... [--time-scale 5] [--server URL] [--token T]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -129,6 +132,55 @@ def cmd_serve(_: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_SERVER = "http://127.0.0.1:8000"
+
+
+def _request(method: str, url: str, token: str | None = None, body: dict | None = None) -> tuple[int, object]:
+    import httpx
+
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    try:
+        r = httpx.request(method, url, json=body, headers=headers, timeout=60.0)
+    except httpx.HTTPError as e:
+        raise SystemExit(f"pierside: cannot reach {url}: {e}") from None
+    try:
+        return r.status_code, r.json()
+    except ValueError:
+        return r.status_code, r.text
+
+
+def cmd_systems(a: argparse.Namespace) -> int:
+    code, body = _request("GET", a.server.rstrip("/") + "/api/systems")
+    if code != 200 or not isinstance(body, list):
+        print(f"pierside: {code}: {body}", file=sys.stderr)
+        return 1
+    if not body:
+        print("no IMC systems heard (is PIERSIDE_IMC_PEERS set on the server?)")
+        return 0
+    print(f"{'name':<20}{'imc id':>8}  {'address':<16}{'heard s':>8}  {'mode':<9}{'plan state':<13}{'plan':<28}maneuver")
+    for s in body:
+        p = s.get("plan") or {}
+        print(f"{s['name']:<20}{s['imc_id']:>#8x}  {s['address']:<16}{s['last_heard_s']:>8.1f}  "
+              f"{s.get('op_mode') or '-':<9}{p.get('state', '-'):<13}{p.get('plan_id') or '-':<28}{p.get('man_id') or '-'}")
+    return 0
+
+
+def cmd_dispatch(a: argparse.Namespace) -> int:
+    vehicles: dict[str, str] = {}
+    for b in a.bind:
+        vid, sep, system = b.partition("=")
+        if not sep or not vid or not system:
+            print(f"pierside: --bind {b!r}: expected PLAN_VEHICLE=SYSTEM", file=sys.stderr)
+            return 2
+        vehicles[vid] = system
+    body: dict = {"fleet": "imc", "vehicles": vehicles}
+    if a.time_scale is not None:
+        body["time_scale"] = a.time_scale
+    code, answer = _request("POST", f"{a.server.rstrip('/')}/api/plans/{a.plan_id}/executions", a.token, body)
+    print(json.dumps(answer, indent=1) if not isinstance(answer, str) else answer)
+    return 0 if code in (200, 201) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pierside", description="Plan and run AUV fleet missions.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -159,6 +211,18 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("-o", "--output", required=True)
     sp.set_defaults(fn=cmd_split)
     sub.add_parser("serve", help="serve the console and the API").set_defaults(fn=cmd_serve)
+    sy = sub.add_parser("systems", help="the IMC systems (real vehicles) a running server hears")
+    sy.add_argument("--server", default=DEFAULT_SERVER)
+    sy.set_defaults(fn=cmd_systems)
+    d = sub.add_parser("dispatch", help="run a stored plan on real vehicles over IMC")
+    d.add_argument("plan_id")
+    d.add_argument("--bind", action="append", default=[], metavar="VEHICLE=SYSTEM",
+                   help="bind a plan vehicle to an IMC system (repeat for each vehicle)")
+    d.add_argument("--time-scale", type=float, default=None, help="the vehicles' time multiplier (DUNE --mult)")
+    d.add_argument("--server", default=DEFAULT_SERVER)
+    d.add_argument("--token", default=os.environ.get("PIERSIDE_OPERATOR_TOKEN"),
+                   help="operator token (default: PIERSIDE_OPERATOR_TOKEN)")
+    d.set_defaults(fn=cmd_dispatch)
     a = ap.parse_args(argv)
     return int(a.fn(a))
 

@@ -8,6 +8,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+# Pierside's own IMC system id: in the CCU block (0x4000-0x5FFF) of the IMC addresses, clear of the
+# ccu-lsts-* ids NEPTUS consoles take (0x4000 + 256 * a + b from their IPv4 address)
+DEFAULT_IMC_ID = 0x4F50
 
 
 @dataclass
@@ -23,10 +26,36 @@ class Settings:
     max_time_limit_s: float = 300.0
     frontend_dist: Path | None = None
     token_generated: bool = False
+    imc_bind: tuple[str, int] = ("127.0.0.1", 6001)
+    imc_peers: list[tuple[str, int]] = field(default_factory=list)  # none: no IMC link is started
+    imc_id: int = DEFAULT_IMC_ID
 
     @property
     def loopback(self) -> bool:
         return self.host in LOOPBACK or self.host.startswith("127.")
+
+
+def _address(text: str, name: str) -> tuple[str, int]:
+    host, sep, port = text.strip().rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise SystemExit(f"{name}: {text!r} is not a host:port address")
+    if not (host in LOOPBACK or host.startswith("127.")):
+        raise SystemExit(f"{name}: {text!r} is not on loopback: IMC is taken and sent on 127.0.0.1 only here")
+    return host, int(port)
+
+
+def _imc_settings(env: dict[str, str]) -> tuple[tuple[str, int], list[tuple[str, int]], int]:
+    """PIERSIDE_IMC_BIND, PIERSIDE_IMC_PEERS (comma-separated host:port), PIERSIDE_IMC_ID (decimal or 0x..)."""
+    bind = _address(env.get("PIERSIDE_IMC_BIND", "127.0.0.1:6001"), "PIERSIDE_IMC_BIND")
+    peers = [_address(p, "PIERSIDE_IMC_PEERS") for p in env.get("PIERSIDE_IMC_PEERS", "").split(",") if p.strip()]
+    raw = env.get("PIERSIDE_IMC_ID", "").strip()
+    try:
+        imc_id = int(raw, 0) if raw else DEFAULT_IMC_ID
+    except ValueError:
+        raise SystemExit(f"PIERSIDE_IMC_ID: {raw!r} is not a number") from None
+    if not 0 < imc_id < 0xFFFF:
+        raise SystemExit(f"PIERSIDE_IMC_ID: {raw!r} is not an IMC system id (1..0xFFFE)")
+    return bind, peers, imc_id
 
 
 def _token_file(data_dir: Path) -> Path:
@@ -45,6 +74,7 @@ def load_settings(env: dict[str, str] | None = None) -> Settings:
         max_solves=int(env.get("PIERSIDE_MAX_SOLVES", "2")),
         max_queue=int(env.get("PIERSIDE_MAX_QUEUE", "4")),
     )
+    s.imc_bind, s.imc_peers, s.imc_id = _imc_settings(env)
     dist = env.get("PIERSIDE_FRONTEND_DIST")
     s.frontend_dist = Path(dist) if dist else Path(__file__).resolve().parents[2] / "frontend" / "dist"
     token = env.get("PIERSIDE_OPERATOR_TOKEN")

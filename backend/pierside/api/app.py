@@ -21,10 +21,11 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from .. import __version__
 from ..config import Settings, load_settings
+from ..execution.imc_link import ImcLink
 from ..store import open_store
 from .bus import EventBus
 from .deps import AppState, Reader
-from .routes import missions, plans, system, tools
+from .routes import missions, plans, system, systems, tools
 from .solver_pool import SolverPool, warm_up
 
 log = logging.getLogger("pierside")
@@ -140,6 +141,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         state = AppState(settings=settings, store=store, bus=bus,
                          pool=SolverPool(settings.max_solves, settings.max_queue))
         app.state.pierside = state
+        if settings.imc_peers:  # only then: tests build many apps, none may take the IMC port by accident
+            link = ImcLink(settings.imc_bind, settings.imc_peers, settings.imc_id)
+            try:
+                await link.start()
+            except (OSError, ValueError) as e:
+                store.close()
+                raise SystemExit(f"cannot take IMC on {settings.imc_bind[0]}:{settings.imc_bind[1]}: {e}") from e
+            state.imc = link
         threading.Thread(target=warm_up, daemon=True, name="forkserver-warm-up").start()
         if manager_mod is not None:
             state.executions = manager_mod.ExecutionManager(state)
@@ -149,6 +158,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             if state.executions is not None:
                 await state.executions.shutdown()
+            if state.imc is not None:
+                await state.imc.close()
             store.close()
 
     app = FastAPI(
@@ -179,7 +190,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # system's routes choose their own guard (health and whoami stay open); the rest need a reader off loopback
     app.include_router(system.router)
-    for r in (missions.router, plans.router, tools.router):
+    for r in (missions.router, plans.router, tools.router, systems.router):
         app.include_router(r, dependencies=[Reader])
     if exec_routes is not None:
         app.include_router(exec_routes.router, dependencies=[Reader])

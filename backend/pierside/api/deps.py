@@ -31,6 +31,7 @@ from fastapi import Depends, HTTPException, Request, WebSocket, WebSocketExcepti
 from starlette.requests import HTTPConnection
 
 from ..config import Settings
+from ..execution.imc_link import ImcLink
 from ..store import Store
 from .bus import EventBus
 from .solver_pool import SolverPool
@@ -49,6 +50,8 @@ class AppState:
     pool: SolverPool
     # the execution manager (pierside.execution.manager.ExecutionManager), set at start-up
     executions: Any = None
+    # the IMC link to real vehicles, started when PIERSIDE_IMC_PEERS names any (else None)
+    imc: ImcLink | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 

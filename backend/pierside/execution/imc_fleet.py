@@ -1,0 +1,551 @@
+"""`ImcFleet`: an execution on vehicles running DUNE, followed from their IMC telemetry.
+
+Each plan vehicle is bound to an IMC system by name (`FleetOptions.bindings`). `dispatch` sends
+every busy vehicle its part of the plan (`imc_export.plan_specification`) as PlanControl START;
+from then on `advance` folds in what the link received:
+
+- PlanControlState `man_id` changes (the export's ids `NNN-s<step>-<role>` name the plan step):
+  a step starts at its first maneuver and ends when a maneuver of another step starts or the
+  plan completes (a move's PopUp belongs to the move). A step the vehicle passed through between
+  two of our samples (shorter than the link's dedupe) is recorded as starting and ending there.
+- the plan completed (PlanControlState READY/BLOCKED with last outcome SUCCESS after EXECUTING,
+  or PlanControl "plan completed") -> that vehicle is done; every bound vehicle done -> `done`.
+- PlanControl FAILURE for the plan, last outcome FAILURE, or op_mode ERROR while executing ->
+  `failure`, in the vehicle's own words (its PlanControl info or VehicleState last_error).
+- no datagram from a vehicle for `contact_lost_s` wall seconds -> notice `contact_lost` (and
+  `contact_regained` when it is heard again); the execution goes on (DUNE runs its plan alone).
+
+Fleet time: wall seconds since dispatch times `time_scale` (the vehicles' clock multiplier; 1 at
+sea, DUNE's --mult here). Battery: FuelLevel (percent of the mission's battery_wh) when the vehicle
+sends it, else the plan's energy model: energy_wh of the steps done, pro rata of the running one.
+Payload settings whose entity label the vehicle does not list (EntityList) are kept in the plan
+(DUNE only warns "entity label ... not found" and runs the maneuver) and said before dispatch as
+an `entity_missing` notice.
+
+Restart: `snapshot()` keeps the dispatch wall time, the bindings, the records, what each vehicle
+holds and delivered and its last step; `restore()` does not dispatch again: it follows the link's
+events from the start of the (new) link, matching the vehicles' plan_id to the exported ids.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..core.geo import distance_m
+from ..models.mission import Mission
+from ..models.plan import PlanDocument
+from . import imc_export, ledger
+from . import maneuvers as mv
+from .fleet import BindingError, DispatchError, FleetKind, FleetOptions
+from .imc_link import ImcLink, LinkEvent
+from .simulator import StepRecord, discrepancy_table
+
+CONTACT_LOST_S = 10.0  # wall seconds without a datagram (DUNE sends tens per second)
+DISPATCH_DEADLINE_S = 15.0
+STOP_DEADLINE_S = 6.0
+ENTITY_WAIT_S = 2.0
+FAIL_WORDS_WAIT_S = 1.5  # wall seconds an outcome FAILURE waits for the vehicle's words
+_MAN_ID = re.compile(r"^\d+-s(\d+)-([a-z]+)$")
+
+
+def step_of(man_id: str) -> int | None:
+    """The plan step a maneuver id of the export names ('007-s12-survey' -> 12)."""
+    m = _MAN_ID.match(man_id or "")
+    return int(m.group(1)) if m else None
+
+
+@dataclass
+class _Bound:
+    vehicle: str
+    system: str
+    imc_id: int | None = None
+    plan_id: str = ""  # the exported plan id of the current plan ("" when it has no steps)
+    status: str = "idle"  # idle | active | done | failed | aborted
+    current: tuple[int, int] | None = None
+    man_id: str = ""
+    seen_executing: bool = False
+    restored: bool = False
+    order: list[int] = field(default_factory=list)  # the vehicle's steps in execution order
+    mans: dict[str, mv.Maneuver] = field(default_factory=dict)
+    held: set[str] = field(default_factory=set)
+    delivered: set[str] = field(default_factory=set)
+    distance_m: float = 0.0
+    last_pos: tuple[float, float] | None = None
+    contact_lost: bool = False
+    words: str = ""
+    failing: tuple[float, float] | None = None  # (fleet t, monotonic) of an outcome FAILURE awaiting its words
+
+
+class ImcFleet:
+    kind: FleetKind = "imc"
+
+    def __init__(self, plan: PlanDocument, mission: Mission, options: FleetOptions, link: ImcLink,
+                 clock: Callable[[], float] = time.time, *, contact_lost_s: float = CONTACT_LOST_S,
+                 dispatch_deadline_s: float = DISPATCH_DEADLINE_S, check: bool = True) -> None:
+        if not (options.time_scale > 0 and math.isfinite(options.time_scale)):
+            raise ValueError("time_scale must be a positive number (the vehicles' time multiplier)")
+        self.options = options
+        self.link = link
+        self.clock = clock
+        self.time_scale = float(options.time_scale)
+        self.contact_lost_s = float(contact_lost_s)
+        self.dispatch_deadline_s = float(dispatch_deadline_s)
+        self.dispatch_wall: float | None = None
+        self.records: dict[tuple[int, int], StepRecord] = {}
+        self.plans: list[dict[str, Any]] = []
+        self.delivered_at: dict[str, float] = {}
+        self._energy: dict[tuple[int, int], float] = {}
+        self._events: list[dict[str, Any]] = []
+        self._notices: list[dict[str, Any]] = []
+        self._failure: str | None = None
+        self._t = 0.0
+        self._seq = link.last_seq
+        self.bound: dict[str, _Bound] = {vid: _Bound(vehicle=vid, system=sysname)
+                                         for vid, sysname in options.bindings.items()}
+        self.plan = plan
+        self.mission = mission
+        self._load(plan, mission)
+        if check:
+            self._check_bindings(plan, mission, allowed_plan_ids=set())
+
+    # -- plans --------------------------------------------------------------------------------
+    def _load(self, plan: PlanDocument, mission: Mission) -> None:
+        no = len(self.plans)
+        offset = self._t
+        self.plans.append({"plan_id": plan.id, "mission_id": plan.mission_id, "offset_s": round(offset, 3),
+                           "timed": self.options.timed, "padding_s": self.options.padding_s})
+        self.plan, self.mission = plan, mission
+        schedule = mv.padded_schedule(plan, self.options.padding_s) if self.options.timed else None
+        for i, s in enumerate(plan.steps):
+            start = schedule[i] if schedule is not None else float(s.start_s)
+            self.records[(no, i)] = StepRecord(plan_no=no, plan_id=plan.id, step=i, vehicle=s.vehicle,
+                                               action=s.action, task=s.task, planned_start_s=offset + start,
+                                               planned_duration_s=float(s.duration_s))
+            self._energy[(no, i)] = float(s.energy_wh)
+        busy = {s.vehicle for s in plan.steps}
+        for vid, b in self.bound.items():
+            b.current, b.man_id, b.seen_executing, b.restored = None, "", False, False
+            b.words, b.failing = "", None
+            if vid in busy:
+                mans = mv.vehicle_maneuvers(plan, mission, vid, timed=self.options.timed,
+                                            padding_s=self.options.padding_s, schedule=schedule)
+                b.mans = {m.man_id: m for m in mans}
+                b.order = [i for i, _ in mv.vehicle_steps(plan, vid)]
+                b.plan_id = imc_export.plan_id_for(plan, vid)
+                if b.status not in ("failed",):
+                    b.status = "idle"
+            else:
+                b.mans, b.order, b.plan_id = {}, [], ""
+                if b.status in ("idle", "active"):
+                    b.status = "done"
+
+    def _check_bindings(self, plan: PlanDocument, mission: Mission, allowed_plan_ids: set[str]) -> None:
+        ids = {v.id for v in mission.vehicles}
+        for vid in self.options.bindings:
+            if vid not in ids:
+                raise BindingError(vid, f"{vid} is not a vehicle of the mission", conflict=False)
+        seen: dict[str, str] = {}
+        for vid, sysname in self.options.bindings.items():
+            if not isinstance(sysname, str) or not sysname:
+                raise BindingError(vid, f"{vid} is bound to no system", conflict=False)
+            if sysname in seen:
+                raise BindingError(vid, f"{vid} and {seen[sysname]} are both bound to {sysname}", conflict=False)
+            seen[sysname] = vid
+        for vid in sorted({s.vehicle for s in plan.steps}):
+            sysname = self.options.bindings.get(vid)
+            if sysname is None:
+                raise BindingError(vid, f"plan vehicle {vid} is not bound to an IMC system", conflict=False)
+            s = self.link.system_named(sysname)
+            if s is None or s.last_heard_s() > self.contact_lost_s:
+                raise BindingError(vid, f"{sysname} (bound to {vid}) is not heard", conflict=True)
+            if s.plan.state in ("EXECUTING", "INITIALIZING") and s.plan.plan_id not in allowed_plan_ids:
+                raise BindingError(vid, f"{sysname} (bound to {vid}) is running another plan "
+                                        f"({s.plan.plan_id or 'unnamed'})", conflict=True)
+            self.bound[vid].imc_id = s.imc_id
+
+    # -- the Fleet protocol --------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def done(self) -> bool:
+        if self.dispatch_wall is None:
+            return False
+        return all(b.status in ("done", "failed", "aborted") for b in self.bound.values())
+
+    @property
+    def failure(self) -> str | None:
+        return self._failure
+
+    async def dispatch(self) -> None:
+        self._check_bindings(self.plan, self.mission, allowed_plan_ids=set())
+        if self.dispatch_wall is None:
+            self.dispatch_wall = self.clock()
+        await self._send_plan(self.plan, self.mission)
+
+    async def _send_plan(self, plan: PlanDocument, mission: Mission) -> None:
+        started: list[_Bound] = []
+        for vid in sorted(b.vehicle for b in self.bound.values() if b.plan_id):
+            b = self.bound[vid]
+            spec = imc_export.plan_specification(plan, mission, vid, timed=self.options.timed,
+                                                 padding_s=self.options.padding_s, dispatch_at=self.clock())
+            await self._check_entities(b)
+            res = await self.link.start_plan(b.system, spec, deadline_s=self.dispatch_deadline_s)
+            if not res.ok:
+                self._notice("dispatch_failed", b, res.info)
+                for other in started:
+                    await self.link.stop_plan(other.system, other.plan_id, deadline_s=STOP_DEADLINE_S)
+                    other.status = "aborted"
+                ledger.stop_steps(self.records.values(), self._t, self._events)
+                raise DispatchError(vid, res.info, b.system)
+            b.status = "active"
+            started.append(b)
+            self._notice("dispatched", b, f"{b.plan_id}: {res.info}")
+
+    async def _check_entities(self, b: _Bound) -> None:
+        labels = sorted({st.entity for m in b.mans.values() for st in (*m.start_settings, *m.end_settings)})
+        s = self.link.system_named(b.system)
+        if not labels or s is None:
+            return
+        if s.entities is None:
+            self.link.query_entities(s)
+            end = time.monotonic() + ENTITY_WAIT_S
+            while s.entities is None and time.monotonic() < end:
+                await asyncio.sleep(0.1)
+        if s.entities is None:
+            self._notice("entity_missing", b, f"{b.system} did not say its entities (EntityList): the payload "
+                                              f"labels {', '.join(labels)} could not be checked")
+            return
+        missing = [x for x in labels if x not in s.entities]
+        if missing:
+            self._notice("entity_missing", b, f"{b.system} has no entity {', '.join(missing)}: the plan still "
+                                              "switches it, DUNE only warns 'entity label not found' and runs "
+                                              "the maneuvers without that payload")
+
+    def advance(self, target_t: float, deadline: float) -> None:
+        """Fold in the telemetry received; `t` follows the wall clock (target_t and deadline are not
+        needed: there is nothing to compute ahead)."""
+        if self.dispatch_wall is None:
+            return
+        self._t = max(self._t, (self.clock() - self.dispatch_wall) * self.time_scale)
+        for ev in self.link.events_since(self._seq):
+            self._seq = ev.seq
+            for b in self.bound.values():
+                if b.imc_id == ev.imc_id and b.status == "active":
+                    self._on_event(b, ev)
+        now = time.monotonic()
+        for b in self.bound.values():
+            if b.imc_id is None and b.status == "active":  # restored before the link heard it again
+                found = self.link.system_named(b.system)
+                b.imc_id = found.imc_id if found is not None else None
+            s = self.link.systems.get(b.imc_id) if b.imc_id is not None else None
+            if b.failing is not None and b.status == "active" and now - b.failing[1] > FAIL_WORDS_WAIT_S:
+                self._fail(b, b.failing[0], (s.last_error if s is not None else None) or "plan failed")
+            if s is None or b.status != "active":
+                continue
+            if s.position is not None:
+                if b.last_pos is not None:
+                    b.distance_m += distance_m(b.last_pos, s.position)
+                b.last_pos = s.position
+            silent = s.last_heard_s(now)
+            if silent > self.contact_lost_s and not b.contact_lost:
+                b.contact_lost = True
+                self._notice("contact_lost", b, f"no IMC from {b.system} for {silent:.0f} s")
+            elif silent <= self.contact_lost_s and b.contact_lost:
+                b.contact_lost = False
+                self._notice("contact_regained", b, f"{b.system} heard again")
+
+    def _ev_t(self, ev: LinkEvent) -> float:
+        assert self.dispatch_wall is not None
+        return min(self._t, max(0.0, (ev.wall - self.dispatch_wall) * self.time_scale))
+
+    def _on_event(self, b: _Bound, ev: LinkEvent) -> None:
+        d, te = ev.data, self._ev_t(ev)
+        if ev.kind == "vehicle_state":
+            if d["last_error"]:
+                b.words = d["last_error"]
+                if b.failing is not None:
+                    self._fail(b, b.failing[0], b.words)
+            if d["op_mode"] == "ERROR":
+                self._notice("vehicle_error", b, d["last_error"] or "op mode ERROR")
+                if b.seen_executing:
+                    self._fail(b, te, d["last_error"] or "op mode ERROR")
+            return
+        if ev.kind == "plan_control":
+            if d["plan_id"] and d["plan_id"] != b.plan_id:
+                return
+            if d["type"] == "FAILURE":
+                self._fail(b, te, d["info"] or "plan failed")
+            elif d["type"] == "SUCCESS" and d["info"] == "plan completed":
+                self._complete(b, te)
+            return
+        # plan_state
+        if d["plan_id"] != b.plan_id:
+            if d["state"] == "EXECUTING" and d["plan_id"] and b.seen_executing:
+                self._fail(b, te, f"{b.system} runs another plan ({d['plan_id']})")
+            return
+        if d["state"] == "EXECUTING" and d["man_id"]:
+            b.seen_executing = True
+            self._on_maneuver(b, d["man_id"], te)
+        elif d["state"] in ("READY", "BLOCKED") and (b.seen_executing or b.restored):
+            if d["outcome"] == "SUCCESS":
+                self._complete(b, te)
+            elif d["outcome"] == "FAILURE":
+                if b.words:
+                    self._fail(b, te, b.words)
+                elif b.failing is None:  # its words (VehicleState, PlanControl) may come a moment later
+                    b.failing = (te, time.monotonic())
+
+    def _on_maneuver(self, b: _Bound, man_id: str, te: float) -> None:
+        step = step_of(man_id)
+        if step is None or step not in b.order:
+            return
+        no = len(self.plans) - 1
+        key = (no, step)
+        b.man_id = man_id
+        if b.current == key:
+            return
+        cur_i = b.order.index(b.current[1]) if b.current is not None and b.current[1] in b.order else -1
+        if b.current is not None:
+            self._finish(b, b.current, te)
+        for i in b.order[cur_i + 1:b.order.index(step)]:  # passed through between two samples
+            self._start(b, (no, i), te)
+            self._finish(b, (no, i), te)
+        self._start(b, key, te)
+        b.current = key
+
+    def _start(self, b: _Bound, key: tuple[int, int], te: float) -> None:
+        rec = self.records.get(key)
+        if rec is not None and rec.status == "pending":
+            rec.status, rec.actual_start_s = "running", te
+            self._events.append(ledger.step_event("start", rec, te))
+
+    def _finish(self, b: _Bound, key: tuple[int, int], te: float) -> None:
+        rec = self.records.get(key)
+        if rec is None or rec.status != "running":
+            return
+        rec.status, rec.actual_end_s = "done", te
+        self._events.append(ledger.step_event("end", rec, te))
+        if rec.action in ("survey", "sample") and rec.task:
+            b.held.add(rec.task)
+        elif rec.action == "communicate" and b.held:
+            # a communicate delivers everything held (as the simulator does for its task)
+            for task in sorted(b.held):
+                b.delivered.add(task)
+                self.delivered_at.setdefault(task, te)
+            b.held.clear()
+
+    def _complete(self, b: _Bound, te: float) -> None:
+        if b.status != "active":
+            return
+        no = len(self.plans) - 1
+        cur_i = b.order.index(b.current[1]) if b.current is not None and b.current[1] in b.order else -1
+        if b.current is not None:
+            self._finish(b, b.current, te)
+        for i in b.order[cur_i + 1:]:
+            self._start(b, (no, i), te)
+            self._finish(b, (no, i), te)
+        b.current, b.status = None, "done"
+        self._notice("plan_completed", b, f"{b.plan_id}: plan completed")
+
+    def _fail(self, b: _Bound, te: float, words: str) -> None:
+        b.failing = None
+        if b.status != "active":
+            return
+        ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], te, self._events)
+        b.current, b.status = None, "failed"
+        if self._failure is None:
+            self._failure = f"{b.vehicle} ({b.system}): {words}"
+        self._notice("plan_failed", b, words)
+
+    def _notice(self, kind: str, b: _Bound, message: str) -> None:
+        self._notices.append({"kind": kind, "vehicle": b.vehicle, "system": b.system, "message": message,
+                              "t_s": round(self._t, 3)})
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        out, self._events = self._events, []
+        return out
+
+    def drain_notices(self) -> list[dict[str, Any]]:
+        out, self._notices = self._notices, []
+        return out
+
+    async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
+        """Stop the running plans, then dispatch the new one (new exported plan ids)."""
+        old_ids = {b.plan_id for b in self.bound.values() if b.plan_id}
+        for b in self.bound.values():
+            if b.status == "active":
+                await self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
+        ledger.stop_steps(self.records.values(), self._t, self._events)
+        for b in self.bound.values():
+            if b.status == "active":
+                b.status = "idle"
+        self._load(plan, mission)
+        self._check_bindings(plan, mission, allowed_plan_ids=old_ids)
+        await self._send_plan(plan, mission)
+
+    async def hold(self, vehicles: set[str] | None = None) -> None:
+        for b in self.bound.values():
+            if (vehicles is None or b.vehicle in vehicles) and b.status == "active":
+                res = await self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
+                if not res.ok:
+                    self._notice("vehicle_error", b, f"STOP: {res.info}")
+                ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], self._t,
+                                  self._events)
+                b.current, b.status = None, "aborted"
+
+    # -- views ----------------------------------------------------------------------------------
+    def _energy_used(self, vid: str) -> float:
+        wh = 0.0
+        for key, r in self.records.items():
+            if r.vehicle != vid:
+                continue
+            e = self._energy.get(key, 0.0)
+            if r.status == "done":
+                wh += e
+            elif r.status in ("running", "abandoned") and r.actual_start_s is not None:
+                end = self._t if r.status == "running" else (r.actual_end_s or self._t)
+                frac = (end - r.actual_start_s) / r.planned_duration_s if r.planned_duration_s > 0 else 1.0
+                wh += e * min(1.0, max(0.0, frac))
+        return wh
+
+    def battery_wh(self, vehicle: str) -> float:
+        v = self.mission.vehicle(vehicle)
+        b = self.bound.get(vehicle)
+        s = self.link.systems.get(b.imc_id) if b is not None and b.imc_id is not None else None
+        if s is not None and s.fuel_pct is not None:
+            return max(0.0, float(v.battery_wh) * s.fuel_pct / 100.0)
+        return max(0.0, float(v.battery_wh) - self._energy_used(vehicle))
+
+    def lonlat(self, vehicle: str) -> tuple[float, float]:
+        b = self.bound.get(vehicle)
+        s = self.link.systems.get(b.imc_id) if b is not None and b.imc_id is not None else None
+        if s is not None and s.position is not None:
+            return (s.position[0], s.position[1])
+        if b is not None and b.last_pos is not None:
+            return b.last_pos
+        start = self.mission.vehicle(vehicle).start
+        return (float(start[0]), float(start[1]))
+
+    def vehicle_views(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        now = time.monotonic()
+        for v in self.mission.vehicles:
+            b = self.bound.get(v.id)
+            s = self.link.systems.get(b.imc_id) if b is not None and b.imc_id is not None else None
+            rec = self.records.get(b.current) if b is not None and b.current is not None else None
+            man = b.mans.get(b.man_id) if b is not None and rec is not None else None
+            lon, lat = self.lonlat(v.id)
+            out[v.id] = {
+                "position": [round(lon, 7), round(lat, 7)],
+                "depth_m": s.depth_m if s is not None and s.depth_m is not None else 0.0,
+                "battery_wh": round(self.battery_wh(v.id), 3),
+                "action": rec.action if rec is not None else None,
+                "task": rec.task if rec is not None else None,
+                "heading_deg": s.heading_deg if s is not None and s.heading_deg is not None else 0.0,
+                "speed_mps": s.speed_mps if s is not None and s.speed_mps is not None else 0.0,
+                "step": rec.step if rec is not None else None,
+                "maneuver": man.kind if man is not None else None,
+                "phase": b.man_id if b is not None and rec is not None else None,
+                "payload_on": man.payload if man is not None else None,
+                "status": b.status if b is not None else "idle",
+                "holding": sorted(b.held) if b is not None else [],
+                "delivered": sorted(b.delivered) if b is not None else [],
+                "energy_used_wh": round(self._energy_used(v.id), 3),
+                "distance_m": round(b.distance_m, 1) if b is not None else 0.0,
+                "system": b.system if b is not None else None,
+                "op_mode": s.op_mode if s is not None else None,
+                "plan_state": s.plan.state if s is not None else None,
+                "last_heard_s": round(s.last_heard_s(now), 1) if s is not None else None,
+                "altitude_m": s.altitude_m if s is not None else None,
+            }
+        return out
+
+    def delivered(self) -> set[str]:
+        return set().union(*(b.delivered for b in self.bound.values())) if self.bound else set()
+
+    def held(self) -> dict[str, set[str]]:
+        return {v.id: set(self.bound[v.id].held) if v.id in self.bound else set() for v in self.mission.vehicles}
+
+    def discrepancy(self) -> list[dict[str, Any]]:
+        return discrepancy_table(self.records.values())
+
+    def progress(self) -> dict[str, Any]:
+        return ledger.progress(self.records, self.plans, self.delivered(), len(self.mission.tasks))
+
+    def planned_makespan(self) -> float:
+        return ledger.planned_makespan(self.records, self.plans)
+
+    def actual_makespan(self) -> float:
+        return ledger.actual_makespan(self.records)
+
+    def predict(self, factors: dict[str, float] | None = None) -> dict[str, Any]:
+        def active(vid: str) -> bool:
+            b = self.bound.get(vid)
+            return b is not None and b.status in ("active", "idle")
+
+        return ledger.predict(self.records, self.plans, self._t, [v.id for v in self.mission.vehicles], active,
+                              timed=self.options.timed, factors=factors)
+
+    # -- restart --------------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "kind": "imc",
+            "sim_time_s": round(self._t, 3),
+            "vehicles": self.vehicle_views(),
+            "records": [r.to_dict() for r in self.records.values()],
+            "plans": list(self.plans),
+            "imc": {
+                "dispatch_wall": self.dispatch_wall,
+                "time_scale": self.time_scale,
+                "bindings": dict(self.options.bindings),
+                "failure": self._failure,
+                "delivered_at": dict(self.delivered_at),
+                "bound": {vid: {"system": b.system, "imc_id": b.imc_id, "plan_id": b.plan_id, "status": b.status,
+                                "current": list(b.current) if b.current is not None else None,
+                                "man_id": b.man_id, "seen_executing": b.seen_executing, "held": sorted(b.held),
+                                "delivered": sorted(b.delivered), "distance_m": b.distance_m,
+                                "last_pos": list(b.last_pos) if b.last_pos else None, "words": b.words}
+                          for vid, b in self.bound.items()},
+            },
+        }
+
+    @classmethod
+    def restore(cls, snapshot: dict[str, Any], plans: list[tuple[PlanDocument, Mission]], options: FleetOptions,
+                link: ImcLink, clock: Callable[[], float] = time.time, **kw: Any) -> ImcFleet:
+        """The fleet of an execution that ran when the server stopped: no dispatch again."""
+        imc = snapshot.get("imc")
+        if not isinstance(imc, dict) or imc.get("dispatch_wall") is None or not plans:
+            raise ValueError("not an IMC execution's snapshot (or it was never dispatched)")
+        if len(plans) != len(snapshot.get("plans", [])):
+            raise ValueError("the snapshot's plans and the plans given differ")
+        fleet = cls(plans[0][0], plans[0][1], options, link, clock, check=False, **kw)
+        for i, (plan, mission) in enumerate(plans[1:], start=1):
+            fleet._t = float(snapshot["plans"][i]["offset_s"])
+            fleet._load(plan, mission)
+        fleet.plans = [dict(p) for p in snapshot["plans"]]
+        fleet.records = {(r["plan_no"], r["step"]): StepRecord.from_dict(r) for r in snapshot["records"]}
+        fleet.dispatch_wall = float(imc["dispatch_wall"])
+        fleet._t = float(snapshot.get("sim_time_s", 0.0))
+        fleet._failure = imc.get("failure")
+        fleet.delivered_at = dict(imc.get("delivered_at") or {})
+        for vid, d in (imc.get("bound") or {}).items():
+            b = fleet.bound.get(vid)
+            if b is None:
+                continue
+            b.imc_id, b.plan_id, b.status = d.get("imc_id"), d.get("plan_id", b.plan_id), d.get("status", "active")
+            b.current = tuple(d["current"]) if d.get("current") else None  # type: ignore[assignment]
+            b.man_id, b.seen_executing = d.get("man_id", ""), bool(d.get("seen_executing"))
+            b.held, b.delivered = set(d.get("held", [])), set(d.get("delivered", []))
+            b.distance_m, b.words = float(d.get("distance_m", 0.0)), d.get("words", "")
+            b.last_pos = tuple(d["last_pos"]) if d.get("last_pos") else None  # type: ignore[assignment]
+            b.restored = True
+        fleet._seq = 0  # everything the (new) link heard since it started is news to this fleet
+        return fleet

@@ -1,0 +1,561 @@
+"""IMC over UDP to vehicles running DUNE: the systems heard, Pierside's own identity, plan commands.
+
+What is taken: datagrams from the configured peers only (host and source port: DUNE sends from
+the port it listens on, measured: a vehicle on udp 6005 sends from 127.0.0.1:6005), and of those
+only the messages used (`USED`): Announce, EstimatedState, PlanControlState, VehicleState,
+PlanControl, EntityList, FuelLevel, LogBookEntry. Everything else is dropped on its 20-byte
+header (sync 0xFE54, mgid, size, timestamp, src, src_ent, dst, dst_ent; little endian) without
+being decoded. Our own messages echoed back by a vehicle (src == our id) are dropped too.
+
+What is sent, only to the peers: `Announce` (sys_name "pierside", CCU) at start and every 10 s;
+a `Heartbeat` at 1 Hz to every peer (NEPTUS beats to every system it holds a connection with;
+the peers are exactly those here); `EntityList` QUERY to a system whose entity list was not heard
+(every 5 s until it is); `PlanControl` REQUEST START/STOP with a fresh request id, re-sent every
+1.5 s until the vehicle's SUCCESS or FAILURE with that request id, or the deadline.
+
+Names: a system is named by its `Announce` sys_name. DUNE's UDP transport here does not forward
+Announce to its static destinations (measured: 0 Announce among 156,695 datagrams in 20 s from
+lauv-noptilus-1 at x10; its Announce goes to the discovery ports, which we do not take), so the
+name falls back to DUNE's start-up LogBookEntry ("system name: 'lauv-noptilus-1' (0x001a)"), then
+to the public IMC address table of the LSTS vehicles (`KNOWN_SYSTEMS`), then to "imc-0x001a".
+
+Threading, and why: DUNE sends ~7,800 datagrams/s per vehicle at x10 (measured here; ~4,000 at
+x5), three at x5 ~12,000/s. asyncio's datagram transport reads one datagram per selector wake-up
+and calls back into Python for each: at this rate that is a select() + a callback per datagram on
+the server's loop, competing with the API. A reader thread instead does blocking `recvfrom` on the
+socket, drops on the header what is not used (a struct unpack and a set look-up, ~2 us), drops
+PlanControlState/VehicleState whose payload bytes did not change (DUNE repeats them ~29/s),
+decodes EstimatedState at most 5 times per second per system, turns what is left into plain dicts
+and hands them to the loop in batches (`call_soon_threadsafe`, at most every 50 ms, at once for a
+PlanControl reply). The loop then sees ~20 small updates/s per vehicle instead of thousands of
+callbacks. Figures (bench/imc_load.py, three DUNE at x5): see docs/imc.md.
+
+Nothing that comes in raises into the server: a malformed datagram is counted and dropped, a
+send error is counted, a silent peer only ages its `last_heard_s`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import random
+import re
+import socket
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import imcpy
+
+log = logging.getLogger("pierside.imc")
+
+HEADER = struct.Struct("<HHHdHBHB")  # sync, mgid, size, timestamp, src, src_ent, dst, dst_ent
+SYNC = 0xFE54
+BROADCAST = 0xFFFF
+ID_ANNOUNCE, ID_HEARTBEAT, ID_ENTITY_LIST = 151, 150, 5
+ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE = 350, 560, 500
+ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK = 559, 279, 103
+USED = frozenset({ID_ANNOUNCE, ID_ENTITY_LIST, ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE,
+                  ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK})
+DEDUPED = frozenset({ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE})  # repeated ~29/s unchanged
+ESTIMATED_STATE_MIN_S = 0.2  # decode at most 5 EstimatedState per second per system
+BATCH_S = 0.05
+ANNOUNCE_EVERY_S = 10.0
+HEARTBEAT_EVERY_S = 1.0
+ENTITY_QUERY_EVERY_S = 5.0
+RETRY_EVERY_S = 1.5
+EVENTS_KEPT = 20_000
+RCVBUF_BYTES = 4 * 1024 * 1024
+
+# the public IMC addresses of the LSTS vehicles that DUNE ships configurations for (IMC_Addresses)
+KNOWN_SYSTEMS = {
+    0x0015: "lauv-seacon-1", 0x0016: "lauv-seacon-2", 0x0017: "lauv-seacon-3",
+    0x001A: "lauv-noptilus-1", 0x001B: "lauv-noptilus-2", 0x001C: "lauv-noptilus-3",
+    0x001E: "lauv-xplore-1", 0x001F: "lauv-xplore-2", 0x0020: "lauv-xplore-3", 0x0021: "lauv-xplore-4",
+    0x0022: "lauv-xplore-5", 0x0024: "lauv-xplore-6", 0x0025: "lauv-xplore-7", 0x0026: "lauv-xplore-8",
+}
+_LOGBOOK_NAME = re.compile(r"system name: '([^']+)'")
+_OP_MODES = {int(v): k for k, v in imcpy.VehicleState.OperationModeEnum.__members__.items()}
+_PLAN_STATES = {int(v): k for k, v in imcpy.PlanControlState.StateEnum.__members__.items()}
+_OUTCOMES = {int(v): k for k, v in imcpy.PlanControlState.LastPlanOutcomeEnum.__members__.items()}
+_PC_TYPES = {int(v): k for k, v in imcpy.PlanControl.TypeEnum.__members__.items()}
+_PC_OPS = {int(v): k for k, v in imcpy.PlanControl.OperationEnum.__members__.items()}
+EARTH_RADIUS_M = 6378137.0
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """'127.0.0.1:6002' -> ('127.0.0.1', 6002). ValueError for anything else."""
+    host, sep, port = text.strip().rpartition(":")
+    if not sep or not host or not port.isdigit() or not (0 < int(port) < 65536):
+        raise ValueError(f"not a host:port address: {text!r}")
+    return host, int(port)
+
+
+def is_loopback(host: str) -> bool:
+    return host in LOOPBACK_HOSTS or host.startswith("127.")
+
+
+def displace(lat_rad: float, lon_rad: float, x_north: float, y_east: float) -> tuple[float, float]:
+    """EstimatedState's reference point plus its x (north) / y (east) offsets -> WGS84 (lat, lon) degrees.
+
+    DUNE's WGS84::displace on the ellipsoid differs from this spherical step by centimetres over the
+    few kilometres a vehicle strays from its reference (the reference moves with each GPS fix)."""
+    lat = lat_rad + x_north / EARTH_RADIUS_M
+    lon = lon_rad + y_east / (EARTH_RADIUS_M * math.cos(lat_rad))
+    return math.degrees(lat), math.degrees(lon)
+
+
+@dataclass
+class PlanState:
+    state: str = "BLOCKED"  # BLOCKED | READY | INITIALIZING | EXECUTING
+    plan_id: str = ""
+    man_id: str = ""
+    progress: float | None = None  # percent, None when the vehicle says -1
+    eta_s: float | None = None
+    last_outcome: str = "NONE"  # NONE | SUCCESS | FAILURE
+
+
+@dataclass
+class ImcSystemState:
+    """What Pierside knows of one IMC system (by its id)."""
+
+    imc_id: int
+    name: str
+    address: str
+    last_heard: float  # time.monotonic() of the last datagram from it
+    name_from: str = "table"  # announce | logbook | table | id
+    sys_type: str | None = None
+    position: tuple[float, float] | None = None  # (lon, lat) degrees
+    depth_m: float | None = None
+    altitude_m: float | None = None
+    heading_deg: float | None = None
+    speed_mps: float | None = None
+    op_mode: str | None = None
+    last_error: str | None = None
+    plan: PlanState = field(default_factory=PlanState)
+    entities: dict[str, int] | None = None  # label -> entity id (EntityList)
+    fuel_pct: float | None = None
+    fuel_confidence: float | None = None
+    entity_query_at: float = -1e9
+
+    def last_heard_s(self, now: float | None = None) -> float:
+        return max(0.0, (time.monotonic() if now is None else now) - self.last_heard)
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something a fleet follows: a plan state change, a PlanControl from the vehicle, a mode change."""
+
+    seq: int
+    imc_id: int
+    kind: str  # plan_state | plan_control | vehicle_state
+    wall: float  # the link's clock when it was received
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    ok: bool
+    info: str  # the vehicle's own words (PlanControl info), or why there was no answer
+    request_id: int
+    attempts: int
+    answered: bool
+
+
+class ImcLink:
+    """One UDP socket to the configured IMC peers (see the module docstring)."""
+
+    def __init__(self, bind: tuple[str, int], peers: list[tuple[str, int]], imc_id: int, name: str = "pierside",
+                 clock: Callable[[], float] = time.time) -> None:
+        self.bind = (bind[0], int(bind[1]))
+        self.peers = [(h, int(p)) for h, p in peers]
+        self.imc_id = int(imc_id)
+        self.name = name
+        self.clock = clock
+        self.systems: dict[int, ImcSystemState] = {}
+        self.stats: dict[str, int] = {k: 0 for k in (
+            "datagrams", "not_peer", "malformed", "skipped", "deduped", "decoded", "own_echo", "batches",
+            "sent", "send_errors", "announces_sent", "heartbeats_sent")}
+        self._peer_set = {(socket.gethostbyname(h) if h == "localhost" else h, p) for h, p in self.peers}
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._events: deque[LinkEvent] = deque(maxlen=EVENTS_KEPT)
+        self._seq = 0
+        self._pending: dict[tuple[int, int], asyncio.Future[tuple[bool, str]]] = {}
+        self._request_id = random.Random().randrange(1, 60000)
+        self.commanded: set[int] = set()  # systems a plan was sent to (for the record)
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    async def start(self) -> None:
+        bad = [f"{h}:{p}" for h, p in [self.bind, *self.peers] if not is_loopback(h)]
+        if bad:
+            raise ValueError(f"IMC addresses must be on loopback here (127.0.0.1), not {', '.join(bad)}")
+        self._loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        sock.bind(self.bind)
+        sock.settimeout(0.2)  # the reader wakes up to see a close
+        self._sock = sock
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._reader, name="imc-reader", daemon=True)
+        self._thread.start()
+        self._tasks = [asyncio.create_task(self._periodic(), name="imc-periodic")]
+        log.info("IMC link on %s:%d (id 0x%04x), peers %s", *self.bind, self.imc_id,
+                 ", ".join(f"{h}:{p}" for h, p in self.peers))
+
+    async def close(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks = []
+        self._stop.set()
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 2.0)
+            self._thread = None
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        for fut in self._pending.values():
+            if not fut.done():
+                fut.cancel()
+        self._pending.clear()
+
+    @property
+    def running(self) -> bool:
+        return self._sock is not None
+
+    # -- the systems --------------------------------------------------------------------------
+    def system_named(self, name: str) -> ImcSystemState | None:
+        for s in self.systems.values():
+            if s.name == name:
+                return s
+        return None
+
+    def events_since(self, seq: int) -> list[LinkEvent]:
+        """The link's events after `seq` (oldest first; the link keeps the last EVENTS_KEPT)."""
+        if not self._events or self._events[-1].seq <= seq:
+            return []
+        return [e for e in self._events if e.seq > seq]
+
+    @property
+    def last_seq(self) -> int:
+        return self._seq
+
+    # -- commands -----------------------------------------------------------------------------
+    async def start_plan(self, system_name: str, spec: Any, *, deadline_s: float = 15.0) -> CommandResult:
+        """PlanControl REQUEST START with `spec` (an imcpy PlanSpecification) as arg."""
+        return await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.START, spec.plan_id, spec,
+                                        deadline_s)
+
+    async def stop_plan(self, system_name: str, plan_id: str = "", *, deadline_s: float = 6.0) -> CommandResult:
+        return await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.STOP, plan_id, None,
+                                        deadline_s)
+
+    async def _plan_command(self, system_name: str, op: Any, plan_id: str, arg: Any,
+                            deadline_s: float) -> CommandResult:
+        sysinfo = self.system_named(system_name)
+        self._request_id = self._request_id % 65535 + 1
+        rid = self._request_id
+        if sysinfo is None or self._loop is None:
+            return CommandResult(False, f"{system_name} is not heard", rid, 0, False)
+        msg = imcpy.PlanControl()
+        msg.type = imcpy.PlanControl.TypeEnum.REQUEST
+        msg.op = op
+        msg.request_id = rid
+        msg.plan_id = plan_id
+        msg.flags = 0
+        if arg is not None:
+            msg.arg = arg
+        key = (sysinfo.imc_id, rid)
+        fut: asyncio.Future[tuple[bool, str]] = self._loop.create_future()
+        self._pending[key] = fut
+        self.commanded.add(sysinfo.imc_id)
+        end = time.monotonic() + deadline_s
+        attempts = 0
+        try:
+            while True:
+                attempts += 1
+                self._send(msg, sysinfo.imc_id, sysinfo.address)
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    ok, info = await asyncio.wait_for(asyncio.shield(fut), min(RETRY_EVERY_S, left))
+                    return CommandResult(ok, info, rid, attempts, True)
+                except TimeoutError:
+                    if time.monotonic() >= end:
+                        break
+        finally:
+            self._pending.pop(key, None)
+        return CommandResult(False, f"no answer from {system_name} in {deadline_s:g} s ({attempts} tries)",
+                             rid, attempts, False)
+
+    # -- sending --------------------------------------------------------------------------------
+    def _send(self, msg: Any, dst: int, address: str | tuple[str, int]) -> bool:
+        sock = self._sock
+        if sock is None:
+            return False
+        addr = parse_address(address) if isinstance(address, str) else address
+        if addr not in self._peer_set:  # only ever to a configured peer
+            return False
+        try:
+            msg.src = self.imc_id
+            msg.src_ent = 0xFF
+            msg.dst = dst
+            msg.dst_ent = 0xFF
+            msg.timestamp = self.clock()
+            sock.sendto(bytes(imcpy.Packet.serialize(msg)), addr)
+            self.stats["sent"] += 1
+            return True
+        except (OSError, RuntimeError, ValueError) as e:
+            self.stats["send_errors"] += 1
+            log.debug("IMC send to %s failed: %s", addr, e)
+            return False
+
+    def send_announce(self) -> None:
+        a = imcpy.Announce()
+        a.sys_name = self.name
+        a.sys_type = imcpy.SystemType.CCU
+        a.owner = BROADCAST
+        a.lat = a.lon = 0.0
+        a.height = 0.0
+        a.services = f"imc+udp://{self.bind[0]}:{self.bind[1]}/;imc+info://0.0.0.0/version/5.4.x"
+        for p in self.peers:
+            if self._send(a, BROADCAST, p):
+                self.stats["announces_sent"] += 1
+
+    def send_heartbeat(self) -> None:
+        for p in self.peers:
+            dst = next((s.imc_id for s in self.systems.values() if s.address == f"{p[0]}:{p[1]}"), BROADCAST)
+            if self._send(imcpy.Heartbeat(), dst, p):
+                self.stats["heartbeats_sent"] += 1
+
+    def query_entities(self, sysinfo: ImcSystemState) -> None:
+        q = imcpy.EntityList()
+        q.op = imcpy.EntityList.OperationEnum.QUERY
+        sysinfo.entity_query_at = time.monotonic()
+        self._send(q, sysinfo.imc_id, sysinfo.address)
+
+    async def _periodic(self) -> None:
+        next_announce = next_beat = time.monotonic()
+        while True:
+            now = time.monotonic()
+            try:
+                if now >= next_announce:
+                    self.send_announce()
+                    next_announce = now + ANNOUNCE_EVERY_S
+                if now >= next_beat:
+                    self.send_heartbeat()
+                    next_beat += HEARTBEAT_EVERY_S
+                    if next_beat < now:
+                        next_beat = now + HEARTBEAT_EVERY_S
+                    for s in list(self.systems.values()):
+                        if s.entities is None and now - s.entity_query_at >= ENTITY_QUERY_EVERY_S \
+                                and s.last_heard_s(now) < ENTITY_QUERY_EVERY_S:
+                            self.query_entities(s)
+            except Exception:  # never let a send kill the beat
+                log.exception("IMC periodic send failed")
+            await asyncio.sleep(max(0.01, min(next_beat, next_announce) - time.monotonic()))
+
+    # -- the reader thread ------------------------------------------------------------------------
+    def _reader(self) -> None:
+        sock = self._sock
+        assert sock is not None and self._loop is not None
+        loop = self._loop
+        peers = self._peer_set
+        own = self.imc_id
+        used = USED
+        unpack = HEADER.unpack_from
+        stats = self.stats
+        last_payload: dict[tuple[int, int], bytes] = {}
+        last_es: dict[int, float] = {}
+        heard: dict[int, tuple[str, float]] = {}
+        batch: list[tuple[int, int, float, dict[str, Any]]] = []
+        last_flush = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                data, addr = sock.recvfrom(65535)
+            except TimeoutError:
+                data, addr = b"", None
+            except OSError:
+                if self._stop.is_set():
+                    break
+                time.sleep(0.05)
+                continue
+            now = time.monotonic()
+            urgent = False
+            if addr is not None:
+                stats["datagrams"] += 1
+                if addr not in peers:
+                    stats["not_peer"] += 1
+                elif len(data) < 22:
+                    stats["malformed"] += 1
+                else:
+                    sync, mgid, size, _ts, src, _se, _dst, _de = unpack(data)
+                    if sync != SYNC or size + 22 != len(data):
+                        stats["malformed"] += 1
+                    elif src == own:
+                        stats["own_echo"] += 1
+                    else:
+                        heard[src] = (f"{addr[0]}:{addr[1]}", now)
+                        if mgid not in used:
+                            stats["skipped"] += 1
+                        else:
+                            item = self._filter_decode(mgid, src, data, now, last_payload, last_es)
+                            if item is not None:
+                                batch.append((src, mgid, self.clock(), item))
+                                urgent = mgid == ID_PLAN_CONTROL
+            if (batch or heard) and (urgent or now - last_flush >= BATCH_S):
+                try:
+                    loop.call_soon_threadsafe(self._apply, batch, heard)
+                except RuntimeError:  # the loop is closed: nothing to hand to
+                    break
+                stats["batches"] += 1
+                batch, heard, last_flush = [], {}, now
+
+    def _filter_decode(self, mgid: int, src: int, data: bytes, now: float,
+                       last_payload: dict[tuple[int, int], bytes], last_es: dict[int, float]) -> dict[str, Any] | None:
+        """In the reader thread: skip repeats, decode the rest into a plain dict (None: nothing new)."""
+        stats = self.stats
+        if mgid in DEDUPED:
+            payload = data[20:-2]
+            if last_payload.get((src, mgid)) == payload:
+                stats["deduped"] += 1
+                return None
+            last_payload[(src, mgid)] = payload
+        elif mgid == ID_ESTIMATED_STATE:
+            if now - last_es.get(src, -1e9) < ESTIMATED_STATE_MIN_S:
+                stats["deduped"] += 1
+                return None
+            last_es[src] = now
+        try:
+            m = imcpy.Packet.deserialize(data)
+            out = _to_dict(mgid, m)
+        except Exception:  # a datagram imcpy cannot read is dropped, never raised
+            stats["malformed"] += 1
+            return None
+        stats["decoded"] += 1
+        return out
+
+    # -- on the loop ------------------------------------------------------------------------------
+    def _apply(self, batch: list[tuple[int, int, float, dict[str, Any]]], heard: dict[int, tuple[str, float]]) -> None:
+        try:
+            for src, (addr, at) in heard.items():
+                s = self.systems.get(src)
+                if s is None:
+                    name, origin = (KNOWN_SYSTEMS[src], "table") if src in KNOWN_SYSTEMS else (f"imc-0x{src:04x}", "id")
+                    s = self.systems[src] = ImcSystemState(imc_id=src, name=name, address=addr, last_heard=at,
+                                                           name_from=origin)
+                s.address, s.last_heard = addr, max(s.last_heard, at)
+            for src, mgid, wall, d in batch:
+                s = self.systems.get(src)
+                if s is not None:
+                    self._fold(s, mgid, wall, d)
+        except Exception:  # a bug here must not take the loop's callback machinery down
+            log.exception("IMC update failed")
+
+    def _event(self, s: ImcSystemState, kind: str, wall: float, data: dict[str, Any]) -> None:
+        self._seq += 1
+        self._events.append(LinkEvent(self._seq, s.imc_id, kind, wall, data))
+
+    def _fold(self, s: ImcSystemState, mgid: int, wall: float, d: dict[str, Any]) -> None:
+        if mgid == ID_ESTIMATED_STATE:
+            lat, lon = displace(d["lat"], d["lon"], d["x"], d["y"])
+            s.position = (round(lon, 7), round(lat, 7))
+            s.depth_m = round(d["depth"], 2)
+            s.altitude_m = round(d["alt"], 2) if d["alt"] >= 0 else None
+            s.heading_deg = round(math.degrees(d["psi"]) % 360.0, 1)
+            s.speed_mps = round(math.hypot(d["vx"], d["vy"]), 3)
+        elif mgid == ID_PLAN_CONTROL_STATE:
+            p = PlanState(state=d["state"], plan_id=d["plan_id"], man_id=d["man_id"],
+                          progress=d["progress"] if d["progress"] >= 0 else None,
+                          eta_s=float(d["eta"]) if d["eta"] >= 0 else None, last_outcome=d["outcome"])
+            old = s.plan
+            s.plan = p
+            if (old.state, old.plan_id, old.man_id, old.last_outcome) != (p.state, p.plan_id, p.man_id, p.last_outcome):
+                self._event(s, "plan_state", wall, {"state": p.state, "plan_id": p.plan_id, "man_id": p.man_id,
+                                                    "outcome": p.last_outcome})
+        elif mgid == ID_VEHICLE_STATE:
+            old_mode, old_err = s.op_mode, s.last_error
+            s.op_mode, s.last_error = d["op_mode"], d["last_error"] or None
+            if (old_mode, old_err) != (s.op_mode, s.last_error):
+                self._event(s, "vehicle_state", wall, {"op_mode": s.op_mode, "last_error": s.last_error})
+        elif mgid == ID_PLAN_CONTROL:
+            if d["type"] in ("SUCCESS", "FAILURE"):
+                fut = self._pending.get((s.imc_id, d["request_id"]))
+                if fut is not None and not fut.done():
+                    fut.set_result((d["type"] == "SUCCESS", d["info"]))
+            if d["type"] != "REQUEST":
+                self._event(s, "plan_control", wall, d)
+        elif mgid == ID_ENTITY_LIST:
+            if d["op"] == "REPORT":
+                s.entities = d["entities"]
+        elif mgid == ID_FUEL_LEVEL:
+            s.fuel_pct, s.fuel_confidence = round(d["value"], 2), round(d["confidence"], 2)
+        elif mgid == ID_ANNOUNCE:
+            if d["sys_name"]:
+                s.name, s.name_from = d["sys_name"], "announce"
+            s.sys_type = d["sys_type"]
+        elif mgid == ID_LOGBOOK:
+            m = _LOGBOOK_NAME.search(d["text"])
+            if m and s.name_from != "announce":
+                s.name, s.name_from = m.group(1), "logbook"
+
+    # -- for the bench and the API ----------------------------------------------------------------
+    def receive_queue(self) -> dict[str, int] | None:
+        """The kernel's view of our socket: bytes waiting (rx_queue) and datagrams dropped (/proc/net/udp)."""
+        port = f"{self.bind[1]:04X}"
+        try:
+            with open("/proc/net/udp") as fh:
+                for line in fh.readlines()[1:]:
+                    f = line.split()
+                    if f[1].endswith(":" + port):
+                        return {"rx_queue_bytes": int(f[4].split(":")[1], 16), "drops": int(f[-1])}
+        except (OSError, IndexError, ValueError):
+            return None
+        return None
+
+
+def _to_dict(mgid: int, m: Any) -> dict[str, Any]:
+    """An imcpy message -> the plain fields Pierside uses (in the reader thread)."""
+    if mgid == ID_ESTIMATED_STATE:
+        return {"lat": m.lat, "lon": m.lon, "x": m.x, "y": m.y, "depth": m.depth, "alt": m.alt, "psi": m.psi,
+                "vx": m.vx, "vy": m.vy}
+    if mgid == ID_PLAN_CONTROL_STATE:
+        return {"state": _PLAN_STATES.get(int(m.state), str(int(m.state))), "plan_id": m.plan_id, "man_id": m.man_id,
+                "progress": float(m.plan_progress), "eta": float(m.plan_eta),
+                "outcome": _OUTCOMES.get(int(m.last_outcome), "NONE")}
+    if mgid == ID_VEHICLE_STATE:
+        return {"op_mode": _OP_MODES.get(int(m.op_mode), str(int(m.op_mode))), "last_error": m.last_error}
+    if mgid == ID_PLAN_CONTROL:
+        return {"type": _PC_TYPES.get(int(m.type), str(int(m.type))), "op": _PC_OPS.get(int(m.op), str(int(m.op))),
+                "request_id": int(m.request_id), "plan_id": m.plan_id, "info": m.info}
+    if mgid == ID_ENTITY_LIST:
+        ents: dict[str, int] = {}
+        for part in m.list.split(";"):
+            label, sep, num = part.rpartition("=")
+            if sep and num.strip().isdigit():
+                ents[label.strip()] = int(num)
+        return {"op": "QUERY" if int(m.op) == int(imcpy.EntityList.OperationEnum.QUERY) else
+                ("REPORT" if int(m.op) == int(imcpy.EntityList.OperationEnum.REPORT) else "RELOAD"),
+                "entities": ents}
+    if mgid == ID_FUEL_LEVEL:
+        return {"value": float(m.value), "confidence": float(m.confidence)}
+    if mgid == ID_ANNOUNCE:
+        return {"sys_name": m.sys_name, "sys_type": m.sys_type.name}
+    if mgid == ID_LOGBOOK:
+        return {"text": m.text, "context": m.context}
+    raise ValueError(f"unused message id {mgid}")

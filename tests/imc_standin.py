@@ -1,0 +1,297 @@
+"""An IMC vehicle stand-in for the tests: answers over loopback UDP as DUNE does (imcpy messages).
+
+It sends from the port it listens on (as DUNE does) to its peers: EstimatedState (10 Hz: a fixed
+reference lat/lon plus x north / y east offsets, as DUNE), PlanControlState (10 Hz), VehicleState
+(5 Hz), an EntityList at start and on QUERY, optionally Announce (1 Hz), and unused messages (a
+flood of ServoPosition-like noise the link must skip). PlanControl START loads the plan ("plan
+loaded", or FAILURE with `refuse` words, or no answer with `answer=False`) and runs its maneuvers
+in order with simple kinematics: straight lines at the maneuver's speed (Goto, ScheduledGoto,
+FollowPath points), loiter / station-keeping durations after the run to the point, a PopUp of
+`popup_s`, all sped up by `mult`; "plan completed" at the end. `fail_at` aborts the plan at that
+maneuver with `fail_words` (op mode ERROR, outcome FAILURE) as DUNE does. STOP stops it.
+
+Faults (seeded): `drop` (probability a datagram in or out is lost), `duplicate`, `reorder` (a
+datagram is held back and sent after the next one); `silent = True` stops it sending and hearing.
+Only ever binds 127.0.0.1, on a free port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import random
+import socket
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import imcpy
+
+R = 6378137.0
+NOISE_ID = 281  # ServoPosition: DUNE's most frequent message, never used by Pierside
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class VehicleStandIn:
+    def __init__(self, name: str, imc_id: int, peers: list[tuple[str, int]], *, lat: float = 41.186,
+                 lon: float = -8.704, mult: float = 10.0, seed: int = 1, announce: bool = True,
+                 entities: tuple[str, ...] = ("Daemon", "Attitude", "Path Control", "Sidescan"),
+                 answer: bool = True, refuse: str | None = None, fail_at: int | None = None,
+                 fail_words: str = "Attitude: no valid altitude measurements", popup_s: float = 30.0,
+                 noise_per_s: float = 200.0, port: int | None = None) -> None:
+        assert all(h == "127.0.0.1" for h, _ in peers), "loopback only"
+        self.name, self.imc_id, self.peers = name, imc_id, list(peers)
+        self.mult, self.announce, self.entities = mult, announce, entities
+        self.answer, self.refuse, self.fail_at, self.fail_words = answer, refuse, fail_at, fail_words
+        self.popup_s, self.noise_per_s = popup_s, noise_per_s
+        self.rng = random.Random(seed)
+        self.drop = self.duplicate = self.reorder = 0.0
+        self.silent = False
+        self.port = port or free_udp_port()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", self.port))
+        self.sock.settimeout(0.01)
+        self.ref = (math.radians(lat), math.radians(lon))
+        self.x = self.y = 0.0  # north, east offsets (m)
+        self.depth = 0.0
+        self.psi = 0.0
+        self.speed = 0.0
+        self.state, self.plan_id, self.man_id, self.outcome = "READY", "", "", "NONE"
+        self.op_mode, self.last_error = "SERVICE", ""
+        self.mans: list[Any] = []
+        self.mi = 0
+        self.man_left_s = 0.0
+        self.received: Counter[str] = Counter()
+        self.requests: list[tuple[str, int, str]] = []  # (op, request_id, plan_id) of every PlanControl REQUEST
+        self.request_dst: list[int] = []
+        self._held: bytes | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"standin-{name}", daemon=True)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return ("127.0.0.1", self.port)
+
+    def start(self) -> VehicleStandIn:
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+    def position(self) -> tuple[float, float]:
+        lat = self.ref[0] + self.x / R
+        lon = self.ref[1] + self.y / (R * math.cos(self.ref[0]))
+        return math.degrees(lon), math.degrees(lat)
+
+    # -- sending ----------------------------------------------------------------------------------
+    def _send(self, msg: Any, dst: int = 0xFFFF) -> None:
+        if self.silent:
+            return
+        msg.src, msg.src_ent, msg.dst, msg.dst_ent = self.imc_id, 0, dst, 0xFF
+        msg.set_timestamp_now()
+        self._send_raw(bytes(imcpy.Packet.serialize(msg)))
+
+    def _send_raw(self, data: bytes) -> None:
+        rng = self.rng
+        if self.drop and rng.random() < self.drop:
+            return
+        copies = 2 if self.duplicate and rng.random() < self.duplicate else 1
+        if self.reorder and self._held is None and rng.random() < self.reorder:
+            self._held = data
+            return
+        for _ in range(copies):
+            for p in self.peers:
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(data, p)
+        if self._held is not None:
+            held, self._held = self._held, None
+            for p in self.peers:
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(held, p)
+
+    def _plan_reply(self, req: Any, ok: bool, info: str) -> None:
+        r = imcpy.PlanControl()
+        r.type = imcpy.PlanControl.TypeEnum.SUCCESS if ok else imcpy.PlanControl.TypeEnum.FAILURE
+        r.op, r.request_id, r.plan_id, r.info = req.op, req.request_id, req.plan_id, info
+        self._send(r, req.src)
+
+    def _telemetry(self, k: int) -> None:
+        e = imcpy.EstimatedState()
+        e.lat, e.lon = self.ref
+        e.x, e.y, e.z, e.depth, e.alt = self.x, self.y, self.depth, self.depth, 20.0
+        e.psi = self.psi
+        e.vx, e.vy = self.speed * math.cos(self.psi), self.speed * math.sin(self.psi)
+        self._send(e)
+        s = imcpy.PlanControlState()
+        s.state = getattr(imcpy.PlanControlState.StateEnum, self.state)
+        s.plan_id, s.man_id = self.plan_id, self.man_id
+        s.plan_progress = -1.0 if self.state != "EXECUTING" else 100.0 * self.mi / max(1, len(self.mans))
+        s.plan_eta, s.man_eta = -1, -1
+        s.last_outcome = getattr(imcpy.PlanControlState.LastPlanOutcomeEnum, self.outcome)
+        self._send(s)
+        if k % 2 == 0:
+            v = imcpy.VehicleState()
+            v.op_mode = getattr(imcpy.VehicleState.OperationModeEnum, self.op_mode)
+            v.last_error = self.last_error
+            self._send(v)
+        if self.announce and k % 10 == 0:
+            a = imcpy.Announce()
+            a.sys_name, a.sys_type = self.name, imcpy.SystemType.UUV
+            a.lat, a.lon = self.ref
+            a.services = f"imc+udp://127.0.0.1:{self.port}/"
+            self._send(a)
+
+    def _entity_list(self, dst: int = 0xFFFF) -> None:
+        m = imcpy.EntityList()
+        m.op = imcpy.EntityList.OperationEnum.REPORT
+        m.list = ";".join(f"{label}={i}" for i, label in enumerate(self.entities))
+        self._send(m, dst)
+
+    def _noise(self, n: int) -> None:
+        if self.silent or n <= 0:
+            return
+        e = imcpy.EulerAngles()
+        e.src, e.dst = self.imc_id, 0xFFFF
+        raw = bytearray(imcpy.Packet.serialize(e))
+        raw[2:4] = NOISE_ID.to_bytes(2, "little")  # an id the link must skip on its header alone
+        for _ in range(n):
+            for p in self.peers:
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(bytes(raw), p)
+
+    # -- receiving --------------------------------------------------------------------------------
+    def _on(self, data: bytes) -> None:
+        try:
+            m = imcpy.Packet.deserialize(data)
+        except Exception:
+            return
+        if m is None:
+            return
+        self.received[m.msg_name] += 1
+        if m.msg_name == "EntityList" and int(m.op) == int(imcpy.EntityList.OperationEnum.QUERY):
+            self._entity_list(m.src)
+        elif m.msg_name == "PlanControl" and int(m.type) == int(imcpy.PlanControl.TypeEnum.REQUEST):
+            op = m.op.name
+            self.requests.append((op, int(m.request_id), m.plan_id))
+            self.request_dst.append(int(m.dst))
+            if op == "START":
+                if not self.answer:
+                    return
+                if self.refuse:
+                    self._plan_reply(m, False, self.refuse)
+                    return
+                spec = m.arg
+                mans = {pm.maneuver_id: pm.data for pm in spec.maneuvers}
+                nxt = {t.source_man: t.dest_man for t in spec.transitions}
+                order, cur = [], spec.start_man_id
+                while cur in mans and cur not in [o[0] for o in order]:
+                    order.append((cur, mans[cur]))
+                    cur = nxt.get(cur, "")
+                self.mans, self.mi, self.plan_id = order, 0, spec.plan_id
+                self.state, self.outcome, self.op_mode, self.last_error = "EXECUTING", "NONE", "MANEUVER", ""
+                self._plan_reply(m, True, "plan loaded")
+                self._begin()
+            elif op == "STOP":
+                if self.state == "EXECUTING":
+                    self.state, self.outcome, self.op_mode = "READY", "FAILURE", "SERVICE"
+                    self.man_id, self.speed = "", 0.0
+                self._plan_reply(m, True, "plan stopped")
+
+    # -- kinematics ---------------------------------------------------------------------------------
+    def _begin(self) -> None:
+        if self.mi >= len(self.mans):
+            self.state, self.outcome, self.op_mode, self.man_id, self.speed = "READY", "SUCCESS", "SERVICE", "", 0.0
+            done = imcpy.PlanControl()
+            done.type, done.op, done.plan_id, done.info = (imcpy.PlanControl.TypeEnum.SUCCESS,
+                                                           imcpy.PlanControl.OperationEnum.START, self.plan_id,
+                                                           "plan completed")
+            self._send(done)
+            return
+        if self.fail_at is not None and self.mi == self.fail_at:
+            self.state, self.outcome, self.op_mode, self.last_error = "BLOCKED", "FAILURE", "ERROR", self.fail_words
+            self.man_id, self.speed = "", 0.0
+            return
+        mid, d = self.mans[self.mi]
+        self.man_id = mid
+        self.targets = self._targets(d)
+        name = d.msg_name
+        self.man_left_s = float(getattr(d, "duration", 0)) if name in ("Loiter", "StationKeeping") else \
+            (self.popup_s if name == "PopUp" else 0.0)
+        self.cruise = float(getattr(d, "speed", 0.0)) or 1.5
+
+    def _targets(self, d: Any) -> list[tuple[float, float]]:
+        def xy(lat: float, lon: float) -> tuple[float, float]:
+            return ((lat - self.ref[0]) * R, (lon - self.ref[1]) * R * math.cos(self.ref[0]))
+
+        x0, y0 = xy(d.lat, d.lon)
+        if d.msg_name == "FollowPath":
+            return [(x0 + p.x, y0 + p.y) for p in d.points]
+        if d.msg_name == "PopUp":
+            return []
+        return [(x0, y0)]
+
+    def _step(self, dt_s: float) -> None:
+        if self.state != "EXECUTING":
+            return
+        left = dt_s * self.mult
+        while left > 1e-9 and self.state == "EXECUTING":
+            if self.targets:
+                tx, ty = self.targets[0]
+                dx, dy = tx - self.x, ty - self.y
+                dist = math.hypot(dx, dy)
+                if dist < 1e-6:
+                    self.targets.pop(0)
+                    continue
+                self.psi = math.atan2(dy, dx)
+                self.speed = self.cruise
+                need = dist / self.cruise
+                used = min(need, left)
+                self.x += dx / dist * self.cruise * used
+                self.y += dy / dist * self.cruise * used
+                left -= used
+                if used >= need - 1e-9:
+                    self.targets.pop(0)
+                continue
+            self.speed = 0.0
+            used = min(self.man_left_s, left)
+            self.man_left_s -= used
+            left -= used
+            if self.man_left_s <= 1e-9:
+                self.mi += 1
+                self._begin()
+
+    def _run(self) -> None:
+        k = 0
+        last = time.monotonic()
+        next_tel = last
+        noise_debt = 0.0
+        self._entity_list()
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+                if not self.silent and not (self.drop and self.rng.random() < self.drop):
+                    self._on(data)
+            except (TimeoutError, OSError):
+                pass
+            now = time.monotonic()
+            self._step(now - last)
+            noise_debt += (now - last) * self.noise_per_s
+            last = now
+            if now >= next_tel:
+                self._telemetry(k)
+                k += 1
+                next_tel += 0.1
+                n = int(noise_debt)
+                noise_debt -= n
+                self._noise(n)

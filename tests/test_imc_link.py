@@ -1,0 +1,430 @@
+"""The IMC link and the IMC fleet against a DUNE stand-in over loopback UDP (tests/imc_standin.py)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections.abc import Callable
+
+import pytest
+from imc_standin import VehicleStandIn
+
+from pierside.core.planner import plan_mission
+from pierside.execution import imc_export
+from pierside.execution.fleet import BindingError, DispatchError, FleetOptions
+from pierside.execution.imc_fleet import ImcFleet
+from pierside.execution.imc_link import ImcLink
+from pierside.models.mission import Mission
+from pierside.models.plan import PlanDocument
+
+LINK_PORT = 6102  # Pierside's side in these tests (6101-6110 are this suite's)
+OWN_ID = 0x4F50
+
+
+def small_mission(n: int = 2) -> Mission:
+    vehicles, tasks = [], []
+    for i in range(n):
+        lon, lat = -8.704 + 0.0006 * i, 41.186 + 0.0003 * i
+        vehicles.append({"id": f"auv-{i + 1}", "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700,
+                         "move_w": 14, "payloads": ["ctd", "sidescan"]})
+        tasks.append({"id": f"ctd-{i + 1}", "type": "sample", "payload": "ctd", "point": [lon + 0.0012, lat - 0.0004]})
+    return Mission.model_validate({"name": "imc-small", "vehicles": vehicles, "tasks": tasks,
+                                   "settings": {"communicate_s": 30, "sample_s": 40}})
+
+
+@pytest.fixture(scope="module")
+def solved() -> tuple[PlanDocument, Mission]:
+    mission = small_mission()
+    plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-imc-small").plan
+    assert plan.status == "solved", plan.message
+    assert {s.vehicle for s in plan.steps} == {"auv-1", "auv-2"}
+    return plan, mission
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+async def until(cond: Callable[[], bool], timeout: float = 20.0, step: Callable[[], None] | None = None) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if step is not None:
+            step()
+        if cond():
+            return True
+        await asyncio.sleep(0.05)
+    return cond()
+
+
+class Rig:
+    """Stand-ins and one link, wired to each other, closed at the end."""
+
+    def __init__(self, *standins: VehicleStandIn, port: int = LINK_PORT, keep_standins: bool = False) -> None:
+        self.standins = list(standins)
+        self.keep_standins = keep_standins
+        self.link = ImcLink(("127.0.0.1", port), [s.address for s in standins], OWN_ID)
+
+    async def __aenter__(self) -> Rig:
+        await self.link.start()
+        for s in self.standins:
+            s.start()
+        assert await until(lambda: len(self.link.systems) == len(self.standins)), "stand-ins not heard"
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.link.close()
+        for s in self.standins if not self.keep_standins else ():
+            s.close()
+
+
+def standin(name: str, imc_id: int, **kw) -> VehicleStandIn:
+    return VehicleStandIn(name, imc_id, [("127.0.0.1", LINK_PORT)], **kw)
+
+
+def bindings() -> dict[str, str]:
+    return {"auv-1": "auv-a", "auv-2": "auv-b"}
+
+
+def drive(fleet: ImcFleet) -> Callable[[], None]:
+    return lambda: fleet.advance(0.0, 0.0)
+
+
+# -- the link ------------------------------------------------------------------------------------
+def test_systems_heard_named_and_placed_noise_skipped():
+    async def go():
+        a = standin("auv-a", 0x0101)
+        quiet = standin("x", 0x001A, announce=False)  # no Announce: named from the IMC address table
+        async with Rig(a, quiet) as rig:
+            link = rig.link
+            assert await until(lambda: link.systems[0x0101].name == "auv-a" and link.systems[0x0101].position)
+            s = link.systems[0x0101]
+            assert s.address == f"127.0.0.1:{a.port}"
+            assert s.last_heard_s() < 2.0
+            lon, lat = a.position()
+            assert s.position == pytest.approx((lon, lat), abs=1e-6)
+            assert s.op_mode == "SERVICE" and s.plan.state == "READY"
+            assert await until(lambda: s.entities is not None)
+            assert "Sidescan" in s.entities
+            assert link.systems[0x001A].name == "lauv-noptilus-1"
+            assert await until(lambda: link.stats["skipped"] > 100)
+            assert link.stats["decoded"] < link.stats["datagrams"] / 3  # the noise is never decoded
+            await asyncio.sleep(1.0)
+            assert link.systems[0x0101].last_heard_s() < 1.0  # still heard, and ageing only while silent
+    run(go())
+
+
+def test_announce_and_heartbeat_sent_to_peers_at_1hz():
+    async def go():
+        a = standin("auv-a", 0x0101)
+        async with Rig(a):
+            a.received.clear()
+            await asyncio.sleep(4.0)
+            beats = a.received["Heartbeat"]
+            assert 3 <= beats <= 6, beats  # 1 Hz
+            # Announce at start (before clear) and every 10 s: at most one in these 4 s
+            assert a.received["Announce"] <= 1
+        assert a.received["Announce"] + beats > 0
+    run(go())
+
+
+def test_datagrams_from_non_peers_and_malformed_ones_are_dropped():
+    async def go():
+        a = standin("auv-a", 0x0101)
+        stranger = standin("stranger", 0x0202)
+        async with Rig(a) as rig:
+            stranger.start()
+            try:
+                assert await until(lambda: rig.link.stats["not_peer"] > 20)
+                assert 0x0202 not in rig.link.systems
+                before = rig.link.stats["malformed"]
+                a.sock.sendto(b"\x54\xfe\x5e\x01garbage", ("127.0.0.1", LINK_PORT))
+                a.sock.sendto(b"\x00" * 40, ("127.0.0.1", LINK_PORT))
+                assert await until(lambda: rig.link.stats["malformed"] >= before + 2)
+                seen = rig.link.systems[0x0101].last_heard
+                assert await until(lambda: rig.link.systems[0x0101].last_heard > seen)  # still reading
+            finally:
+                stranger.close()
+    run(go())
+
+
+def test_start_plan_retries_with_the_same_request_id_until_answered(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, answer=False, seed=7)
+        async with Rig(a) as rig:
+            a.drop = 0.3  # and seeded losses both ways on top
+
+            async def answer_later():
+                await until(lambda: len(a.requests) >= 2, 30.0)
+                a.answer = True
+
+            helper = asyncio.create_task(answer_later())
+            spec = imc_export.plan_specification(plan, mission, "auv-1")
+            res = await rig.link.start_plan("auv-a", spec, deadline_s=30.0)
+            await helper
+            assert res.ok and res.info == "plan loaded", res
+            starts = [r for r in a.requests if r[0] == "START"]
+            assert len(starts) >= 3 and res.attempts >= 3
+            assert {r[1] for r in starts} == {res.request_id}  # one request, re-sent
+            assert {r[2] for r in starts} == {spec.plan_id}
+            assert set(a.request_dst) == {0x0101}
+            res2 = await rig.link.stop_plan("auv-a", spec.plan_id, deadline_s=30.0)
+            assert res2.ok and res2.request_id != res.request_id
+    run(go())
+
+
+def test_no_answer_ends_at_the_deadline(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, answer=False)
+        async with Rig(a) as rig:
+            res = await rig.link.start_plan("auv-a", imc_export.plan_specification(plan, mission, "auv-1"),
+                                            deadline_s=3.2)
+            assert not res.ok and not res.answered and "no answer" in res.info
+            assert res.attempts >= 2
+    run(go())
+
+
+# -- the fleet -----------------------------------------------------------------------------------
+def test_failure_words_surface_and_started_vehicles_are_stopped(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101)
+        b = standin("auv-b", 0x0102, refuse="Daemon: CPU usage is too high")
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=10, bindings=bindings()), rig.link)
+            with pytest.raises(DispatchError) as e:
+                await fleet.dispatch()
+            assert e.value.reason == "Daemon: CPU usage is too high"
+            assert e.value.vehicle == "auv-2" and e.value.system == "auv-b"
+            kinds = [n["kind"] for n in fleet.drain_notices()]
+            assert "dispatched" in kinds and "dispatch_failed" in kinds
+            assert [r[0] for r in a.requests] == ["START", "STOP"]  # the one already started is stopped
+    run(go())
+
+
+def test_bindings_unbound_unheard_and_busy(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101)
+        b = standin("auv-b", 0x0102)
+        async with Rig(a, b) as rig:
+            with pytest.raises(BindingError) as e:
+                ImcFleet(plan, mission, FleetOptions(kind="imc", bindings={"auv-1": "auv-a"}), rig.link)
+            assert e.value.vehicle == "auv-2" and not e.value.conflict
+            with pytest.raises(BindingError) as e:
+                ImcFleet(plan, mission, FleetOptions(kind="imc", bindings={"auv-1": "auv-a", "auv-2": "ghost"}),
+                         rig.link)
+            assert e.value.conflict and "not heard" in str(e.value)
+            # auv-b runs a plan of someone else
+            other = imc_export.plan_specification(plan, mission, "auv-2")
+            other.plan_id = "not-ours"
+            assert (await rig.link.start_plan("auv-b", other)).ok
+            assert await until(lambda: rig.link.systems[0x0102].plan.state == "EXECUTING")
+            with pytest.raises(BindingError) as e:
+                ImcFleet(plan, mission, FleetOptions(kind="imc", bindings=bindings()), rig.link)
+            assert e.value.conflict and "another plan" in str(e.value)
+    run(go())
+
+
+def test_telemetry_drives_step_records_to_done(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=40, seed=3, entities=("Daemon", "CTD"))
+        b = standin("auv-b", 0x0102, mult=40, seed=4, entities=("Daemon",))
+        async with Rig(a, b) as rig:
+            b.duplicate, b.reorder = 0.2, 0.2  # a lossy, shuffling link to one of them
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=40, bindings=bindings()), rig.link)
+            await fleet.dispatch()
+            assert await until(lambda: fleet.done, 90.0, drive(fleet)), fleet.vehicle_views()
+            assert fleet.failure is None
+            recs = list(fleet.records.values())
+            assert recs and all(r.status == "done" for r in recs), [r.to_dict() for r in recs]
+            for r in recs:
+                assert r.actual_start_s is not None and r.actual_end_s >= r.actual_start_s
+            # a vehicle's steps follow one another, as its maneuvers did
+            for v in ("auv-1", "auv-2"):
+                mine = sorted((r for r in recs if r.vehicle == v), key=lambda r: r.actual_start_s)
+                assert [r.step for r in mine] == sorted(r.step for r in mine)
+                for p, q in zip(mine, mine[1:], strict=False):
+                    assert q.actual_start_s == pytest.approx(p.actual_end_s)
+            events = fleet.drain_events()
+            assert sum(1 for e in events if e["kind"] == "start") == len(recs)
+            ends = [e for e in events if e["kind"] == "end"]
+            assert len(ends) == len(recs) and all("delta_s" in e for e in ends)
+            rows = fleet.discrepancy()
+            assert {(r["vehicle"], r["action"]) for r in rows} >= {("auv-1", "move"), ("auv-1", "sample"),
+                                                                   ("auv-2", "communicate")}
+            assert fleet.delivered() == {"ctd-1", "ctd-2"}
+            notices = fleet.drain_notices()
+            assert sum(1 for n in notices if n["kind"] == "plan_completed") == 2
+            # auv-b has no CTD entity: said before dispatch (the CTD's label is checked by EntityList)
+            missing = [n for n in notices if n["kind"] == "entity_missing"]
+            assert [n["vehicle"] for n in missing] == ["auv-2"] and "CTD" in missing[0]["message"]
+            views = fleet.vehicle_views()
+            assert views["auv-1"]["system"] == "auv-a" and views["auv-1"]["status"] == "done"
+            assert views["auv-1"]["position"] == pytest.approx(list(a.position()), abs=1e-5)
+            # no FuelLevel: the energy model spent the plan's energy of the steps done
+            spent = sum(s.energy_wh for s in plan.steps if s.vehicle == "auv-1")
+            assert fleet.battery_wh("auv-1") == pytest.approx(700 - spent, abs=1e-6)
+            assert fleet.progress()["fraction"] == 1.0
+            assert fleet.actual_makespan() > 0 and fleet.planned_makespan() == pytest.approx(plan.makespan_s, abs=1)
+    run(go())
+
+
+def test_failure_mid_plan_in_the_vehicles_words(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=40, fail_at=1)
+        b = standin("auv-b", 0x0102, mult=40)
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=40, bindings=bindings()), rig.link)
+            await fleet.dispatch()
+            assert await until(lambda: fleet.failure is not None, 60.0, drive(fleet))
+            assert fleet.failure == "auv-1 (auv-a): Attitude: no valid altitude measurements"
+            kinds = {(n["kind"], n["vehicle"]) for n in fleet.drain_notices()}
+            assert ("plan_failed", "auv-1") in kinds and ("vehicle_error", "auv-1") in kinds
+            mine = [r for r in fleet.records.values() if r.vehicle == "auv-1"]
+            assert any(r.status == "abandoned" for r in mine) and not any(r.status == "pending" for r in mine)
+            assert await until(lambda: fleet.done, 90.0, drive(fleet))  # the other one still finishes
+    run(go())
+
+
+def test_contact_lost_and_regained_then_abort_stops(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=2)
+        b = standin("auv-b", 0x0102, mult=2)
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=2, bindings=bindings()), rig.link,
+                             contact_lost_s=1.0)
+            await fleet.dispatch()
+            fleet.drain_notices()
+            a.silent = True
+            assert await until(lambda: any(n["kind"] == "contact_lost" for n in fleet._notices), 10.0, drive(fleet))
+            a.silent = False
+            assert await until(lambda: any(n["kind"] == "contact_regained" for n in fleet._notices), 10.0,
+                               drive(fleet))
+            assert {n["vehicle"] for n in fleet.drain_notices()} == {"auv-1"}
+            await fleet.hold({"auv-2"})
+            assert b.requests[-1][0] == "STOP" and b.requests[-1][2] == imc_export.plan_id_for(plan, "auv-2")
+            assert a.requests[-1][0] == "START" and not fleet.done
+            await fleet.hold()
+            assert a.requests[-1][0] == "STOP" and fleet.done
+            assert all(r.status in ("abandoned", "cancelled", "done") for r in fleet.records.values())
+            assert await until(lambda: a.state == "READY" and b.state == "READY")
+    run(go())
+
+
+def test_snapshot_restore_goes_on_without_redispatch(solved):
+    plan, mission = solved
+    opts = FleetOptions(kind="imc", time_scale=20, bindings=bindings())
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=20)
+        b = standin("auv-b", 0x0102, mult=20)
+        try:
+            async with Rig(a, b, keep_standins=True) as rig:
+                fleet = ImcFleet(plan, mission, opts, rig.link)
+                await fleet.dispatch()
+                assert await until(lambda: any(r.status == "done" for r in fleet.records.values()), 60.0,
+                                   drive(fleet))
+                snap = json.loads(json.dumps(fleet.snapshot()))  # what the store keeps
+                done_before = {k: r.to_dict() for k, r in fleet.records.items() if r.status == "done"}
+            # the server is down a moment (the stand-ins run on), then a new link on the same port
+            await asyncio.sleep(1.0)
+            link2 = ImcLink(("127.0.0.1", LINK_PORT), [a.address, b.address], OWN_ID)
+            await link2.start()
+            try:
+                starts = len(a.requests) + len(b.requests)
+                fleet2 = ImcFleet.restore(snap, [(plan, mission)], opts, link2)
+                assert not fleet2.done
+                assert await until(lambda: fleet2.done, 90.0, drive(fleet2)), fleet2.vehicle_views()
+                assert len(a.requests) + len(b.requests) == starts  # nothing sent again
+                assert fleet2.failure is None
+                for k, d in done_before.items():
+                    assert fleet2.records[k].to_dict() == d  # kept as they were
+                assert all(r.status == "done" for r in fleet2.records.values())
+                assert fleet2.delivered() == {"ctd-1", "ctd-2"}
+                assert fleet2.t >= snap["sim_time_s"]
+            finally:
+                await link2.close()
+        finally:
+            a.close()
+            b.close()
+    run(go())
+
+
+def test_switch_plan_stops_and_dispatches_the_new_one(solved):
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=5)
+        b = standin("auv-b", 0x0102, mult=5)
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=5, bindings=bindings()), rig.link)
+            await fleet.dispatch()
+            assert await until(lambda: any(r.status == "running" for r in fleet.records.values()), 20.0,
+                               drive(fleet))
+            new = plan.model_copy(update={"id": plan.id + "-r"})
+            await fleet.switch_plan(new, mission)
+            assert [r[0] for r in a.requests] == ["START", "STOP", "START"]
+            assert a.requests[-1][2] == imc_export.plan_id_for(new, "auv-1")
+            assert len(fleet.plans) == 2 and fleet.plans[1]["offset_s"] > 0
+            old = [r for r in fleet.records.values() if r.plan_no == 0]
+            assert {r.status for r in old} <= {"abandoned", "cancelled", "done"}
+            assert any(r.status == "abandoned" for r in old)
+            assert any(e["kind"] == "abandoned" for e in fleet.drain_events())
+            assert await until(lambda: any(r.status == "running" for r in fleet.records.values() if r.plan_no == 1),
+                               20.0, drive(fleet))
+            await fleet.hold()
+    run(go())
+
+
+# -- the app ---------------------------------------------------------------------------------------
+def test_systems_route_lists_the_heard_systems(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from pierside.api.app import create_app
+    from pierside.config import load_settings
+
+    a = VehicleStandIn("auv-a", 0x0101, [("127.0.0.1", 6103)]).start()
+    try:
+        env = {"PIERSIDE_DATA_DIR": str(tmp_path), "PIERSIDE_OPERATOR_TOKEN": "t" * 24,
+               "PIERSIDE_IMC_BIND": "127.0.0.1:6103", "PIERSIDE_IMC_PEERS": f"127.0.0.1:{a.port}"}
+        with TestClient(create_app(load_settings(env))) as client:
+            deadline = time.monotonic() + 20
+            body: list = []
+            while time.monotonic() < deadline and not (body and body[0]["name"] == "auv-a"):
+                body = client.get("/api/systems").json()
+                time.sleep(0.1)
+            assert len(body) == 1
+            s = body[0]
+            assert s["name"] == "auv-a" and s["imc_id"] == 0x0101 and s["address"] == f"127.0.0.1:{a.port}"
+            assert s["plan"]["state"] == "READY" and s["op_mode"] == "SERVICE" and s["commanded"] is False
+            assert len(s["position"]) == 2
+        with TestClient(create_app(load_settings({**env, "PIERSIDE_IMC_PEERS": ""}))) as client:
+            assert client.get("/api/systems").json() == []
+    finally:
+        a.close()
+
+
+def test_non_loopback_imc_settings_are_refused(tmp_path):
+    from pierside.config import load_settings
+
+    env = {"PIERSIDE_DATA_DIR": str(tmp_path), "PIERSIDE_OPERATOR_TOKEN": "t" * 24}
+    with pytest.raises(SystemExit, match="not on loopback"):
+        load_settings({**env, "PIERSIDE_IMC_PEERS": "127.0.0.1:6002,10.0.10.85:6002"})
+    with pytest.raises(SystemExit, match="host:port"):
+        load_settings({**env, "PIERSIDE_IMC_PEERS": "127.0.0.1"})
+    s = load_settings({**env, "PIERSIDE_IMC_PEERS": "127.0.0.1:6002, 127.0.0.1:6003", "PIERSIDE_IMC_ID": "0x4f51"})
+    assert s.imc_peers == [("127.0.0.1", 6002), ("127.0.0.1", 6003)] and s.imc_id == 0x4F51
+    assert load_settings(env).imc_peers == []
