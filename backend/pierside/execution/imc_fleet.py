@@ -335,12 +335,11 @@ class ImcFleet:
         self._events.append(ledger.step_event("end", rec, te))
         if rec.action in ("survey", "sample") and rec.task:
             b.held.add(rec.task)
-        elif rec.action == "communicate" and b.held:
-            # a communicate delivers everything held (as the simulator does for its task)
-            for task in sorted(b.held):
-                b.delivered.add(task)
-                self.delivered_at.setdefault(task, te)
-            b.held.clear()
+        elif rec.action == "communicate" and rec.task and rec.task in b.held:
+            # the communicate of a task delivers that task's data, as in the simulator
+            b.held.discard(rec.task)
+            b.delivered.add(rec.task)
+            self.delivered_at.setdefault(rec.task, te)
 
     def _complete(self, b: _Bound, te: float) -> None:
         if b.status != "active":

@@ -246,9 +246,13 @@ class ImcLink:
 
     def events_since(self, seq: int) -> list[LinkEvent]:
         """The link's events after `seq` (oldest first; the link keeps the last EVENTS_KEPT)."""
-        if not self._events or self._events[-1].seq <= seq:
-            return []
-        return [e for e in self._events if e.seq > seq]
+        out: list[LinkEvent] = []
+        for e in reversed(self._events):  # the news is at the right end: O(news), not O(kept)
+            if e.seq <= seq:
+                break
+            out.append(e)
+        out.reverse()
+        return out
 
     @property
     def last_seq(self) -> int:
