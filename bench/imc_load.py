@@ -55,14 +55,14 @@ STARTS = {3: (-8.704, 41.186), 4: (-8.7034, 41.1863)}
 
 RELAY = r"""
 import socket, struct, sys, imcpy
-USED = {151, 5, 350, 560, 500, 559, 279, 103}
+USED = {151, 5, 350, 560, 500, 559, 279}  # not LogBookEntry (103): its text names DUNE-1; dropped here
 inp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); inp.bind(("127.0.0.1", int(sys.argv[1])))
 out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); out.bind(("127.0.0.1", int(sys.argv[2])))
 dst = ("127.0.0.1", int(sys.argv[3]))
 while True:
     data, _ = inp.recvfrom(65535)
     b = bytearray(data)
-    if len(b) < 22:
+    if len(b) < 22 or struct.unpack_from("<H", b, 2)[0] == 103:
         continue
     if struct.unpack_from("<H", b, 2)[0] in USED:   # decoded by the link: a valid message of its own
         try:
