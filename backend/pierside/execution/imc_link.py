@@ -28,7 +28,10 @@ PlanControlState/VehicleState whose payload bytes did not change (DUNE repeats t
 decodes EstimatedState at most 5 times per second per system, turns what is left into plain dicts
 and hands them to the loop in batches (`call_soon_threadsafe`, at most every 50 ms, at once for a
 PlanControl reply). The loop then sees ~20 small updates/s per vehicle instead of thousands of
-callbacks. Figures (bench/imc_load.py, three DUNE at x5): see docs/imc.md.
+callbacks. Measured here (bench/imc_load.py, docs/imc.md; 2 shared cores at load 10): three
+vehicles at x5, 12,200 datagrams/s, 99 % skipped on the header, 40 decoded/s, ~20 batches/s,
+loop lag p50 0.4 ms / p99 10.6 ms, 0 kernel drops in 60 s; with the same flood read by an asyncio
+DatagramProtocol on the loop instead, lag p99 23.7 ms / max 86 ms against 16.3 / 42 ms.
 
 Nothing that comes in raises into the server: a malformed datagram is counted and dropped, a
 send error is counted, a silent peer only ages its `last_heard_s`.
