@@ -428,3 +428,72 @@ def test_non_loopback_imc_settings_are_refused(tmp_path):
     s = load_settings({**env, "PIERSIDE_IMC_PEERS": "127.0.0.1:6002, 127.0.0.1:6003", "PIERSIDE_IMC_ID": "0x4f51"})
     assert s.imc_peers == [("127.0.0.1", 6002), ("127.0.0.1", 6003)] and s.imc_id == 0x4F51
     assert load_settings(env).imc_peers == []
+
+
+def test_fleet_provider_kinds_create_and_restore(solved):
+    from pierside.execution.fleets import Fleets
+    from pierside.execution.simulator import FleetSimulator
+
+    plan, mission = solved
+    sim_only = Fleets(None)
+    assert sim_only.kinds() == {"sim"}
+    assert isinstance(sim_only.create(plan, mission, FleetOptions(seed=3)), FleetSimulator)
+    with pytest.raises(ValueError, match="PIERSIDE_IMC_PEERS"):
+        sim_only.create(plan, mission, FleetOptions(kind="imc", bindings=bindings()))
+    with pytest.raises(ValueError, match="sea"):
+        sim_only.create(plan, mission, FleetOptions(sea="typhoon"))
+    with pytest.raises(ValueError, match="not resumable"):
+        sim_only.restore({}, [(plan, mission)], FleetOptions())
+
+    async def go():
+        a = standin("auv-a", 0x0101)
+        b = standin("auv-b", 0x0102)
+        async with Rig(a, b) as rig:
+            fleets = Fleets(rig.link)
+            assert fleets.kinds() == {"sim", "imc"}
+            fleet = fleets.create(plan, mission, FleetOptions(kind="imc", time_scale=5, bindings=bindings()))
+            assert isinstance(fleet, ImcFleet) and fleet.kind == "imc"
+            with pytest.raises(ValueError, match="never dispatched"):
+                fleets.restore(fleet.snapshot(), [(plan, mission)], FleetOptions(kind="imc", bindings=bindings()))
+            with pytest.raises(BindingError):
+                fleets.create(plan, mission, FleetOptions(kind="imc", bindings={"auv-1": "auv-a", "ghost": "auv-b"}))
+    run(go())
+
+
+def test_cli_systems_and_dispatch_talk_to_the_server(tmp_path, capsys):
+    import threading
+
+    import uvicorn
+    from imc_standin import free_udp_port
+
+    from pierside.api.app import create_app
+    from pierside.cli import main
+    from pierside.config import load_settings
+
+    a = VehicleStandIn("auv-a", 0x0101, [("127.0.0.1", 6104)]).start()
+    port = free_udp_port()  # a free TCP port is as likely free; the server says if not
+    env = {"PIERSIDE_DATA_DIR": str(tmp_path), "PIERSIDE_OPERATOR_TOKEN": "t" * 24,
+           "PIERSIDE_IMC_BIND": "127.0.0.1:6104", "PIERSIDE_IMC_PEERS": f"127.0.0.1:{a.port}"}
+    server = uvicorn.Server(uvicorn.Config(create_app(load_settings(env)), host="127.0.0.1", port=port,
+                                           log_level="warning"))
+    t = threading.Thread(target=server.run, daemon=True)
+    t.start()
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            capsys.readouterr()
+            if main(["systems", "--server", url]) == 0 and "auv-a" in capsys.readouterr().out:
+                break
+            time.sleep(0.3)
+        assert main(["systems", "--server", url]) == 0
+        out = capsys.readouterr().out
+        assert "auv-a" in out and "0x101" in out and "READY" in out
+        assert main(["dispatch", "p-none", "--bind", "auv-1", "--server", url]) == 2  # not VEHICLE=SYSTEM
+        # the executions route answers for itself (an unknown plan here): its error is printed, rc 1
+        assert main(["dispatch", "p-none", "--bind", "auv-1=auv-a", "--server", url, "--token", "t" * 24]) == 1
+        assert '"detail"' in capsys.readouterr().out
+    finally:
+        server.should_exit = True
+        t.join(10)
+        a.close()
