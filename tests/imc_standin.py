@@ -2,7 +2,7 @@
 
 It sends from the port it listens on (as DUNE does) to its peers: EstimatedState (10 Hz: a fixed
 reference lat/lon plus x north / y east offsets, as DUNE), PlanControlState (10 Hz), VehicleState
-(5 Hz), an EntityList at start and on QUERY, optionally Announce (1 Hz), and unused messages (a
+(5 Hz), an EntityList at start and on QUERY, optionally Announce and FuelLevel (1 Hz), and unused messages (a
 flood of ServoPosition-like noise the link must skip). PlanControl START loads the plan ("plan
 loaded", or FAILURE with `refuse` words, or no answer with `answer=False`) and runs its maneuvers
 in order with simple kinematics: straight lines at the maneuver's speed (Goto, ScheduledGoto,
@@ -46,12 +46,13 @@ class VehicleStandIn:
                  entities: tuple[str, ...] = ("Daemon", "Attitude", "Path Control", "Sidescan"),
                  answer: bool = True, refuse: str | None = None, fail_at: int | None = None,
                  fail_words: str = "Attitude: no valid altitude measurements", popup_s: float = 30.0,
-                 noise_per_s: float = 200.0, port: int | None = None) -> None:
+                 noise_per_s: float = 200.0, port: int | None = None, fuel_pct: float | None = None) -> None:
         assert all(h == "127.0.0.1" for h, _ in peers), "loopback only"
         self.name, self.imc_id, self.peers = name, imc_id, list(peers)
         self.mult, self.announce, self.entities = mult, announce, entities
         self.answer, self.refuse, self.fail_at, self.fail_words = answer, refuse, fail_at, fail_words
         self.popup_s, self.noise_per_s = popup_s, noise_per_s
+        self.fuel_pct = fuel_pct  # FuelLevel at 1 Hz when set (DUNE's Xplore simulation sends none)
         self.rng = random.Random(seed)
         self.drop = self.duplicate = self.reorder = 0.0
         self.silent = False
@@ -145,6 +146,10 @@ class VehicleStandIn:
             v.op_mode = getattr(imcpy.VehicleState.OperationModeEnum, self.op_mode)
             v.last_error = self.last_error
             self._send(v)
+        if self.fuel_pct is not None and k % 10 == 5:
+            f = imcpy.FuelLevel()
+            f.value, f.confidence = self.fuel_pct, 90.0
+            self._send(f)
         if self.announce and k % 10 == 0:
             a = imcpy.Announce()
             a.sys_name, a.sys_type = self.name, imcpy.SystemType.UUV

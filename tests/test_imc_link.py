@@ -93,7 +93,7 @@ def drive(fleet: ImcFleet) -> Callable[[], None]:
 # -- the link ------------------------------------------------------------------------------------
 def test_systems_heard_named_and_placed_noise_skipped():
     async def go():
-        a = standin("auv-a", 0x0101)
+        a = standin("auv-a", 0x0101, fuel_pct=80.0)
         quiet = standin("x", 0x001A, announce=False)  # no Announce: named from the IMC address table
         async with Rig(a, quiet) as rig:
             link = rig.link
@@ -108,6 +108,8 @@ def test_systems_heard_named_and_placed_noise_skipped():
             assert "Sidescan" in s.entities
             assert link.systems[0x001A].name == "lauv-noptilus-1"
             assert await until(lambda: link.stats["skipped"] > 100)
+            assert await until(lambda: s.fuel_pct is not None)
+            assert s.fuel_pct == 80.0 and s.fuel_confidence == 90.0
             assert link.stats["decoded"] < link.stats["datagrams"] / 3  # the noise is never decoded
             await asyncio.sleep(1.0)
             assert link.systems[0x0101].last_heard_s() < 1.0  # still heard, and ageing only while silent
@@ -447,12 +449,16 @@ def test_fleet_provider_kinds_create_and_restore(solved):
 
     async def go():
         a = standin("auv-a", 0x0101)
-        b = standin("auv-b", 0x0102)
+        b = standin("auv-b", 0x0102, fuel_pct=55.0)
         async with Rig(a, b) as rig:
             fleets = Fleets(rig.link)
             assert fleets.kinds() == {"sim", "imc"}
             fleet = fleets.create(plan, mission, FleetOptions(kind="imc", time_scale=5, bindings=bindings()))
             assert isinstance(fleet, ImcFleet) and fleet.kind == "imc"
+            # battery: FuelLevel when the vehicle sends it (percent of the mission's battery_wh)
+            assert await until(lambda: rig.link.systems[0x0102].fuel_pct is not None)
+            assert fleet.battery_wh("auv-2") == pytest.approx(0.55 * 700)
+            assert fleet.battery_wh("auv-1") == pytest.approx(700)  # none sent: the energy model, nothing spent
             with pytest.raises(ValueError, match="never dispatched"):
                 fleets.restore(fleet.snapshot(), [(plan, mission)], FleetOptions(kind="imc", bindings=bindings()))
             with pytest.raises(BindingError):
