@@ -720,7 +720,7 @@ def test_openapi_has_the_contract(client):
                          ("post", "/api/missions/{mission_id}/plans"), ("get", "/api/missions/{mission_id}/plans"),
                          ("get", "/api/plans/{plan_id}"), ("get", "/api/plans/{plan_id}/pddl"),
                          ("post", "/api/plans/{plan_id}/cancel"), ("get", "/api/engines"), ("post", "/api/coverage"),
-                         ("get", "/api/auth/whoami")):
+                         ("get", "/api/auth/whoami"), ("get", "/api/systems")):
         assert method in paths.get(path, {}), f"{method.upper()} {path} missing from the OpenAPI schema"
     if any(p.startswith("/api/executions") for p in paths):
         for method, path in (("post", "/api/plans/{plan_id}/executions"), ("get", "/api/executions/{execution_id}"),
@@ -729,6 +729,9 @@ def test_openapi_has_the_contract(client):
                              ("get", "/api/plans/{plan_id}/vehicles/{vehicle}/imc")):
             assert method in paths.get(path, {}), f"{method.upper()} {path} missing"
     s = doc["components"]["schemas"]
+    assert {"name", "imc_id", "address", "last_heard_s", "position", "depth_m", "op_mode", "plan"} <= set(
+        _component(s, "ImcSystem")["properties"])  # contract v1.1, GET /api/systems
+    assert {"state", "plan_id", "man_id"} <= set(_component(s, "ImcPlanState")["properties"])
     assert {"name", "vehicles", "payloads", "tasks", "settings"} <= set(_component(s, "Mission")["properties"])
     assert {"id", "depot", "position", "speed_mps", "battery_wh", "move_w", "payloads"} <= set(
         _component(s, "Vehicle")["properties"])
