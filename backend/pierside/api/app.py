@@ -21,13 +21,14 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from .. import __version__
 from ..config import Settings, load_settings
 from ..execution.fleets import Fleets
+from ..execution.imc_link import ImcLink
 from ..execution.manager import ExecutionManager
 from ..store import open_store
 from .bus import EventBus
 from .deps import AppState, Reader
 from .openapi import with_message_schemas
 from .planning import PoolPlanner
-from .routes import executions, missions, plans, system, tools
+from .routes import executions, missions, plans, system, systems, tools
 from .solver_pool import SolverPool, warm_up
 
 log = logging.getLogger("pierside")
@@ -131,10 +132,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         bus = EventBus()
         bus.bind(asyncio.get_running_loop())
         pool = SolverPool(settings.max_solves, settings.max_queue)
+        link: ImcLink | None = None
+        if settings.imc_peers:  # only then: tests build many apps, none may take the IMC port by accident
+            link = ImcLink(settings.imc_bind, settings.imc_peers, settings.imc_id)
+            try:
+                await link.start()
+            except (OSError, ValueError) as e:
+                store.close()
+                raise SystemExit(f"cannot take IMC on {settings.imc_bind[0]}:{settings.imc_bind[1]}: {e}") from e
         # the executive gets its parts here; it knows nothing of the api
         executions = ExecutionManager(store=store, publisher=bus, planner=PoolPlanner(store, bus, pool),
-                                      fleets=Fleets(), max_time_limit_s=settings.max_time_limit_s)
-        state = AppState(settings=settings, store=store, bus=bus, pool=pool, executions=executions)
+                                      fleets=Fleets(link), max_time_limit_s=settings.max_time_limit_s)
+        state = AppState(settings=settings, store=store, bus=bus, pool=pool, executions=executions, imc=link)
         app.state.pierside = state
         threading.Thread(target=warm_up, daemon=True, name="forkserver-warm-up").start()
         await executions.startup()
@@ -142,6 +151,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             await executions.shutdown()
+            if link is not None:
+                await link.close()
             store.close()
 
     app = FastAPI(
@@ -172,7 +183,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # system's routes choose their own guard (health and whoami stay open); the rest need a reader off loopback
     app.include_router(system.router)
-    for r in (missions.router, plans.router, tools.router, executions.router):
+    for r in (missions.router, plans.router, tools.router, executions.router, systems.router):
         app.include_router(r, dependencies=[Reader])
     with_message_schemas(app)
     _mount_console(app, settings.frontend_dist)

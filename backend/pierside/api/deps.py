@@ -31,6 +31,7 @@ from fastapi import Depends, HTTPException, Request, WebSocketException, status
 from starlette.requests import HTTPConnection
 
 from ..config import Settings
+from ..execution.imc_link import ImcLink
 from ..execution.manager import ExecutionManager
 from ..store import Store
 from .bus import EventBus
@@ -49,6 +50,8 @@ class AppState:
     bus: EventBus
     pool: SolverPool
     executions: ExecutionManager
+    # the IMC link to real vehicles, started when PIERSIDE_IMC_PEERS names any (else None)
+    imc: ImcLink | None = None
 
 
 def _state_of(app: Any) -> AppState:
