@@ -347,7 +347,9 @@ def test_snapshot_restore_goes_on_without_redispatch(solved):
             await link2.start()
             try:
                 starts = len(a.requests) + len(b.requests)
-                fleet2 = ImcFleet.restore(snap, [(plan, mission)], opts, link2)
+                # the executive may hand only the kind: bindings and time scale come from the snapshot
+                fleet2 = ImcFleet.restore(snap, [(plan, mission)], FleetOptions(kind="imc"), link2)
+                assert fleet2.options.bindings == bindings() and fleet2.time_scale == 20
                 assert not fleet2.done
                 assert await until(lambda: fleet2.done, 90.0, drive(fleet2)), fleet2.vehicle_views()
                 assert len(a.requests) + len(b.requests) == starts  # nothing sent again

@@ -34,7 +34,7 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..core.geo import distance_m
@@ -525,6 +525,9 @@ class ImcFleet:
             raise ValueError("not an IMC execution's snapshot (or it was never dispatched)")
         if len(plans) != len(snapshot.get("plans", [])):
             raise ValueError("the snapshot's plans and the plans given differ")
+        # the bindings and time multiplier the vehicles were dispatched with are the snapshot's
+        options = replace(options, kind="imc", bindings=dict(imc.get("bindings") or options.bindings),
+                          time_scale=float(imc.get("time_scale") or options.time_scale))
         fleet = cls(plans[0][0], plans[0][1], options, link, clock, check=False, **kw)
         for i, (plan, mission) in enumerate(plans[1:], start=1):
             fleet._t = float(snapshot["plans"][i]["offset_s"])
