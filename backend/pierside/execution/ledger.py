@@ -4,15 +4,17 @@ A fleet keeps one `simulator.StepRecord` per plan step (keyed (plan number, step
 list of the plans switched in (`plans`, each with its `offset_s`). From those alone come the
 progress, the makespans and the prediction the executive shows and alerts on; the functions here
 are that arithmetic, so both fleets answer the same way. `FleetSimulator` has the same logic
-inline today (its methods can call these with its own records, plans, time and vehicle states).
+inline today (its methods can call these with its own records, plans, time and vehicle states;
+this module imports nothing of the simulator at run time, so the simulator may import it).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .simulator import StepRecord
+if TYPE_CHECKING:  # only for the hints: simulator.py may import this module without a cycle
+    from .simulator import StepRecord
 
 
 def current_plan_records(records: dict[tuple[int, int], StepRecord], plans: list[dict[str, Any]]) -> list[StepRecord]:
