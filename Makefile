@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
 
-.PHONY: setup run test test-fast lint bench frontend clean
+.PHONY: setup run test test-fast lint bench frontend clean api-types
 
 setup: $(VENV)/.installed frontend/dist/index.html
 
@@ -23,6 +23,11 @@ frontend/dist/index.html: frontend/node_modules/.installed $(FRONTEND_SRC)
 	cd frontend && npm run build
 
 frontend: frontend/dist/index.html
+
+# the console's API types, generated from the server's OpenAPI document (tests/test_console_types.py)
+api-types: $(VENV)/.installed frontend/node_modules/.installed
+	$(PY) -m pierside.api.openapi_dump > frontend/openapi.json
+	cd frontend && npm run gen:api
 
 run: setup
 	$(PY) -m pierside.api

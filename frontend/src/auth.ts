@@ -1,7 +1,7 @@
 // Login box: the operator pastes the bearer token; it is checked with /api/auth/whoami and kept
 // in localStorage. Without a valid operator token the console is a read-only view.
 import { ApiError, api, setTokenProvider } from './api/client';
-import type { Role } from './api/types';
+import type { Role } from './api/models';
 import { store } from './state';
 import { h, toast } from './ui';
 

@@ -1,7 +1,7 @@
 // Live per-task figures from POST /api/coverage (area, path length, line spacing, duration)
 // and the coverage lines drawn faintly on the map.
 import { ApiError, api } from './api/client';
-import type { CoverageResult, Mission, SurveyTask } from './api/types';
+import type { CoverageResult, Mission, SurveyTask } from './api/models';
 import { Emitter } from './lib/emitter';
 import { polygonAreaM2 } from './lib/geo';
 import L from './map/leaflet';

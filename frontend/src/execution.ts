@@ -1,11 +1,14 @@
-// Dispatch and watch: POST an execution, follow it on its WebSocket (state, event, alert, done),
-// poll its discrepancy table, abort, and replan from the fleet's state (phase-2 contacts).
+// Dispatch and watch: POST an execution (the simulated fleet, or real vehicles over IMC), follow
+// it on its WebSocket, poll its document, abort (all or some vehicles), and replan from the
+// fleet's state (phase-2 contacts). The execution's state lives in the store; this module only
+// talks to the server and carries out the effects the store's reducer asks for.
 import { ApiError, api, wsUrl } from './api/client';
-import type { DispatchRequest, ExecutionDoc, ExecutionEvent, ExecutionMessage, Mission, PlanDocument, Task } from './api/types';
+import type { ExecutionMessage } from './api/messages';
+import type { DispatchRequest, ExecutionView, Mission, PlanDocument, Task } from './api/models';
 import { currentToken, tokenRejected } from './auth';
-import { parseProposal } from './lib/proposal';
+import { type Effect, applyMessage, applyView, newExec } from './lib/execstate';
 import { showPlan } from './planning';
-import { type Alert, type ExecState, store } from './state';
+import { store } from './state';
 import { reportError, toast } from './ui';
 
 const KEY = 'pierside.execution';
@@ -13,36 +16,65 @@ let ws: WebSocket | null = null;
 let pollTimer: number | null = null;
 let reconnectTimer: number | null = null;
 let reconnectDelay = 1000;
-let alerted = new Set<string>();
 
 /** Client-side drift threshold, seconds: an action ending later (or earlier) than this raises an alert. */
 export const driftSettings = { threshold_s: 120 };
 
-function newExec(id: string, planId: string): ExecState {
-  return { id, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 }, delivered: new Set(), connected: false, proposal: null };
+function remember(id: string | null): void {
+  try {
+    if (id) localStorage.setItem(KEY, id);
+    else localStorage.removeItem(KEY);
+  } catch {
+    /* private mode */
+  }
 }
 
-export async function dispatch(req: DispatchRequest): Promise<void> {
+/** Starts following a just-created execution. */
+function follow(doc: ExecutionView): void {
+  const exec = applyView(newExec(doc.id, doc.plan_id), doc);
+  remember(doc.id);
+  store.setExec(exec);
+  connect(exec.id);
+  startPolling(exec.id);
+}
+
+function preflight(what: string): PlanDocument | null {
   const plan = store.plan;
-  if (!plan || plan.status !== 'solved') return void toast('Dispatch needs a solved plan.', 'warn');
-  if (store.readOnly) return void toast('Read-only: log in with the operator token to dispatch.', 'warn');
-  if (store.exec && store.exec.status === 'running') return void toast('An execution is already running: abort it first.', 'warn');
+  if (!plan || plan.status !== 'solved') return void toast(`${what} needs a solved plan.`, 'warn'), null;
+  if (store.readOnly) return void toast(`Read-only: log in with the operator token to ${what.toLowerCase()}.`, 'warn'), null;
+  if (store.exec && store.exec.status === 'running') return void toast('An execution is already running: abort it first.', 'warn'), null;
+  return plan;
+}
+
+/** Dispatch the shown plan to the simulated fleet. */
+export async function dispatch(req: DispatchRequest): Promise<void> {
+  const plan = preflight('Dispatch');
+  if (!plan) return;
   try {
-    const r = await api.dispatch(plan.id, { ...req, alert_delay_s: driftSettings.threshold_s });
-    const exec = newExec(r.id, plan.id);
-    alerted = new Set();
-    try {
-      localStorage.setItem(KEY, r.id);
-    } catch {
-      /* ignore */
-    }
-    store.setExec(exec);
-    connect(exec);
-    startPolling(exec);
-    toast(`Dispatched plan ${plan.id} (execution ${r.id}, ×${req.time_scale}, ${req.sea} sea).`, 'ok');
+    const doc = await api.dispatch(plan.id, { ...req, alert_delay_s: driftSettings.threshold_s });
+    follow(doc);
+    toast(`Dispatched plan ${plan.id} (execution ${doc.id}, ×${req.time_scale}, ${req.sea} sea).`, 'ok');
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     reportError(e, 'Dispatching');
+  }
+}
+
+/** Dispatch the shown plan to real vehicles: each plan vehicle to the system bound to it. The
+ * server's refusal (409, 422) comes back as its own words for the operator to read and send again. */
+export async function dispatchFleet(vehicles: Record<string, string>, timeScale: number): Promise<{ ok: true } | { ok: false; detail: string }> {
+  const plan = preflight('Dispatch');
+  if (!plan) return { ok: false, detail: 'not dispatched' };
+  try {
+    const doc = await api.dispatchFleet(plan.id, { fleet: 'imc', vehicles, time_scale: timeScale });
+    follow(doc);
+    toast(`Dispatched plan ${plan.id} to ${Object.entries(vehicles).map(([v, s]) => `${v} → ${s}`).join(', ')} (execution ${doc.id}).`, 'ok');
+    return { ok: true };
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 401) tokenRejected();
+    if (e instanceof ApiError && e.status > 0) return { ok: false, detail: e.detail };
+    reportError(e, 'Dispatching to the vehicles');
+    return { ok: false, detail: e instanceof Error ? e.message : String(e) };
   }
 }
 
@@ -50,32 +82,20 @@ export async function dispatch(req: DispatchRequest): Promise<void> {
 export async function watch(id: string): Promise<boolean> {
   try {
     const doc = await api.getExecution(id);
-    const exec = newExec(doc.id ?? id, doc.plan_id);
-    applyDoc(exec, doc);
+    let exec = newExec(doc.id, doc.plan_id);
     try {
-      const evs = await api.executionEvents(id);
-      if (Array.isArray(evs))
-        for (const ev of evs) {
-          const t = ev.type ?? 'event';
-          if (t === 'event') onEvent(exec, ev, false);
-          else if (t === 'alert') {
-            const a = ev as unknown as { message: string; predicted_delay_s?: number; vehicle?: string; sim_time_s?: number };
-            exec.alerts.unshift({ at_s: a.sim_time_s ?? 0, message: a.message, delay_s: a.predicted_delay_s ?? null, source: 'server', vehicle: a.vehicle ?? null });
-          } else if (t === 'replanned') {
-            const r = ev as unknown as { plan_id: string; at_s?: number };
-            if (r.plan_id) exec.planStart[r.plan_id] = r.at_s ?? 0;
-          }
-        }
+      // what happened so far, replayed quietly (its toasts were for the live watchers)
+      for (const m of await api.executionEvents(id)) exec = applyMessage(exec, m, driftSettings.threshold_s).exec;
     } catch {
-      /* the events route is optional */
+      /* the document alone still shows where the fleet is */
     }
-    if (!store.plan || store.plan.id !== doc.plan_id) await showPlan(doc.plan_id);
+    exec = applyView(exec, doc);
+    if (!store.plan || store.plan.id !== exec.planId) await showPlan(exec.planId);
+    remember(exec.id);
     store.setExec(exec);
-    store.events.emit('execTick', exec);
-    for (const ev of exec.events) store.events.emit('execEvent', { exec, event: ev });
     if (exec.status === 'running') {
-      connect(exec);
-      startPolling(exec);
+      connect(exec.id);
+      startPolling(exec.id);
     }
     return true;
   } catch (e) {
@@ -91,37 +111,7 @@ export async function resumeStored(): Promise<void> {
   } catch {
     return;
   }
-  if (!id) return;
-  const ok = await watch(id);
-  if (!ok) {
-    try {
-      localStorage.removeItem(KEY);
-    } catch {
-      /* ignore */
-    }
-  }
-}
-
-function applyDoc(exec: ExecState, doc: ExecutionDoc): void {
-  exec.status = doc.status ?? exec.status;
-  if (Number.isFinite(doc.sim_time_s)) exec.simTime = Math.max(exec.simTime, doc.sim_time_s);
-  if (doc.vehicles && Object.keys(doc.vehicles).length) exec.vehicles = doc.vehicles;
-  if (Array.isArray(doc.discrepancy)) exec.discrepancy = doc.discrepancy;
-  const delivered = doc.delivered_tasks;
-  if (Array.isArray(delivered)) for (const t of delivered) exec.delivered.add(String(t));
-  if (doc.plan_id) switchedTo(exec, doc.plan_id, exec.simTime);
-  if ('proposal' in doc) setProposal(exec, parseProposal(doc.proposal));
-}
-
-/** Records the server's latest replan proposal; tells the panel when it changed. */
-function setProposal(exec: ExecState, p: ExecState['proposal']): void {
-  // the server keeps the latest; a document without one says nothing new
-  if (!p || exec.proposal?.plan_id === p.plan_id) return;
-  const wasShown = !!exec.proposal && store.comparePlan?.id === exec.proposal.plan_id;
-  exec.proposal = p;
-  store.events.emit('proposal', { exec, proposal: p });
-  // the operator was looking at the previous proposal: show the new one in its place
-  if (wasShown && store.exec === exec) void showProposal({ quiet: true });
+  if (id && !(await watch(id))) remember(null);
 }
 
 /** Shows a proposal as the compared plan: routes faint on the map, bars on the timeline from at_s. */
@@ -130,12 +120,12 @@ export async function showProposal(opts: { quiet?: boolean } = {}): Promise<bool
   const p = exec?.proposal;
   if (!exec || !p) return false;
   // the proposal's times count from at_s: place it there on this execution's timeline
-  exec.planStart[p.plan_id] = p.at_s;
+  store.updateExec(exec.id, (e) => ({ ...e, planStart: { ...e.planStart, [p.plan_id]: p.at_s } }));
   const plan = await showPlan(p.plan_id, { compare: true });
   if (!plan) return false;
-  if (store.exec !== exec) return false;
+  if (store.exec?.id !== exec.id) return false;
   // a newer proposal came in while this one loaded: show that one instead
-  if (exec.proposal && exec.proposal.plan_id !== p.plan_id) return showProposal(opts);
+  if (store.exec.proposal && store.exec.proposal.plan_id !== p.plan_id) return showProposal(opts);
   if (!opts.quiet) toast(`Showing the replan proposal (plan ${p.plan_id}) as the compared plan, from ${Math.round(p.at_s)} s.`, 'info', 3000);
   return true;
 }
@@ -145,41 +135,63 @@ export function hideProposal(): void {
   if (p && store.comparePlan?.id === p.plan_id) store.setCompare(null);
 }
 
-/** The execution now follows `planId` (a replan, ours or another console's): show that plan. */
-function switchedTo(exec: ExecState, planId: string, at: number): void {
-  if (planId === exec.planId) return;
-  if (!(planId in exec.planStart)) exec.planStart[planId] = at;
-  exec.planId = planId;
-  if (store.plan?.id !== planId && store.exec === exec) {
-    void (async () => {
-      const p = await showPlan(planId);
-      if (p && store.missionId !== p.mission_id) {
-        try {
-          const sm = await api.getMission(p.mission_id);
-          if (store.plan?.id === planId) store.setMission(sm.mission, p.mission_id, { saved: true, reason: 'replan' });
-        } catch {
-          /* keep the editor as it is */
-        }
-      }
-    })();
+/** Carries out what the store's reducer asked for, for execution `id`. */
+function perform(id: string, effects: Effect[], previousProposal: string | null): void {
+  for (const e of effects) {
+    switch (e.kind) {
+      case 'toast':
+        toast(e.text, e.level, e.ms);
+        break;
+      case 'switched':
+        void showSwitched(id, e.planId);
+        break;
+      case 'finished':
+        finish(id, e.status);
+        break;
+      case 'proposal':
+        // the operator was looking at the previous proposal: show the new one in its place
+        if (previousProposal && store.comparePlan?.id === previousProposal) void showProposal({ quiet: true });
+        break;
+      case 'alert':
+      case 'event':
+        break; // the store announced them
+    }
   }
-  store.events.emit('exec', exec);
 }
 
-function connect(exec: ExecState): void {
+/** The execution now follows `planId` (a replan, ours or another console's): show that plan. */
+async function showSwitched(id: string, planId: string): Promise<void> {
+  if (store.plan?.id === planId) return;
+  const p = await showPlan(planId);
+  if (!p || store.exec?.id !== id || store.missionId === p.mission_id) return;
+  try {
+    const sm = await api.getMission(p.mission_id);
+    if (store.plan?.id === planId) store.setMission(sm.mission, p.mission_id, { saved: true, label: 'replan' });
+  } catch {
+    /* keep the editor as it is */
+  }
+}
+
+/** A server message for execution `id`, from its stream. */
+export function onMessage(id: string, msg: ExecutionMessage): void {
+  const before = store.exec?.proposal?.plan_id ?? null;
+  const r = store.applyExecMessage(id, msg, driftSettings.threshold_s);
+  if (r) perform(id, r.effects, before);
+}
+
+function connect(id: string): void {
   closeSocket();
   let sock: WebSocket;
   try {
-    sock = new WebSocket(wsUrl(`ws/executions/${encodeURIComponent(exec.id)}`, currentToken()));
+    sock = new WebSocket(wsUrl(`ws/executions/${encodeURIComponent(id)}`, currentToken()));
   } catch (e) {
     reportError(e, 'Opening the execution stream');
     return;
   }
   ws = sock;
   sock.onopen = () => {
-    exec.connected = true;
     reconnectDelay = 1000;
-    store.events.emit('exec', exec);
+    store.updateExec(id, (e) => ({ ...e, connected: true }));
   };
   sock.onmessage = (ev) => {
     let msg: ExecutionMessage;
@@ -188,17 +200,15 @@ function connect(exec: ExecState): void {
     } catch {
       return;
     }
-    if (store.exec !== exec) return;
-    handle(exec, msg);
+    onMessage(id, msg);
   };
   sock.onclose = () => {
     if (ws === sock) ws = null;
-    exec.connected = false;
-    if (store.exec === exec) store.events.emit('exec', exec);
-    if (store.exec === exec && exec.status === 'running') {
+    const e = store.updateExec(id, (x) => ({ ...x, connected: false }));
+    if (e && e.status === 'running') {
       reconnectTimer = window.setTimeout(() => {
         reconnectTimer = null;
-        if (store.exec === exec && exec.status === 'running') connect(exec);
+        if (store.exec?.id === id && store.exec.status === 'running') connect(id);
       }, reconnectDelay);
       reconnectDelay = Math.min(reconnectDelay * 2, 15000);
     }
@@ -216,17 +226,16 @@ function closeSocket(): void {
   }
 }
 
-function startPolling(exec: ExecState): void {
+function startPolling(id: string): void {
   if (pollTimer) window.clearInterval(pollTimer);
   const tick = async () => {
-    if (store.exec !== exec) return;
+    if (store.exec?.id !== id) return;
     try {
-      const doc = await api.getExecution(exec.id);
-      const wasRunning = exec.status === 'running';
-      applyDoc(exec, doc);
-      if (!exec.connected) store.events.emit('execTick', exec);
-      store.events.emit('exec', exec);
-      if (wasRunning && exec.status !== 'running') finish(exec, exec.status);
+      const doc = await api.getExecution(id);
+      const wasRunning = store.exec?.status === 'running';
+      const before = store.exec?.proposal?.plan_id ?? null;
+      perform(id, store.applyExecView(id, doc), before);
+      if (wasRunning && doc.status !== 'running') finish(id, doc.status);
     } catch {
       /* transient */
     }
@@ -240,106 +249,36 @@ function stopPolling(): void {
   pollTimer = null;
 }
 
-function handle(exec: ExecState, msg: ExecutionMessage): void {
-  switch (msg.type) {
-    case 'state':
-      if (Number.isFinite(msg.sim_time_s)) exec.simTime = msg.sim_time_s;
-      if (msg.vehicles) exec.vehicles = msg.vehicles;
-      if (msg.plan_id) switchedTo(exec, msg.plan_id, exec.simTime);
-      store.events.emit('execTick', exec);
-      break;
-    case 'event':
-      onEvent(exec, msg, true);
-      break;
-    case 'alert': {
-      const a: Alert = { at_s: msg.sim_time_s ?? exec.simTime, message: msg.message, delay_s: msg.predicted_delay_s ?? null, source: 'server', vehicle: msg.vehicle ?? null };
-      exec.alerts.unshift(a);
-      store.events.emit('alert', a);
-      store.events.emit('exec', exec);
-      break;
-    }
-    case 'done':
-      if (Array.isArray(msg.discrepancy)) exec.discrepancy = msg.discrepancy;
-      if (Array.isArray(msg.delivered_tasks)) for (const t of msg.delivered_tasks) exec.delivered.add(t);
-      if (msg.message) toast(msg.message, 'info', 6000);
-      finish(exec, msg.status ?? 'done');
-      break;
-    case 'replanned':
-      if (msg.plan_id) {
-        exec.planStart[msg.plan_id] = msg.at_s ?? exec.simTime;
-        switchedTo(exec, msg.plan_id, msg.at_s ?? exec.simTime);
-      }
-      break;
-    case 'replan_failed':
-      toast(`Replan gave no new plan (${msg.status ?? 'failed'}): ${msg.message ?? 'the old plan goes on'}.`, 'warn', 7000);
-      break;
-    case 'proposal':
-      setProposal(exec, parseProposal(msg));
-      break;
-    case 'plan':
-      if (msg.plan_id && !(msg.plan_id in exec.planStart)) {
-        exec.planStart[msg.plan_id] = exec.simTime;
-        exec.planId = msg.plan_id;
-        store.events.emit('exec', exec);
-      }
-      break;
-    default:
-      break;
-  }
-}
+let finished: string | null = null;
 
-function onEvent(exec: ExecState, raw: ExecutionEvent, live: boolean): void {
-  const ev: ExecutionEvent = { ...raw, phase: raw.phase ?? (raw.kind === 'start' ? 'start' : 'end') };
-  exec.events.push(ev);
-  if (ev.phase === 'end' && ev.action === 'communicate' && ev.task) exec.delivered.add(ev.task);
-  if (live) store.events.emit('execEvent', { exec, event: ev });
-  // client-side drift alert (an action cut short by a replan or an abort is no drift)
-  if (ev.kind === 'abandoned') return;
-  const planned = ev.phase === 'end' ? ev.planned_end_s : ev.planned_start_s;
-  if (planned == null) return;
-  const drift = ev.actual_s - planned;
-  if (Math.abs(drift) <= driftSettings.threshold_s) return;
-  const key = `${ev.vehicle}|${ev.action}|${ev.task ?? ''}|${ev.phase}|${Math.round(planned)}`;
-  if (alerted.has(key)) return;
-  alerted.add(key);
-  const a: Alert = {
-    at_s: ev.actual_s,
-    message: `${ev.vehicle}: ${ev.action}${ev.task ? ` ${ev.task}` : ''} ${ev.phase === 'end' ? 'ended' : 'started'} ${Math.abs(Math.round(drift))} s ${drift > 0 ? 'late' : 'early'} (threshold ${driftSettings.threshold_s} s)`,
-    delay_s: drift,
-    source: 'client',
-    vehicle: ev.vehicle,
-  };
-  exec.alerts.unshift(a);
-  if (live) {
-    store.events.emit('alert', a);
-    store.events.emit('exec', exec);
-  }
-}
-
-function finish(exec: ExecState, status: string): void {
-  exec.status = status;
+function finish(id: string, status: string): void {
+  if (store.exec?.id !== id) return;
   closeSocket();
   stopPolling();
+  store.updateExec(id, (e) => ({ ...e, status }));
+  const key = `${id}|${status}|${store.exec.planId}`;
+  if (finished === key) return; // the stream and the poll both saw it
+  finished = key;
+  toast(`Execution ${id} ${status}.`, status === 'done' ? 'ok' : 'warn');
   void (async () => {
     try {
-      applyDoc(exec, await api.getExecution(exec.id));
+      const doc = await api.getExecution(id);
+      store.applyExecView(id, doc);
     } catch {
       /* keep what we have */
     }
-    exec.status = status === 'running' ? 'done' : status;
-    store.events.emit('exec', exec);
   })();
-  store.events.emit('exec', exec);
-  toast(`Execution ${exec.id} ${status}.`, status === 'done' ? 'ok' : 'warn');
 }
 
-export async function abort(): Promise<void> {
+/** Aborts the watched execution: every vehicle, or only `vehicles` (real fleets). */
+export async function abort(vehicles?: string[]): Promise<void> {
   const exec = store.exec;
   if (!exec || exec.status !== 'running') return;
   try {
-    const doc = await api.abort(exec.id);
-    if (doc && typeof doc === 'object' && 'status' in doc) applyDoc(exec, doc as ExecutionDoc);
-    finish(exec, 'aborted');
+    const doc = await api.abort(exec.id, vehicles);
+    store.applyExecView(exec.id, doc);
+    if (!vehicles || doc.status !== 'running') finish(exec.id, doc.status === 'running' ? 'aborted' : doc.status);
+    else toast(`Stop sent to ${vehicles.join(', ')}.`, 'warn');
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     reportError(e, 'Aborting');
@@ -350,11 +289,7 @@ export async function abort(): Promise<void> {
 export function detach(): void {
   closeSocket();
   stopPolling();
-  try {
-    localStorage.removeItem(KEY);
-  } catch {
-    /* ignore */
-  }
+  remember(null);
   store.setExec(null);
 }
 
@@ -366,7 +301,7 @@ export function replanTasks(): { remaining: Task[]; added: Task[]; delivered: st
   const delivered = exec ? [...exec.delivered] : [];
   const baseIds = new Set((planMission?.tasks ?? []).map((t) => t.id));
   const source = store.missionId === store.plan?.mission_id ? editing.tasks : planMission?.tasks ?? editing.tasks;
-  const remaining = source.filter((t) => baseIds.has(t.id) && !exec?.delivered.has(t.id));
+  const remaining = source.filter((t) => baseIds.has(t.id) && !delivered.includes(t.id));
   const added = source.filter((t) => !baseIds.has(t.id));
   return { remaining, added, delivered };
 }
@@ -380,40 +315,42 @@ export async function replan(engine: string, timeLimitS: number): Promise<PlanDo
   }
   const { remaining, added } = replanTasks();
   const tasks = [...remaining, ...added];
-  store.events.emit('busy', { what: 'replan', on: true });
+  const wasConnected = exec.connected;
+  store.setBusy('replan', true);
   try {
     const plan = await api.replan(exec.id, { engine, time_limit_s: timeLimitS, tasks });
-    if (!(plan.id in exec.planStart)) exec.planStart[plan.id] = exec.simTime;
-    if (plan.status === 'solved') {
-      exec.planId = plan.id;
-      if (exec.status !== 'running') {
-        // the server resumes a finished or aborted execution on the new plan
-        exec.status = 'running';
-        connect(exec);
-        startPolling(exec);
-      }
+    if (plan.status !== 'solved') {
+      // a watching stream says so too (event replan_failed): one toast is enough
+      if (!wasConnected) toast(`Replan ${plan.status}: ${plan.diagnosis?.summary ?? plan.message ?? ''}`, 'warn', 7000);
+      return plan;
+    }
+    const resumed = exec.status !== 'running';
+    store.updateExec(exec.id, (e) => ({
+      ...e,
+      planId: plan.id,
+      planStart: plan.id in e.planStart ? e.planStart : { ...e.planStart, [plan.id]: e.simTime },
+      // the server resumes a finished or aborted execution on the new plan
+      status: 'running',
+    }));
+    if (resumed) {
+      connect(exec.id);
+      startPolling(exec.id);
     }
     try {
       const sm = await api.getMission(plan.mission_id);
-      store.setMission(sm.mission, plan.mission_id, { saved: true, reason: 'replan', keepUndo: false });
+      store.setMission(sm.mission, plan.mission_id, { saved: true, label: 'replan', keepUndo: false });
       store.setPlan(plan, sm.mission);
     } catch {
       await showPlan(plan);
     }
-    store.events.emit('exec', exec);
-    toast(
-      plan.status === 'solved'
-        ? `Replanned: plan ${plan.id} (new mission ${plan.mission_id}), ${tasks.length} task(s), makespan ${Math.round(plan.makespan_s ?? 0)} s. The fleet continues on it.`
-        : `Replan ${plan.status}: ${plan.diagnosis?.summary ?? plan.message ?? ''}`,
-      plan.status === 'solved' ? 'ok' : 'warn',
-      7000,
-    );
+    // a watching stream says so too (event replanned)
+    if (!wasConnected) toast(`Replanned: plan ${plan.id} (new mission ${plan.mission_id}), ${tasks.length} task(s), makespan ${Math.round(plan.makespan_s ?? 0)} s. The fleet continues on it.`, 'ok', 7000);
     return plan;
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     reportError(e, 'Replanning');
     return null;
   } finally {
-    store.events.emit('busy', { what: 'replan', on: false });
+    store.setBusy('replan', false);
   }
 }

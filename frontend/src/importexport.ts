@@ -1,6 +1,6 @@
 // Files in and out: mission JSON, tasks as GeoJSON, PDDL texts, per-vehicle IMC plans.
 import { api } from './api/client';
-import type { PlanDocument } from './api/types';
+import type { PlanDocument } from './api/models';
 import { featuresToTasks, fleetPayloads, missionFromJson, tasksToFeatureCollection, usedIds } from './lib/geo';
 import { store } from './state';
 import { download, h, pickFile, reportError, toast } from './ui';
@@ -21,7 +21,7 @@ export async function importMission(): Promise<void> {
   try {
     const { mission } = missionFromJson(JSON.parse(f.text));
     // an imported document is a new mission until saved
-    store.setMission(mission, null, { saved: false, reason: `import ${f.name}`, keepUndo: true });
+    store.setMission(mission, null, { saved: false, label: `import ${f.name}`, keepUndo: true });
     store.setPlan(null, null);
     toast(`Imported "${mission.name}" (${mission.vehicles.length} vehicles, ${mission.tasks.length} tasks). Save it to store it.`, 'ok');
   } catch (e) {

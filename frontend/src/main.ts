@@ -118,9 +118,9 @@ function boot(): void {
     toggleRight: () => panels.toggle('right'),
   });
 
-  store.events.on('mission', ({ reason }) => {
-    if (reason === 'load' || reason === 'replan' || reason === 'load for relaxation') void refreshPlans(store.missionId);
-    if (reason === 'new mission' || reason.startsWith('import')) void refreshPlans(null);
+  // another mission document: list its plans (none for a mission not stored yet)
+  store.events.on('mission', ({ change }) => {
+    if (change === 'replaced') void refreshPlans(store.missionId);
   });
   store.events.on('plan', (p) => {
     if (p && p.status !== 'solved' && p.diagnosis?.infeasible_tasks.length) {
@@ -142,23 +142,20 @@ function boot(): void {
 
 async function loadServerData(): Promise<void> {
   try {
-    store.catalogue = await api.payloads();
-    store.events.emit('catalogue', store.catalogue);
+    store.setCatalogue(await api.payloads());
   } catch (e) {
     // fall back to the contract's built-in catalogue so the console stays usable
-    store.catalogue = {
+    store.setCatalogue({
       sidescan: { power_w: 4, swath_m: 30 },
       multibeam: { power_w: 5, swath_m: 15 },
       edgetech: { power_w: 27, swath_m: 50 },
       camera: { power_w: 50, swath_m: 5 },
       ctd: { power_w: 0, swath_m: 100 },
-    };
-    store.events.emit('catalogue', store.catalogue);
+    });
     reportError(e, 'Reading the payload catalogue');
   }
   try {
-    store.engines = await api.engines();
-    store.events.emit('engines', store.engines);
+    store.setEngines(await api.engines());
   } catch (e) {
     reportError(e, 'Reading the planning engines');
   }

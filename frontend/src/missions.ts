@@ -1,6 +1,6 @@
 // Storing and loading missions (POST/PUT/GET/DELETE /api/missions).
 import { ApiError, api, formatLoc } from './api/client';
-import type { Mission, MissionSummary, ValidationDetail } from './api/types';
+import type { Mission, MissionSummary, ValidationDetail } from './api/models';
 import { tokenRejected } from './auth';
 import { Emitter } from './lib/emitter';
 import { store } from './state';
@@ -81,7 +81,7 @@ async function doSave(opts: { quiet?: boolean }): Promise<string | null> {
   }
   const snapshot = JSON.parse(JSON.stringify(m)) as Mission;
   const json = JSON.stringify(snapshot);
-  store.events.emit('busy', { what: 'save', on: true });
+  store.setBusy('save', true);
   try {
     let id = store.missionId;
     if (id) {
@@ -97,30 +97,26 @@ async function doSave(opts: { quiet?: boolean }): Promise<string | null> {
       id = r.id;
     }
     // edits made while the request ran stay unsaved
-    const stillSame = JSON.stringify(store.mission) === json;
-    if (stillSame) store.markSaved(id);
-    else {
-      store.missionId = id;
-      store.events.emit('saved', id);
-    }
+    const saved: string = id;
+    store.markSaved(saved, JSON.stringify(store.mission) === json);
     missionEvents.emit('problems', []);
     if (!opts.quiet) toast(`Saved mission "${snapshot.name}" (${id}).`, 'ok', 2500);
     void refreshMissionList();
-    return id;
+    return saved;
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     missionEvents.emit('problems', problemsFrom(e, snapshot));
     reportError(e, 'Saving the mission');
     return null;
   } finally {
-    store.events.emit('busy', { what: 'save', on: false });
+    store.setBusy('save', false);
   }
 }
 
 export async function loadMission(id: string): Promise<boolean> {
   try {
     const r = await api.getMission(id);
-    store.setMission(r.mission, r.id ?? id, { saved: true, reason: 'load' });
+    store.setMission(r.mission, r.id ?? id, { saved: true, label: 'load' });
     store.setPlan(null, null);
     store.setCompare(null);
     missionEvents.emit('problems', []);
@@ -138,10 +134,7 @@ export async function deleteMission(id: string): Promise<void> {
   if (!(await confirmDialog(`Delete mission "${summary?.name ?? id}" from the server? Its plans go with it.`, 'Delete', true))) return;
   try {
     await api.deleteMission(id);
-    if (store.missionId === id) {
-      store.missionId = null;
-      store.events.emit('mission', { reason: 'deleted on server' });
-    }
+    if (store.missionId === id) store.forgetMissionId();
     toast('Mission deleted.', 'ok', 2000);
     void refreshMissionList();
   } catch (e) {

@@ -1,55 +1,33 @@
 // Planning: save, subscribe to the solver's progress, POST the plan, show the result; the
 // mission's plan list; figures per vehicle and comparisons between plans.
 import { ApiError, api, wsUrl } from './api/client';
-import type { Mission, PlanDocument, PlanSummary, ProgressMessage, Relaxation } from './api/types';
+import type { ProgressMessage } from './api/messages';
+import type { Mission, PlanDocument, Relaxation } from './api/models';
 import { currentToken, tokenRejected } from './auth';
 import { Emitter } from './lib/emitter';
 import { haversineM, pathLengthM } from './lib/geo';
+import { type PlanProgress, progressStep } from './lib/progress';
 import { saveMission } from './missions';
 import { store } from './state';
 import { reportError, toast } from './ui';
 
-export interface PlanProgress {
-  engine: string;
-  t_s: number;
-  makespan_s: number;
-}
 
 export const planEvents = new Emitter<{ progress: PlanProgress[]; status: { text: string; kind: 'idle' | 'busy' | 'ok' | 'bad' } }>();
 
-let plansSupported = true;
-const sessionPlans = new Map<string, PlanSummary[]>();
-
-export function summarise(p: PlanDocument): PlanSummary {
-  return { id: p.id, status: p.status, engine: p.engine, makespan_s: p.makespan_s, created_at: p.created_at ?? null, lower_bound_s: p.lower_bound_s ?? null, solve_time_s: p.solve_time_s };
-}
-
+/** Lists the mission's stored plans, newest first. */
 export async function refreshPlans(missionId: string | null = store.missionId): Promise<void> {
   if (!missionId) {
     store.setPlans([]);
     return;
   }
-  if (plansSupported) {
-    try {
-      const list = await api.listPlans(missionId);
-      if (missionId !== store.missionId) return;
-      const merged = [...(Array.isArray(list) ? list : [])];
-      for (const p of sessionPlans.get(missionId) ?? []) if (!merged.some((x) => x.id === p.id)) merged.push(p);
-      merged.sort((a, b) => String(b.created_at ?? '').localeCompare(String(a.created_at ?? '')));
-      store.setPlans(merged);
-      return;
-    } catch (e) {
-      if (e instanceof ApiError && (e.status === 404 || e.status === 405) && !/mission/i.test(e.detail)) plansSupported = false;
-      else if (!(e instanceof ApiError && e.status === 404)) reportError(e, 'Listing plans');
-    }
+  try {
+    const list = await api.listPlans(missionId);
+    if (missionId !== store.missionId) return;
+    store.setPlans([...list].sort((a, b) => b.created_at.localeCompare(a.created_at)));
+  } catch (e) {
+    if (!(e instanceof ApiError && e.status === 404)) reportError(e, 'Listing plans');
+    store.setPlans([]);
   }
-  store.setPlans([...(sessionPlans.get(missionId) ?? [])]);
-}
-
-function remember(p: PlanDocument): void {
-  const list = sessionPlans.get(p.mission_id) ?? [];
-  if (!list.some((x) => x.id === p.id)) list.unshift(summarise(p));
-  sessionPlans.set(p.mission_id, list);
 }
 
 /** Shows a plan (document or id): routes, timeline, figures, diagnosis. */
@@ -61,7 +39,7 @@ export async function showPlan(planOrId: PlanDocument | string, opts: { compare?
     reportError(e, 'Loading the plan');
     return null;
   }
-  if ((plan.status as string) === 'solving' || !Array.isArray(plan.steps)) {
+  if (!Array.isArray(plan.steps)) {
     toast(`Plan ${plan.id} is still being solved.`, 'info', 2500);
     return null;
   }
@@ -106,11 +84,13 @@ function openProgress(missionId: string, onMsg: (m: ProgressMessage) => void): P
       resolve(null);
     };
     ws.onmessage = (ev) => {
+      let msg: ProgressMessage;
       try {
-        onMsg(JSON.parse(String(ev.data)) as ProgressMessage);
+        msg = JSON.parse(String(ev.data)) as ProgressMessage;
       } catch {
-        /* not JSON */
+        return; // not JSON
       }
+      onMsg(msg);
     };
   });
 }
@@ -150,8 +130,7 @@ export async function runPlan(opts: PlanOptions): Promise<PlanDocument | null> {
     toast('Nothing to plan: draw at least one survey area or contact.', 'warn');
     return null;
   }
-  store.planning = true;
-  store.events.emit('busy', { what: 'plan', on: true });
+  store.setBusy('plan', true);
   const progress: PlanProgress[] = [];
   planEvents.emit('progress', progress);
   planEvents.emit('status', { text: 'saving…', kind: 'busy' });
@@ -164,15 +143,12 @@ export async function runPlan(opts: PlanOptions): Promise<PlanDocument | null> {
     }
     solvingPlanId = null;
     ws = await openProgress(id, (msg) => {
-      if (msg.type === 'started' && !solvingPlanId) {
-        solvingPlanId = msg.plan_id;
-        return;
-      }
-      if (msg.type === 'progress' && msg.plan_id && solvingPlanId && msg.plan_id !== solvingPlanId) return;
-      if (msg.type === 'progress' && Number.isFinite(msg.makespan_s)) {
-        progress.push({ engine: msg.engine, t_s: msg.t_s, makespan_s: msg.makespan_s });
+      const r = progressStep(msg, solvingPlanId);
+      solvingPlanId = r.solving;
+      if (r.point) {
+        progress.push(r.point);
         planEvents.emit('progress', progress);
-        planEvents.emit('status', { text: `solving… best makespan so far ${Math.round(msg.makespan_s)} s (${msg.engine}, ${msg.t_s.toFixed(1)} s)`, kind: 'busy' });
+        planEvents.emit('status', { text: `solving… best makespan so far ${Math.round(r.point.makespan_s)} s (${r.point.engine}, ${r.point.t_s.toFixed(1)} s)`, kind: 'busy' });
       }
     });
     const started = performance.now();
@@ -206,7 +182,6 @@ export async function runPlan(opts: PlanOptions): Promise<PlanDocument | null> {
     }
     progress.sort((a, b) => a.t_s - b.t_s);
     planEvents.emit('progress', progress);
-    remember(plan);
     store.setCompare(null);
     await showPlan(plan);
     const ok = plan.status === 'solved';
@@ -224,8 +199,7 @@ export async function runPlan(opts: PlanOptions): Promise<PlanDocument | null> {
     return null;
   } finally {
     solvingPlanId = null;
-    store.planning = false;
-    store.events.emit('busy', { what: 'plan', on: false });
+    store.setBusy('plan', false);
     if (ws) {
       const w = ws;
       window.setTimeout(() => w.close(), 300);
@@ -243,7 +217,7 @@ export async function applyRelaxation(r: Relaxation, opts: PlanOptions): Promise
   if (plan && plan.mission_id !== store.missionId) {
     try {
       const sm = await api.getMission(plan.mission_id);
-      store.setMission(sm.mission, plan.mission_id, { saved: true, reason: 'load for relaxation', keepUndo: true });
+      store.setMission(sm.mission, plan.mission_id, { saved: true, label: 'load for relaxation', keepUndo: true });
     } catch (e) {
       reportError(e, 'Loading the plan’s mission');
       return;

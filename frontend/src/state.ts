@@ -1,50 +1,23 @@
-// The console's state: the mission being edited (with undo/redo), the plan(s) shown, the
-// execution being watched, and who is logged in. Modules read it and listen to its events.
-import type {
-  Catalogue,
-  DiscrepancyRow,
-  EngineList,
-  ExecutionEvent,
-  Mission,
-  PlanDocument,
-  PlanSummary,
-  ReplanProposal,
-  Role,
-  VehicleState,
-} from './api/types';
+// The console's one store: the mission being edited (with undo/redo), the plans shown, the
+// execution watched, the real vehicles heard, and who is logged in. Other modules read it and
+// ask for changes through its methods; none changes its state in place. Every change is
+// announced on `events`, with a typed cause (never a display string).
+import type { ExecutionMessage, ReplanProposal, StepEvent, SystemView } from './api/messages';
+import type { Catalogue, EngineList, ExecutionView, Mission, PlanDocument, PlanSummary, Role } from './api/models';
+import { type Alert, type Applied, type ExecState, type Effect, applyMessage, applyView } from './lib/execstate';
 import { Emitter } from './lib/emitter';
 import { defaultMission } from './lib/geo';
 import { UndoStack } from './lib/undo';
 import { toast } from './ui';
 
-export interface Alert {
-  at_s: number;
-  message: string;
-  delay_s: number | null;
-  source: 'server' | 'client';
-  vehicle?: string | null;
-}
+export type { Alert, ExecState } from './lib/execstate';
 
-export interface ExecState {
-  id: string;
-  planId: string;
-  status: string;
-  simTime: number;
-  vehicles: Record<string, VehicleState>;
-  events: ExecutionEvent[];
-  discrepancy: DiscrepancyRow[];
-  alerts: Alert[];
-  /** sim time at which each plan of this execution started (the first at 0, replans later) */
-  planStart: Record<string, number>;
-  /** tasks whose data were delivered (communicate ended) */
-  delivered: Set<string>;
-  connected: boolean;
-  /** the server's latest replan proposal (attached to a drift alert), not switched to */
-  proposal: ReplanProposal | null;
-}
+/** Why the mission changed: `replaced` is a different document (load, import, new, replan). */
+export type MissionChange = 'edit' | 'undo' | 'redo' | 'replaced' | 'saved' | 'forgotten';
 
 export interface StoreEvents extends Record<string, unknown> {
-  mission: { reason: string };
+  /** `label` is the operator's words (the undo label); `change` is what code may branch on */
+  mission: { change: MissionChange; label: string };
   selection: string | null;
   role: Role;
   catalogue: Catalogue;
@@ -54,9 +27,11 @@ export interface StoreEvents extends Record<string, unknown> {
   plans: PlanSummary[];
   exec: ExecState | null;
   execTick: ExecState;
-  execEvent: { exec: ExecState; event: ExecutionEvent };
+  execEvent: { exec: ExecState; event: StepEvent };
   alert: Alert;
   proposal: { exec: ExecState; proposal: ReplanProposal | null };
+  systems: readonly SystemView[];
+  bindings: Readonly<Record<string, string>>;
   saved: string;
   busy: { what: string; on: boolean };
   drawMode: string | null;
@@ -86,6 +61,11 @@ class Store {
   plans: PlanSummary[] = [];
   exec: ExecState | null = null;
   planning = false;
+  drawMode: string | null = null;
+  /** the IMC systems heard (GET /api/systems); empty when no IMC link is configured */
+  systems: readonly SystemView[] = [];
+  /** plan vehicle -> the system it is to be dispatched to */
+  bindings: Readonly<Record<string, string>> = {};
 
   get readOnly(): boolean {
     return this.role !== 'operator';
@@ -98,6 +78,26 @@ class Store {
   /** Payload catalogue: the server's built-ins, overridden and extended by mission.payloads. */
   fullCatalogue(m: Mission = this.mission): Catalogue {
     return { ...this.catalogue, ...(m.payloads ?? {}) };
+  }
+
+  setCatalogue(c: Catalogue): void {
+    this.catalogue = c;
+    this.events.emit('catalogue', c);
+  }
+
+  setEngines(e: EngineList): void {
+    this.engines = e;
+    this.events.emit('engines', e);
+  }
+
+  setBusy(what: string, on: boolean): void {
+    if (what === 'plan') this.planning = on;
+    this.events.emit('busy', { what, on });
+  }
+
+  setDrawMode(mode: string | null): void {
+    this.drawMode = mode;
+    this.events.emit('drawMode', mode);
   }
 
   /** Applies an operator edit; records it for undo. Returns false when refused (read-only). */
@@ -113,26 +113,34 @@ class Store {
     this.undo.push(before, label);
     this.mission = next;
     if (this.selected && !next.tasks.some((t) => t.id === this.selected) && !next.vehicles.some((v) => v.id === this.selected)) this.selected = null;
-    this.events.emit('mission', { reason: label });
+    this.events.emit('mission', { change: 'edit', label });
     return true;
   }
 
-  /** Replaces the mission (load, import, new). `saved` marks it as identical to the stored one. */
-  setMission(m: Mission, id: string | null, opts: { saved: boolean; reason: string; keepUndo?: boolean }): void {
+  /** Replaces the mission (load, import, new, replan). `saved` marks it as identical to the stored one. */
+  setMission(m: Mission, id: string | null, opts: { saved: boolean; label: string; keepUndo?: boolean }): void {
     if (!opts.keepUndo) this.undo.clear();
-    else this.undo.push(clone(this.mission), opts.reason);
+    else this.undo.push(clone(this.mission), opts.label);
     this.mission = clone(m);
     this.missionId = id;
     this.savedJson = opts.saved ? JSON.stringify(this.mission) : null;
     this.selected = null;
-    this.events.emit('mission', { reason: opts.reason });
+    this.events.emit('mission', { change: 'replaced', label: opts.label });
   }
 
-  markSaved(id: string): void {
+  /** The mission was stored as `id`; `same` when the editor still holds what was sent. */
+  markSaved(id: string, same = true): void {
     this.missionId = id;
-    this.savedJson = JSON.stringify(this.mission);
+    if (same) this.savedJson = JSON.stringify(this.mission);
     this.events.emit('saved', id);
-    this.events.emit('mission', { reason: 'saved' });
+    if (same) this.events.emit('mission', { change: 'saved', label: 'saved' });
+  }
+
+  /** The stored mission is gone (deleted on the server): the editor keeps it, unsaved. */
+  forgetMissionId(): void {
+    this.missionId = null;
+    this.savedJson = null;
+    this.events.emit('mission', { change: 'forgotten', label: 'deleted on server' });
   }
 
   undoEdit(): void {
@@ -140,7 +148,7 @@ class Store {
     const r = this.undo.undo(clone(this.mission));
     if (!r) return toast('Nothing to undo.', 'info', 1500);
     this.mission = r.value;
-    this.events.emit('mission', { reason: `undo ${r.label}` });
+    this.events.emit('mission', { change: 'undo', label: r.label });
     toast(`Undone: ${r.label}`, 'info', 1500);
   }
 
@@ -149,7 +157,7 @@ class Store {
     const r = this.undo.redo(clone(this.mission));
     if (!r) return toast('Nothing to redo.', 'info', 1500);
     this.mission = r.value;
-    this.events.emit('mission', { reason: `redo ${r.label}` });
+    this.events.emit('mission', { change: 'redo', label: r.label });
     toast(`Redone: ${r.label}`, 'info', 1500);
   }
 
@@ -182,9 +190,69 @@ class Store {
     this.events.emit('plans', plans);
   }
 
+  // -- the execution watched --
+
+  /** Starts watching `exec` (or stops, with null); replays its step events to the listeners. */
   setExec(exec: ExecState | null): void {
     this.exec = exec;
     this.events.emit('exec', exec);
+    if (exec) {
+      this.events.emit('execTick', exec);
+      for (const ev of exec.events) this.events.emit('execEvent', { exec, event: ev });
+    }
+  }
+
+  /** Changes the watched execution `id` (ignored when another one is watched meanwhile). */
+  updateExec(id: string, fn: (e: ExecState) => ExecState): ExecState | null {
+    if (!this.exec || this.exec.id !== id) return null;
+    this.exec = fn(this.exec);
+    this.events.emit('exec', this.exec);
+    return this.exec;
+  }
+
+  /** A server message for the watched execution `id`: applied, announced; the effects that are
+   * not the store's (toasts, a plan to show, a stream to close) are returned to the caller. */
+  applyExecMessage(id: string, msg: ExecutionMessage, thresholdS: number): Applied | null {
+    if (!this.exec || this.exec.id !== id) return null;
+    const r = applyMessage(this.exec, msg, thresholdS);
+    this.exec = r.exec;
+    this.announce(r.exec, r.effects, msg.type === 'state');
+    return r;
+  }
+
+  /** An execution document (polling, abort's answer) for the watched execution `id`. */
+  applyExecView(id: string, doc: ExecutionView): Effect[] {
+    if (!this.exec || this.exec.id !== id) return [];
+    const effects: Effect[] = [];
+    this.exec = applyView(this.exec, doc, effects);
+    this.announce(this.exec, effects, true);
+    return effects;
+  }
+
+  private announce(exec: ExecState, effects: Effect[], tick: boolean): void {
+    for (const e of effects) {
+      if (e.kind === 'event') this.events.emit('execEvent', { exec, event: e.event });
+      else if (e.kind === 'alert') this.events.emit('alert', e.alert);
+      else if (e.kind === 'proposal') this.events.emit('proposal', { exec, proposal: e.proposal });
+    }
+    if (tick) this.events.emit('execTick', exec);
+    if (!tick || effects.length) this.events.emit('exec', exec);
+  }
+
+  // -- real vehicles --
+
+  setSystems(systems: readonly SystemView[]): void {
+    this.systems = systems;
+    this.events.emit('systems', systems);
+  }
+
+  /** Binds plan vehicle `vehicle` to system `system` (null: unbound). */
+  bind(vehicle: string, system: string | null): void {
+    const next = { ...this.bindings };
+    if (system) next[vehicle] = system;
+    else delete next[vehicle];
+    this.bindings = next;
+    this.events.emit('bindings', next);
   }
 }
 
@@ -237,6 +305,12 @@ export function installTestHook(): void {
     },
     get planning(): boolean {
       return store.planning;
+    },
+    get systems(): SystemView[] {
+      return clone([...store.systems]);
+    },
+    get bindings(): Record<string, string> {
+      return { ...store.bindings };
     },
   };
   Object.defineProperty(window, 'pierside', { value: Object.freeze(hook), configurable: false, writable: false });

@@ -1,5 +1,5 @@
 import { describe, expect, it } from 'vitest';
-import { formatLoc, normaliseEngines, parseErrorBody } from '../src/api/client';
+import { formatLoc, parseErrorBody } from '../src/api/client';
 
 describe('API errors', () => {
   it('reads FastAPI validation errors', () => {
@@ -15,20 +15,5 @@ describe('API errors', () => {
   });
   it('formats locations', () => {
     expect(formatLoc(['body', 'vehicles', 2, 'depot'])).toBe('vehicles[2].depot');
-  });
-});
-
-describe('engine lists', () => {
-  it('accepts several shapes', () => {
-    expect(normaliseEngines(['lpg', 'cpsat'])).toEqual({ engines: [{ name: 'lpg', available: true, description: undefined }, { name: 'cpsat', available: true, description: undefined }], auto: null });
-    const b = normaliseEngines({ auto: 'lpg', engines: [{ name: 'lpg', available: true }, { name: 'optic', available: false }] });
-    expect(b.auto).toBe('lpg');
-    expect(b.engines.map((e) => [e.name, e.available])).toEqual([
-      ['lpg', true],
-      ['optic', false],
-    ]);
-    const c = normaliseEngines({ engines: { lpg: { available: true }, greedy: {} }, default: 'greedy' });
-    expect(c.auto).toBe('greedy');
-    expect(c.engines.map((e) => e.name)).toEqual(['lpg', 'greedy']);
   });
 });

@@ -1,5 +1,5 @@
 import { describe, expect, it } from 'vitest';
-import type { Mission, Task } from '../src/api/types';
+import type { Mission, Task } from '../src/api/models';
 import {
   closeRing,
   featuresToTasks,
@@ -140,7 +140,7 @@ describe('mission documents', () => {
     const m: Mission = {
       name: 'm',
       vehicles: [
-        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'] },
+        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'], available: true },
         { id: 'b', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['camera'], available: false },
       ],
       tasks: [

@@ -1,26 +1,26 @@
 // HTTP client for the Pierside API (same origin). Every call is relative to the page, so the
 // console never talks to anything but the server that served it.
+import type { FleetDispatchRequest, StoredExecutionMessage, SystemView } from './messages';
 import type {
   Catalogue,
   CoverageRequest,
   CoverageResult,
   DispatchRequest,
-  EngineInfo,
+  EngineList,
   Evaluation,
   ExecutionSummary,
-  EngineList,
-  ExecutionDoc,
-  ExecutionEvent,
+  ExecutionView,
+  Health,
   Mission,
   MissionSummary,
   PddlTexts,
   PlanDocument,
   PlanSummary,
   ReplanRequest,
-  Role,
   StoredMission,
   ValidationDetail,
-} from './types';
+  WhoAmI,
+} from './models';
 
 export class ApiError extends Error {
   readonly status: number;
@@ -132,54 +132,15 @@ async function requestBlob(path: string): Promise<Blob> {
 
 const enc = encodeURIComponent;
 
-/** Accepts the shapes GET /api/engines may take and returns one. */
-export function normaliseEngines(raw: unknown): EngineList {
-  const engines: EngineInfo[] = [];
-  let auto: string | null = null;
-  const push = (name: string, info: unknown) => {
-    const o = (info && typeof info === 'object' ? info : {}) as Record<string, unknown>;
-    const available = o.available === undefined ? true : Boolean(o.available);
-    const description = typeof o.description === 'string' ? o.description : undefined;
-    if (!engines.some((e) => e.name === name)) engines.push({ name, available, description });
-  };
-  const fromList = (list: unknown[]) => {
-    for (const item of list) {
-      if (typeof item === 'string') push(item, {});
-      else if (item && typeof item === 'object') {
-        const o = item as Record<string, unknown>;
-        const name = (o.name ?? o.id ?? o.engine) as string | undefined;
-        if (typeof name === 'string') push(name, o);
-        if (o.auto === true || o.default === true) auto = String(name);
-      }
-    }
-  };
-  if (Array.isArray(raw)) fromList(raw);
-  else if (raw && typeof raw === 'object') {
-    const o = raw as Record<string, unknown>;
-    if (typeof o.auto === 'string') auto = o.auto;
-    else if (typeof o.default === 'string') auto = o.default;
-    if (Array.isArray(o.engines)) fromList(o.engines);
-    else if (o.engines && typeof o.engines === 'object') {
-      for (const [k, v] of Object.entries(o.engines as Record<string, unknown>)) push(k, v);
-    } else {
-      for (const [k, v] of Object.entries(o)) {
-        if (k === 'auto' || k === 'default') continue;
-        if (v && typeof v === 'object') push(k, v);
-      }
-    }
-  }
-  return { engines: engines.filter((e) => e.name !== 'auto'), auto };
-}
-
 export const api = {
-  health: () => request<unknown>('GET', 'api/health'),
-  whoami: (token: string | null) => request<{ role: Role }>('GET', 'api/auth/whoami', { token }),
+  health: () => request<Health>('GET', 'api/health'),
+  whoami: (token: string | null) => request<WhoAmI>('GET', 'api/auth/whoami', { token }),
   payloads: () => request<Catalogue>('GET', 'api/payloads'),
-  engines: async () => normaliseEngines(await request<unknown>('GET', 'api/engines')),
+  engines: () => request<EngineList>('GET', 'api/engines'),
 
   listMissions: () => request<MissionSummary[]>('GET', 'api/missions'),
   getMission: (id: string) => request<StoredMission>('GET', `api/missions/${enc(id)}`),
-  createMission: (m: Mission) => request<StoredMission & { id: string }>('POST', 'api/missions', { body: m }),
+  createMission: (m: Mission) => request<StoredMission>('POST', 'api/missions', { body: m }),
   updateMission: (id: string, m: Mission) => request<StoredMission>('PUT', `api/missions/${enc(id)}`, { body: m }),
   deleteMission: (id: string) => request<unknown>('DELETE', `api/missions/${enc(id)}`),
 
@@ -198,15 +159,20 @@ export const api = {
     request<CoverageResult>('POST', 'api/coverage', { body: req, signal }),
 
   dispatch: (planId: string, body: DispatchRequest) =>
-    request<{ id: string; [k: string]: unknown }>('POST', `api/plans/${enc(planId)}/executions`, { body }),
-  getExecution: (id: string) => request<ExecutionDoc>('GET', `api/executions/${enc(id)}`),
-  executionEvents: (id: string) => request<(ExecutionEvent & { type?: string })[]>('GET', `api/executions/${enc(id)}/events`),
+    request<ExecutionView>('POST', `api/plans/${enc(planId)}/executions`, { body }),
+  dispatchFleet: (planId: string, body: FleetDispatchRequest) =>
+    request<ExecutionView>('POST', `api/plans/${enc(planId)}/executions`, { body }),
+  getExecution: (id: string) => request<ExecutionView>('GET', `api/executions/${enc(id)}`),
+  executionEvents: (id: string) => request<StoredExecutionMessage[]>('GET', `api/executions/${enc(id)}/events`),
   listExecutions: (status?: string) => request<ExecutionSummary[]>('GET', `api/executions${status ? `?status=${enc(status)}` : ''}`),
   evaluate: (planId: string, runs: number, sea: string, seed: number) =>
     request<Evaluation>('GET', `api/plans/${enc(planId)}/evaluate?runs=${runs}&sea=${enc(sea)}&seed=${seed}`),
-  abort: (id: string) => request<unknown>('POST', `api/executions/${enc(id)}/abort`),
+  /** every vehicle, or only `vehicles` (a real fleet's) */
+  abort: (id: string, vehicles?: string[]) =>
+    request<ExecutionView>('POST', `api/executions/${enc(id)}/abort`, vehicles ? { body: { vehicles } } : {}),
   replan: (id: string, body: ReplanRequest) =>
     request<PlanDocument>('POST', `api/executions/${enc(id)}/replan`, { body }),
+  systems: () => request<SystemView[]>('GET', 'api/systems'),
 };
 
 /** ws(s)://host/<path> for the page's own origin, with the token as ?token= when given. */

@@ -1,5 +1,5 @@
 // Pure geometry and GeoJSON helpers (no Leaflet, no DOM): unit-tested in tests/geo.test.ts.
-import type { LonLat, Mission, PolygonGeometry, SampleTask, SurveyTask, Task, Vehicle } from '../api/types';
+import type { LonLat, Mission, PolygonGeometry, SampleTask, SurveyTask, Task, Vehicle } from '../api/models';
 
 const R = 6371008.8; // mean Earth radius, m
 

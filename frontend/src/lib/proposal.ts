@@ -1,6 +1,6 @@
 // Replan proposals (attached by the server to drift alerts): their wording, and whether one is
 // still worth showing.
-import type { ReplanProposal } from '../api/types';
+import type { ReplanProposal } from '../api/messages';
 import { fmtHms } from './format';
 
 /** Reads a proposal from a WebSocket message or an execution document; null when it is not one. */

@@ -1,5 +1,5 @@
 // Vehicle depots on the map: draggable markers (operator), and a "place depot" click mode.
-import type { LonLat } from '../api/types';
+import type { LonLat } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { roundLonLat } from '../lib/geo';
 import { store } from '../state';

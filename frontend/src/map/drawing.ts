@@ -1,6 +1,6 @@
 // Survey areas (polygons, rectangles) and contacts (points) on the map, drawn and edited with
 // geoman, kept in step with the mission's tasks: every geoman change becomes an undoable edit.
-import type { LonLat, Task } from '../api/types';
+import type { LonLat, Task } from '../api/models';
 import { payloadColor } from '../lib/colors';
 import { closeRing, nextId, roundLonLat, sameGeometry, uncoveredTasks, usedIds } from '../lib/geo';
 import { store } from '../state';
@@ -109,7 +109,7 @@ export class DrawingLayer {
         break;
     }
     this.map.getContainer().dataset.drawMode = mode ?? '';
-    store.events.emit('drawMode', mode);
+    store.setDrawMode(mode);
   }
 
   // ---- geoman -> mission ----

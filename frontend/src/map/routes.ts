@@ -1,6 +1,6 @@
 // Plan routes on the map: per vehicle colour, move paths dashed, survey paths solid, sample and
 // communicate as rings; the compared plan drawn thinner and lighter underneath.
-import type { LonLat, PlanDocument, PlanStep } from '../api/types';
+import type { LonLat, PlanDocument, PlanStep } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { escapeHtml, fmtClock, fmtDuration, fmtEnergy } from '../lib/format';
 import { store } from '../state';

@@ -1,5 +1,5 @@
 // Vehicles during execution: a marker per vehicle rotated to its heading, and its trail.
-import type { LonLat, VehicleState } from '../api/types';
+import type { LonLat, VehicleState } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { haversineM } from '../lib/geo';
 import { store } from '../state';

@@ -1,6 +1,6 @@
 // Diagnosis view: when planning found no plan, say why in plain words, list the infeasible
 // tasks (also highlighted on the map), and offer each relaxation as a one-click fix.
-import type { DiagnosisIssue, Relaxation } from '../api/types';
+import type { DiagnosisIssue, Relaxation } from '../api/models';
 import { fmtEnergy } from '../lib/format';
 import { applyRelaxation } from '../planning';
 import { store } from '../state';

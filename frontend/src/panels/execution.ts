@@ -1,6 +1,6 @@
 // Execution panel: dispatch (time scale, sea state, seed), live status, vehicles, alerts with a
 // drift threshold, the discrepancy table, abort, and "replan from here" with phase-2 contacts.
-import type { SeaState } from '../api/types';
+import type { SeaState } from '../api/models';
 import { abort, detach, dispatch, driftSettings, hideProposal, replan, replanTasks, showProposal, watch } from '../execution';
 import { fmtClock, fmtNum } from '../lib/format';
 import { proposalStale, proposalText } from '../lib/proposal';

@@ -1,5 +1,5 @@
 // Fleet panel: vehicles with payloads, battery, speed, move power, depot, availability.
-import type { LonLat } from '../api/types';
+import type { LonLat } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { ID_RE, defaultVehicle, nextId, usedIds } from '../lib/geo';
 import { store } from '../state';

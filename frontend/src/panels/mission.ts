@@ -1,6 +1,6 @@
 // Mission panel: name, save (POST/PUT), new, settings, the stored missions (load, delete),
 // validation problems from the server, and file import/export.
-import type { MissionSummary } from '../api/types';
+import type { MissionSummary } from '../api/models';
 import { exportMission, exportTasks, importMission, importTasks } from '../importexport';
 import { defaultMission } from '../lib/geo';
 import { deleteMission, loadMission, missionEvents, missionList, refreshMissionList, saveMission } from '../missions';
@@ -62,7 +62,7 @@ export function initMissionPanel(host: HTMLElement, deps: { importChart: () => v
   saveBtn.addEventListener('click', () => void saveMission());
   newBtn.addEventListener('click', async () => {
     if (store.dirty && store.mission.tasks.length && !(await confirmDialog('Start a new mission? Unsaved changes to this one are lost (Ctrl+Z brings them back).', 'New mission'))) return;
-    store.setMission(defaultMission(), null, { saved: false, reason: 'new mission', keepUndo: true });
+    store.setMission(defaultMission(), null, { saved: false, label: 'new mission', keepUndo: true });
     store.setPlan(null, null);
     store.setCompare(null);
   });

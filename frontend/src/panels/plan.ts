@@ -1,10 +1,11 @@
 // Plan panel: engine and time limit, the Plan button with the solver's progress, the mission's
 // plans (show one, compare a second), the shown plan's verdict, bounds, figures and downloads.
-import type { PlanSummary } from '../api/types';
+import type { PlanSummary } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { escapeHtml, fmtClock, fmtDistance, fmtDuration, fmtEnergy } from '../lib/format';
 import { downloadPddl, imcLink } from '../importexport';
-import { type PlanProgress, cancelPlanning, lowerBoundGap, planEvents, refreshPlans, runPlan, showPlan, vehicleFigures } from '../planning';
+import { cancelPlanning, lowerBoundGap, planEvents, refreshPlans, runPlan, showPlan, vehicleFigures } from '../planning';
+import type { PlanProgress } from '../lib/progress';
 import { store } from '../state';
 import { api } from '../api/client';
 import { clear, h, reportError, section, setOperatorControls } from '../ui';
@@ -320,7 +321,7 @@ export function initPlanPanel(host: HTMLElement): PlanControls {
           {},
           line('plan', a.id, b.id),
           line('status', a.status, b.status),
-          line('makespan', fmtDuration(a.makespan_s), fmtDuration(b.makespan_s), cmpNum(a.makespan_s, b.makespan_s)),
+          line('makespan', fmtDuration(a.makespan_s), fmtDuration(b.makespan_s), cmpNum(a.makespan_s ?? null, b.makespan_s ?? null)),
           line('LB gap', pct(lowerBoundGap(a)), pct(lowerBoundGap(b))),
           line('solve time', `${a.solve_time_s.toFixed(1)} s`, `${b.solve_time_s.toFixed(1)} s`, cmpNum(a.solve_time_s, b.solve_time_s)),
           line('check', a.check ? (a.check.valid ? 'valid' : 'INVALID') : '—', b.check ? (b.check.valid ? 'valid' : 'INVALID') : '—'),

@@ -1,6 +1,6 @@
 // Tasks panel: survey areas and contacts with their payload, live coverage figures, and flags
 // (payload nobody in the fleet carries, infeasible by the last diagnosis).
-import type { Task } from '../api/types';
+import type { Task } from '../api/models';
 import { coverage } from '../coverage';
 import { payloadColor } from '../lib/colors';
 import { fmtArea, fmtDistance, fmtDuration, fmtNum } from '../lib/format';

@@ -4,7 +4,8 @@ import type { DataSet as DataSetT } from 'vis-data';
 import * as vis from 'vis-timeline/standalone';
 import type { DataGroup, DataItem, TimelineOptions } from 'vis-timeline/standalone';
 import 'vis-timeline/styles/vis-timeline-graph2d.min.css';
-import type { ExecutionEvent, PlanDocument } from '../api/types';
+import type { StepEvent } from '../api/messages';
+import type { PlanDocument } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { escapeHtml, fmtClock, fmtDuration, fmtEnergy } from '../lib/format';
 import { type ExecState, store } from '../state';
@@ -180,12 +181,12 @@ export class GanttTimeline {
     if (updates.length) this.items.update(updates as Item[]);
   }
 
-  private onEvent(exec: ExecState, ev: ExecutionEvent): void {
+  private onEvent(exec: ExecState, ev: StepEvent): void {
     const key = ev.step != null ? `${ev.plan_id ?? ''}|${ev.vehicle}|${ev.step}` : `${ev.vehicle}|${ev.action}|${ev.task ?? ''}`;
     const order = (store.planMission ?? store.mission).vehicles.map((v) => v.id);
     this.ensureGroup(ev.vehicle, order);
     const plannedTxt = ev.planned_start_s != null ? `planned ${fmtClock(ev.planned_start_s)}${ev.planned_end_s != null ? `–${fmtClock(ev.planned_end_s)}` : ''}` : '';
-    if (ev.phase === 'start') {
+    if (ev.kind === 'start') {
       const id = `actual:${exec.id}:${++this.actualCount}`;
       this.openActual.set(key, id);
       this.items.add({
