@@ -6,7 +6,7 @@ import { ApiError, api, wsUrl } from './api/client';
 import type { ExecutionMessage } from './api/messages';
 import type { DispatchRequest, ExecutionView, Mission, PlanDocument, Task } from './api/models';
 import { currentToken, tokenRejected } from './auth';
-import { type Effect, applyMessage, applyView, newExec } from './lib/execstate';
+import { type Effect, type FleetKind, applyMessage, applyView, newExec } from './lib/execstate';
 import { showPlan } from './planning';
 import { store } from './state';
 import { reportError, toast } from './ui';
@@ -30,8 +30,8 @@ function remember(id: string | null): void {
 }
 
 /** Starts following a just-created execution. */
-function follow(doc: ExecutionView): void {
-  const exec = applyView(newExec(doc.id, doc.plan_id), doc);
+function follow(doc: ExecutionView, fleet: FleetKind): void {
+  const exec = applyView(newExec(doc.id, doc.plan_id, fleet), doc);
   remember(doc.id);
   store.setExec(exec);
   connect(exec.id);
@@ -52,7 +52,7 @@ export async function dispatch(req: DispatchRequest): Promise<void> {
   if (!plan) return;
   try {
     const doc = await api.dispatch(plan.id, { ...req, alert_delay_s: driftSettings.threshold_s });
-    follow(doc);
+    follow(doc, 'sim');
     toast(`Dispatched plan ${plan.id} (execution ${doc.id}, ×${req.time_scale}, ${req.sea} sea).`, 'ok');
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
@@ -67,7 +67,7 @@ export async function dispatchFleet(vehicles: Record<string, string>, timeScale:
   if (!plan) return { ok: false, detail: 'not dispatched' };
   try {
     const doc = await api.dispatchFleet(plan.id, { fleet: 'imc', vehicles, time_scale: timeScale });
-    follow(doc);
+    follow(doc, 'imc');
     toast(`Dispatched plan ${plan.id} to ${Object.entries(vehicles).map(([v, s]) => `${v} → ${s}`).join(', ')} (execution ${doc.id}).`, 'ok');
     return { ok: true };
   } catch (e) {

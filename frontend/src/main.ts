@@ -11,6 +11,7 @@ import { DrawingLayer, deleteSelected } from './map/drawing';
 import { HOME, HOME_ZOOM, createMap } from './map/mapview';
 import { ChartOverlays, chartPanel } from './map/overlays';
 import { RouteLayer } from './map/routes';
+import { SystemLayer } from './map/systems';
 import { VehicleLayer } from './map/vehicles';
 import { refreshMissionList, saveMission } from './missions';
 import { initDiagnosisPanel } from './panels/diagnosis';
@@ -20,10 +21,12 @@ import { initPanelToggles } from './panels/layout';
 import { initMissionPanel } from './panels/mission';
 import { initPlanPanel } from './panels/plan';
 import { initTasksPanel } from './panels/tasks';
+import { initVehiclesPanel } from './panels/vehicles';
 import { GanttTimeline } from './panels/timeline';
 import { initToolbar } from './panels/toolbar';
 import { refreshPlans } from './planning';
 import { installShortcuts, toggleHelp } from './shortcuts';
+import { startSystemsPolling } from './systems';
 import { installTestHook, store } from './state';
 import { $, h, reportError, section } from './ui';
 
@@ -42,6 +45,7 @@ function boot(): void {
   const coverageLayer = new CoverageLayer(map);
   const routes = new RouteLayer(map);
   const vehicles = new VehicleLayer(map);
+  new SystemLayer(map);
 
   const fitTasks = () => {
     drawing.fitAll();
@@ -87,6 +91,7 @@ function boot(): void {
     fitVehicles: () => vehicles.fit(),
     setTrails: (v) => vehicles.setTrails(v),
   });
+  initVehiclesPanel(right);
 
   const timeline = new GanttTimeline($('#timeline'));
   initResizer(map, timeline);
@@ -138,6 +143,7 @@ function boot(): void {
 
   void loadServerData();
   watchServer();
+  startSystemsPolling();
 }
 
 async function loadServerData(): Promise<void> {

@@ -64,6 +64,8 @@ class Store {
   drawMode: string | null = null;
   /** the IMC systems heard (GET /api/systems); empty when no IMC link is configured */
   systems: readonly SystemView[] = [];
+  /** why the systems could not be read (null: read, maybe empty) */
+  systemsError: string | null = null;
   /** plan vehicle -> the system it is to be dispatched to */
   bindings: Readonly<Record<string, string>> = {};
 
@@ -241,8 +243,9 @@ class Store {
 
   // -- real vehicles --
 
-  setSystems(systems: readonly SystemView[]): void {
+  setSystems(systems: readonly SystemView[], error: string | null): void {
     this.systems = systems;
+    this.systemsError = error;
     this.events.emit('systems', systems);
   }
 

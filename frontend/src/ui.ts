@@ -152,11 +152,11 @@ export function setOperatorControls(root: ParentNode, enabled: boolean): void {
 }
 
 /** An in-page confirmation (native dialogs are blocked in some kiosks and headless runs). */
-export function confirmDialog(message: string, okLabel = 'OK', danger = false): Promise<boolean> {
+export function confirmDialog(message: string | Node, okLabel = 'OK', danger = false): Promise<boolean> {
   return new Promise((resolve) => {
     const ok = h('button', { class: `btn ${danger ? 'btn-danger' : 'btn-primary'}`, 'data-testid': 'confirm-ok', type: 'button' }, okLabel);
     const cancel = h('button', { class: 'btn', 'data-testid': 'confirm-cancel', type: 'button' }, 'Cancel');
-    const box = h('div', { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'confirm-dialog' }, h('p', {}, message), h('div', { class: 'modal-buttons' }, cancel, ok));
+    const box = h('div', { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'confirm-dialog' }, typeof message === 'string' ? h('p', {}, message) : message, h('div', { class: 'modal-buttons' }, cancel, ok));
     const backdrop = h('div', { class: 'modal-backdrop' }, box);
     const done = (v: boolean) => {
       backdrop.remove();

@@ -14,8 +14,12 @@ export interface Alert {
   vehicle: string | null;
 }
 
+/** sim: the simulated fleet; imc: real vehicles, each plan vehicle bound to an IMC system */
+export type FleetKind = 'sim' | 'imc';
+
 export interface ExecState {
   readonly id: string;
+  readonly fleet: FleetKind;
   readonly planId: string;
   readonly status: string;
   readonly simTime: number;
@@ -53,9 +57,9 @@ export interface Applied {
   known: boolean;
 }
 
-export function newExec(id: string, planId: string): ExecState {
+export function newExec(id: string, planId: string, fleet: FleetKind = 'sim'): ExecState {
   return {
-    id, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 },
+    id, fleet, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 },
     delivered: [], connected: false, proposal: null, notices: [], alerted: [],
   };
 }
@@ -189,6 +193,8 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
 export function applyView(exec: ExecState, doc: ExecutionView, effects: Effect[] = []): ExecState {
   let next: ExecState = {
     ...exec,
+    // the server's execution document says which fleet runs it (a field beyond the schema's six)
+    fleet: doc.fleet === 'imc' ? 'imc' : exec.fleet,
     status: doc.status,
     simTime: Number.isFinite(doc.sim_time_s) ? Math.max(exec.simTime, doc.sim_time_s) : exec.simTime,
     vehicles: Object.keys(doc.vehicles).length ? doc.vehicles : exec.vehicles,
