@@ -17,8 +17,6 @@ let pollTimer: number | null = null;
 let reconnectTimer: number | null = null;
 let reconnectDelay = 1000;
 
-/** Client-side drift threshold, seconds: an action ending later (or earlier) than this raises an alert. */
-export const driftSettings = { threshold_s: 120 };
 
 function remember(id: string | null): void {
   try {
@@ -51,7 +49,7 @@ export async function dispatch(req: DispatchRequest): Promise<void> {
   const plan = preflight('Dispatch');
   if (!plan) return;
   try {
-    const doc = await api.dispatch(plan.id, { ...req, alert_delay_s: driftSettings.threshold_s });
+    const doc = await api.dispatch(plan.id, { ...req, alert_delay_s: store.driftThresholdS });
     follow(doc, 'sim');
     toast(`Dispatched plan ${plan.id} (execution ${doc.id}, ×${req.time_scale}, ${req.sea} sea).`, 'ok');
   } catch (e) {
@@ -85,7 +83,7 @@ export async function watch(id: string): Promise<boolean> {
     let exec = newExec(doc.id, doc.plan_id);
     try {
       // what happened so far, replayed quietly (its toasts were for the live watchers)
-      for (const m of await api.executionEvents(id)) exec = applyMessage(exec, m, driftSettings.threshold_s).exec;
+      for (const m of await api.executionEvents(id)) exec = applyMessage(exec, m, store.driftThresholdS).exec;
     } catch {
       /* the document alone still shows where the fleet is */
     }
@@ -175,7 +173,7 @@ async function showSwitched(id: string, planId: string): Promise<void> {
 /** A server message for execution `id`, from its stream. */
 export function onMessage(id: string, msg: ExecutionMessage): void {
   const before = store.exec?.proposal?.plan_id ?? null;
-  const r = store.applyExecMessage(id, msg, driftSettings.threshold_s);
+  const r = store.applyExecMessage(id, msg, store.driftThresholdS);
   if (r) perform(id, r.effects, before);
 }
 

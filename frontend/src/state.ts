@@ -61,6 +61,8 @@ class Store {
   plans: PlanSummary[] = [];
   exec: ExecState | null = null;
   planning = false;
+  /** client drift threshold, s: an action starting or ending later (or earlier) than this raises an alert */
+  driftThresholdS = 120;
   drawMode: string | null = null;
   /** the IMC systems heard (GET /api/systems); empty when no IMC link is configured */
   systems: readonly SystemView[] = [];
@@ -95,6 +97,10 @@ class Store {
   setBusy(what: string, on: boolean): void {
     if (what === 'plan') this.planning = on;
     this.events.emit('busy', { what, on });
+  }
+
+  setDriftThreshold(s: number): void {
+    this.driftThresholdS = s;
   }
 
   setDrawMode(mode: string | null): void {

@@ -1,10 +1,10 @@
 import { describe, expect, it } from 'vitest';
 import { fmtHms } from '../src/lib/format';
 import { parsePanelState, togglePanel } from '../src/lib/panels';
-import { fmtGain, parseProposal, proposalStale, proposalText } from '../src/lib/proposal';
+import type { ReplanProposal } from '../src/api/messages';
+import { fmtGain, proposalStale, proposalText } from '../src/lib/proposal';
 
-const msg = {
-  type: 'proposal',
+const msg: ReplanProposal = {
   at_s: 1800.5,
   plan_id: 'p-abc',
   mission_id: 'm-def',
@@ -24,27 +24,17 @@ describe('replan proposals', () => {
     expect(fmtHms(-61)).toBe('-00:01:01');
     expect(fmtHms(null)).toBe('—');
   });
-  it('reads a proposal from the WebSocket message or the execution document', () => {
-    const p = parseProposal(msg)!;
-    expect(p.plan_id).toBe('p-abc');
-    expect(p.gain_s).toBe(400);
-    expect(parseProposal(null)).toBeNull();
-    expect(parseProposal({ plan_id: 'x' })).toBeNull();
-    // no gain sent: worked out from the two ends
-    expect(parseProposal({ ...msg, gain_s: null })!.gain_s).toBe(400);
-    // no current prediction: no gain either
-    const q = parseProposal({ ...msg, gain_s: null, current_predicted_end_s: null })!;
-    expect(q.gain_s).toBeNull();
-    expect(proposalText(q)).toBe('Replan ready: would end at 01:30:01');
+  it('says the end alone when the server has no current prediction', () => {
+    expect(proposalText({ ...msg, gain_s: null, current_predicted_end_s: null })).toBe('Replan ready: would end at 01:30:01');
   });
   it('says what the operator gains', () => {
-    expect(proposalText(parseProposal(msg)!)).toBe('Replan ready: would end at 01:30:01 (current plan predicted 01:36:41, gain 7 min)');
+    expect(proposalText(msg)).toBe('Replan ready: would end at 01:30:01 (current plan predicted 01:36:41, gain 7 min)');
     expect(fmtGain(0)).toBe('gain 0 min');
     expect(fmtGain(-130)).toBe('no gain: 2 min later');
     expect(fmtGain(null)).toBe('gain unknown');
   });
   it('is stale once the execution switched plan after it', () => {
-    const p = parseProposal(msg)!;
+    const p = msg;
     expect(proposalStale(p, { 'p-1': 0 }, 'p-1')).toBe(false);
     expect(proposalStale(p, { 'p-1': 0, 'p-2': 1900 }, 'p-2')).toBe(true);
     expect(proposalStale(p, { 'p-1': 0, 'p-2': 1000 }, 'p-2')).toBe(false);

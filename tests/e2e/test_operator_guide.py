@@ -79,3 +79,14 @@ def test_walk_through_the_leixoes_trial(console, tmp_path):
     if page.get_attribute("[data-testid=execution-status]", "data-status") == "running":
         page.click("[data-testid=abort-button]")
         page.wait_for_selector("[data-testid=execution-status][data-status=aborted]")
+
+    # real vehicles: this server has no IMC link, and the panel says how to configure one;
+    # each vehicle of the plan has its select, to bind it to a system once one is heard
+    page.click("[data-testid=detach-button]")
+    panel = page.locator("[data-testid=panel-vehicles]")
+    panel.scroll_into_view_if_needed()
+    page.wait_for_selector("[data-testid=systems-empty]")
+    for v in {s["vehicle"] for s in page.evaluate("window.pierside.plan.steps")}:
+        page.wait_for_selector(f"[data-testid=bind-{v}]")
+    page.wait_for_timeout(300)
+    panel.screenshot(path=str(shots / "06-vehicles.png"))

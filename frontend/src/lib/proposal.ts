@@ -3,28 +3,6 @@
 import type { ReplanProposal } from '../api/messages';
 import { fmtHms } from './format';
 
-/** Reads a proposal from a WebSocket message or an execution document; null when it is not one. */
-export function parseProposal(x: unknown): ReplanProposal | null {
-  if (!x || typeof x !== 'object') return null;
-  const o = x as Record<string, unknown>;
-  const num = (v: unknown): number | null => (typeof v === 'number' && Number.isFinite(v) ? v : null);
-  const at = num(o.at_s);
-  const end = num(o.predicted_end_s);
-  if (at === null || end === null || typeof o.plan_id !== 'string' || !o.plan_id) return null;
-  const current = num(o.current_predicted_end_s);
-  const gain = num(o.gain_s) ?? (current !== null ? current - end : null);
-  return {
-    at_s: at,
-    plan_id: o.plan_id,
-    mission_id: typeof o.mission_id === 'string' ? o.mission_id : '',
-    makespan_s: num(o.makespan_s) ?? end - at,
-    predicted_end_s: end,
-    current_predicted_end_s: current,
-    gain_s: gain,
-    message: typeof o.message === 'string' ? o.message : '',
-  };
-}
-
 /** "gain 6 min", or "no gain: 2 min later" when the proposal ends after the current prediction. */
 export function fmtGain(gainS: number | null): string {
   if (gainS === null || !Number.isFinite(gainS)) return 'gain unknown';

@@ -1,7 +1,7 @@
 // Execution panel: dispatch (time scale, sea state, seed), live status, vehicles, alerts with a
 // drift threshold, the discrepancy table, abort, and "replan from here" with phase-2 contacts.
 import type { SeaState } from '../api/models';
-import { abort, detach, dispatch, driftSettings, hideProposal, replan, replanTasks, showProposal, watch } from '../execution';
+import { abort, detach, dispatch, hideProposal, replan, replanTasks, showProposal, watch } from '../execution';
 import { fmtClock, fmtNum } from '../lib/format';
 import { proposalStale, proposalText } from '../lib/proposal';
 import { store } from '../state';
@@ -31,7 +31,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   const execList = h('ul', { class: 'exec-list', 'data-testid': 'execution-list' });
   const execListBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'execution-list-refresh' }, 'List executions');
   const vehiclesBox = h('div', { 'data-testid': 'execution-vehicles' });
-  const threshold = h('input', { type: 'number', min: 1, step: 10, value: driftSettings.threshold_s, 'data-testid': 'drift-threshold', 'aria-label': 'Drift alert threshold, s' }) as HTMLInputElement;
+  const threshold = h('input', { type: 'number', min: 1, step: 10, value: store.driftThresholdS, 'data-testid': 'drift-threshold', 'aria-label': 'Drift alert threshold, s' }) as HTMLInputElement;
   const alertsBox = h('ol', { class: 'alerts', 'data-testid': 'alerts' });
   const alertBanner = h('div', { class: 'alert-banner', 'data-testid': 'alert-banner', hidden: true, role: 'alert' });
   const proposalText_ = h('p', { class: 'proposal-text', 'data-testid': 'proposal-text' });
@@ -103,7 +103,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   });
   threshold.addEventListener('change', () => {
     const v = Number(threshold.value);
-    if (v > 0) driftSettings.threshold_s = v;
+    if (v > 0) store.setDriftThreshold(v);
   });
   addContact.addEventListener('click', () => deps.drawContact());
   const doReplan = async () => {
@@ -233,7 +233,7 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
         h(
           'tbody',
           {},
-          e.discrepancy.map((r) => h('tr', { 'data-testid': `discrepancy-${r.vehicle}-${r.action}` }, h('td', {}, r.vehicle), h('td', {}, r.action), h('td', { class: 'num' }, String(r.count)), h('td', { class: `num${Math.abs(r.mean_s) > driftSettings.threshold_s ? ' bad' : ''}` }, fmtNum(r.mean_s, 1)), h('td', { class: 'num' }, fmtNum(r.std_s, 1)))),
+          e.discrepancy.map((r) => h('tr', { 'data-testid': `discrepancy-${r.vehicle}-${r.action}` }, h('td', {}, r.vehicle), h('td', {}, r.action), h('td', { class: 'num' }, String(r.count)), h('td', { class: `num${Math.abs(r.mean_s) > store.driftThresholdS ? ' bad' : ''}` }, fmtNum(r.mean_s, 1)), h('td', { class: 'num' }, fmtNum(r.std_s, 1)))),
         ),
       ),
     );

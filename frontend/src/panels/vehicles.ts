@@ -113,7 +113,7 @@ export function initVehiclesPanel(host: HTMLElement): void {
       if (bound && !names.includes(bound)) sel.append(h('option', { value: bound }, `${bound} (not heard)`));
       sel.value = bound;
       sel.addEventListener('change', () => store.bind(v, sel.value || null));
-      bindBox.append(h('label', { class: 'bind-row' }, h('span', {}, v), sel));
+      bindBox.append(h('div', { class: 'bind-row' }, h('span', {}, v), sel));
     }
   };
 
