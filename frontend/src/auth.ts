@@ -31,14 +31,10 @@ async function verify(token: string | null): Promise<{ role: Role; verified: boo
   if (!token) return { role: 'anonymous', verified: true };
   try {
     const r = await api.whoami(token);
-    const role: Role = r && (r.role === 'operator' || r.role === 'observer') ? r.role : 'anonymous';
+    const role: Role = r.role === 'operator' || r.role === 'observer' ? r.role : 'anonymous';
     return { role, verified: true };
   } catch (e) {
     if (e instanceof ApiError && (e.status === 401 || e.status === 403)) return { role: 'anonymous', verified: true, why: 'the server refused this token' };
-    if (e instanceof ApiError && (e.status === 404 || e.status === 405)) {
-      // a server without the whoami route: the token is tried on the first change
-      return { role: 'operator', verified: false, why: 'this server cannot check tokens; it will be tried on the first change' };
-    }
     return { role: 'anonymous', verified: false, why: e instanceof Error ? e.message : String(e) };
   }
 }

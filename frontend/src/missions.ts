@@ -49,7 +49,7 @@ export function localProblems(m: Mission): string[] {
 export async function refreshMissionList(): Promise<void> {
   try {
     const list = await api.listMissions();
-    missionList = Array.isArray(list) ? list : [];
+    missionList = list;
     missionList.sort((a, b) => String(b.updated_at ?? b.created_at ?? '').localeCompare(String(a.updated_at ?? a.created_at ?? '')));
     missionEvents.emit('list', missionList);
   } catch (e) {
@@ -116,7 +116,7 @@ async function doSave(opts: { quiet?: boolean }): Promise<string | null> {
 export async function loadMission(id: string): Promise<boolean> {
   try {
     const r = await api.getMission(id);
-    store.setMission(r.mission, r.id ?? id, { saved: true, label: 'load' });
+    store.setMission(r.mission, r.id, { saved: true, label: 'load' });
     store.setPlan(null, null);
     store.setCompare(null);
     missionEvents.emit('problems', []);

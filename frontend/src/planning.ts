@@ -2,7 +2,7 @@
 // mission's plan list; figures per vehicle and comparisons between plans.
 import { ApiError, api, wsUrl } from './api/client';
 import type { ProgressMessage } from './api/messages';
-import type { Mission, PlanDocument, Relaxation } from './api/models';
+import type { Mission, PlanDocument, Relaxation, Solving } from './api/models';
 import { currentToken, tokenRejected } from './auth';
 import { Emitter } from './lib/emitter';
 import { haversineM, pathLengthM } from './lib/geo';
@@ -30,19 +30,26 @@ export async function refreshPlans(missionId: string | null = store.missionId): 
   }
 }
 
+/** A plan document, not the 202 `Solving` answer (which has no steps). */
+function isPlan(p: PlanDocument | Solving): p is PlanDocument {
+  return 'steps' in p;
+}
+
 /** Shows a plan (document or id): routes, timeline, figures, diagnosis. */
 export async function showPlan(planOrId: PlanDocument | string, opts: { compare?: boolean } = {}): Promise<PlanDocument | null> {
-  let plan: PlanDocument;
+  let got: PlanDocument | Solving;
   try {
-    plan = typeof planOrId === 'string' ? await api.getPlan(planOrId) : planOrId;
+    got = typeof planOrId === 'string' ? await api.getPlan(planOrId) : planOrId;
   } catch (e) {
     reportError(e, 'Loading the plan');
     return null;
   }
-  if (!Array.isArray(plan.steps)) {
-    toast(`Plan ${plan.id} is still being solved.`, 'info', 2500);
+  if (!isPlan(got)) {
+    // 202: the server is still solving it
+    toast(`Plan ${got.id} is still being solved.`, 'info', 2500);
     return null;
   }
+  const plan = got;
   if (opts.compare) {
     store.setCompare(plan);
     return plan;

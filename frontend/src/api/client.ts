@@ -17,6 +17,7 @@ import type {
   PlanDocument,
   PlanSummary,
   ReplanRequest,
+  Solving,
   StoredMission,
   ValidationDetail,
   WhoAmI,
@@ -149,7 +150,8 @@ export const api = {
     request<PlanDocument>('POST', `api/missions/${enc(missionId)}/plans`, {
       body: { engine, time_limit_s: timeLimitS },
     }),
-  getPlan: (id: string) => request<PlanDocument>('GET', `api/plans/${enc(id)}`),
+  /** 202 with `Solving` while it is being solved */
+  getPlan: (id: string) => request<PlanDocument | Solving>('GET', `api/plans/${enc(id)}`),
   cancelPlan: (id: string) => request<unknown>('POST', `api/plans/${enc(id)}/cancel`),
   pddl: (id: string) => request<PddlTexts>('GET', `api/plans/${enc(id)}/pddl`),
   imcUrl: (planId: string, vehicle: string) => `api/plans/${enc(planId)}/vehicles/${enc(vehicle)}/imc`,

@@ -35,6 +35,8 @@ export type PlanDocument = Omit<Filled<S['PlanDocument'], 'steps' | 'locations'>
 };
 export type PlanStatus = PlanDocument['status'];
 export type PlanStep = S['PlanStep'];
+/** GET /api/plans/{id} while it is being solved (202) */
+export type Solving = S['Solving'];
 export type PlanSummary = S['PlanSummary'];
 export type DiagnosisIssue = S['DiagnosisIssue'];
 export type Relaxation = S['Relaxation'];
