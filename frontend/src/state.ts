@@ -37,6 +37,18 @@ export interface StoreEvents extends Record<string, unknown> {
   drawMode: string | null;
 }
 
+const BINDINGS_KEY = 'pierside.bindings';
+
+function readBindings(): Record<string, string> {
+  try {
+    const raw: unknown = JSON.parse(globalThis.localStorage?.getItem(BINDINGS_KEY) ?? '{}');
+    if (!raw || typeof raw !== 'object' || Array.isArray(raw)) return {};
+    return Object.fromEntries(Object.entries(raw).filter((kv): kv is [string, string] => typeof kv[1] === 'string'));
+  } catch {
+    return {};
+  }
+}
+
 function clone<T>(x: T): T {
   return JSON.parse(JSON.stringify(x)) as T;
 }
@@ -68,8 +80,8 @@ class Store {
   systems: readonly SystemView[] = [];
   /** why the systems could not be read (null: read, maybe empty) */
   systemsError: string | null = null;
-  /** plan vehicle -> the system it is to be dispatched to */
-  bindings: Readonly<Record<string, string>> = {};
+  /** plan vehicle -> the system it is to be dispatched to (kept in this browser across reloads) */
+  bindings: Readonly<Record<string, string>> = readBindings();
 
   get readOnly(): boolean {
     return this.role !== 'operator';
@@ -261,6 +273,11 @@ class Store {
     if (system) next[vehicle] = system;
     else delete next[vehicle];
     this.bindings = next;
+    try {
+      localStorage.setItem(BINDINGS_KEY, JSON.stringify(next));
+    } catch {
+      /* private mode: kept for this page only */
+    }
     this.events.emit('bindings', next);
   }
 }
