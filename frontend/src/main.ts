@@ -11,6 +11,7 @@ import { DrawingLayer, deleteSelected } from './map/drawing';
 import { HOME, HOME_ZOOM, createMap } from './map/mapview';
 import { ChartOverlays, chartPanel } from './map/overlays';
 import { RouteLayer } from './map/routes';
+import { SystemLayer } from './map/systems';
 import { VehicleLayer } from './map/vehicles';
 import { refreshMissionList, saveMission } from './missions';
 import { initDiagnosisPanel } from './panels/diagnosis';
@@ -20,10 +21,12 @@ import { initPanelToggles } from './panels/layout';
 import { initMissionPanel } from './panels/mission';
 import { initPlanPanel } from './panels/plan';
 import { initTasksPanel } from './panels/tasks';
+import { initVehiclesPanel } from './panels/vehicles';
 import { GanttTimeline } from './panels/timeline';
 import { initToolbar } from './panels/toolbar';
 import { refreshPlans } from './planning';
 import { installShortcuts, toggleHelp } from './shortcuts';
+import { startSystemsPolling } from './systems';
 import { installTestHook, store } from './state';
 import { $, h, reportError, section } from './ui';
 
@@ -42,6 +45,7 @@ function boot(): void {
   const coverageLayer = new CoverageLayer(map);
   const routes = new RouteLayer(map);
   const vehicles = new VehicleLayer(map);
+  new SystemLayer(map);
 
   const fitTasks = () => {
     drawing.fitAll();
@@ -87,6 +91,7 @@ function boot(): void {
     fitVehicles: () => vehicles.fit(),
     setTrails: (v) => vehicles.setTrails(v),
   });
+  initVehiclesPanel(right);
 
   const timeline = new GanttTimeline($('#timeline'));
   initResizer(map, timeline);
@@ -118,9 +123,9 @@ function boot(): void {
     toggleRight: () => panels.toggle('right'),
   });
 
-  store.events.on('mission', ({ reason }) => {
-    if (reason === 'load' || reason === 'replan' || reason === 'load for relaxation') void refreshPlans(store.missionId);
-    if (reason === 'new mission' || reason.startsWith('import')) void refreshPlans(null);
+  // another mission document: list its plans (none for a mission not stored yet)
+  store.events.on('mission', ({ change }) => {
+    if (change === 'replaced') void refreshPlans(store.missionId);
   });
   store.events.on('plan', (p) => {
     if (p && p.status !== 'solved' && p.diagnosis?.infeasible_tasks.length) {
@@ -138,27 +143,25 @@ function boot(): void {
 
   void loadServerData();
   watchServer();
+  startSystemsPolling();
 }
 
 async function loadServerData(): Promise<void> {
   try {
-    store.catalogue = await api.payloads();
-    store.events.emit('catalogue', store.catalogue);
+    store.setCatalogue(await api.payloads());
   } catch (e) {
     // fall back to the contract's built-in catalogue so the console stays usable
-    store.catalogue = {
+    store.setCatalogue({
       sidescan: { power_w: 4, swath_m: 30 },
       multibeam: { power_w: 5, swath_m: 15 },
       edgetech: { power_w: 27, swath_m: 50 },
       camera: { power_w: 50, swath_m: 5 },
       ctd: { power_w: 0, swath_m: 100 },
-    };
-    store.events.emit('catalogue', store.catalogue);
+    });
     reportError(e, 'Reading the payload catalogue');
   }
   try {
-    store.engines = await api.engines();
-    store.events.emit('engines', store.engines);
+    store.setEngines(await api.engines());
   } catch (e) {
     reportError(e, 'Reading the planning engines');
   }
