@@ -6,7 +6,7 @@ by --database-url. The store is given a history first: one execution run to its 
 --history times (finished executions with their whole state). Then --executions executions of
 the paper's example run at once (time scale --time-scale, seeds 1..N, realistic sea) for
 --duration seconds, while a client lists GET /api/executions every 0.5 s and asks
-GET /api/plans/{id}/evaluate?runs=1 every 2 s, and one WebSocket per execution is read.
+GET /api/plans/{id}/evaluate?runs=1 every 2 s, and one WebSocket per execution (connected before) is read.
 
 Lag: a task on the server's own loop sleeps 10 ms again and again; the lag is how much later than
 asked it wakes (anything that holds the loop, a store call or a JSON parse, shows there). The
@@ -67,14 +67,13 @@ async def poll(client: httpx.AsyncClient, path: str, every_s: float, until: floa
         await asyncio.sleep(every_s)
 
 
-async def watch(port: int, eid: str, until: float, counts: list[int]) -> None:
+async def watch(ws, until: float, counts: list[int]) -> None:
     n = 0
     with contextlib.suppress(Exception):
-        async with websockets.connect(f"ws://127.0.0.1:{port}/ws/executions/{eid}") as ws:
-            while time.monotonic() < until:
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(ws.recv(), timeout=max(0.1, until - time.monotonic()))
-                    n += 1
+        while time.monotonic() < until:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(ws.recv(), timeout=max(0.1, until - time.monotonic()))
+                n += 1
     counts.append(n)
 
 
@@ -122,16 +121,21 @@ async def run(args: argparse.Namespace, database_url: str) -> dict:
                                       json={"time_scale": args.time_scale, "seed": seed})
                 assert r.status_code == 201, r.text
                 eids.append(r.json()["id"])
-            until = time.monotonic() + args.duration
-            lag: list[float] = []
-            listing: list[float] = []
-            evaluating: list[float] = []
-            counts: list[int] = []
-            await asyncio.gather(
-                sample_lag(until, lag),
-                poll(client, "/api/executions", 0.5, until, listing),
-                poll(client, f"/api/plans/{plan['id']}/evaluate?runs=1", 2.0, until, evaluating),
-                *(watch(port, eid, until, counts) for eid in eids))
+            async with contextlib.AsyncExitStack() as sockets:
+                # connected before the measurement: what is measured is the executions, not the handshakes
+                wss = [await sockets.enter_async_context(websockets.connect(f"ws://127.0.0.1:{port}/ws/executions/{e}"))
+                       for e in eids]
+                await asyncio.sleep(1.0)
+                until = time.monotonic() + args.duration
+                lag: list[float] = []
+                listing: list[float] = []
+                evaluating: list[float] = []
+                counts: list[int] = []
+                await asyncio.gather(
+                    sample_lag(until, lag),
+                    poll(client, "/api/executions", 0.5, until, listing),
+                    poll(client, f"/api/plans/{plan['id']}/evaluate?runs=1", 2.0, until, evaluating),
+                    *(watch(ws, until, counts) for ws in wss))
             views = [(await client.get(f"/api/executions/{eid}")).json() for eid in eids]
             for eid in eids:
                 await client.post(f"/api/executions/{eid}/abort")

@@ -16,6 +16,8 @@ from pierside.config import Settings
 from pierside.core.checker import check_plan
 from pierside.core.geo import distance_m
 from pierside.execution import imc_export
+from pierside.execution.fleet import BindingError, DispatchError, FleetOptions
+from pierside.execution.fleets import Fleets
 from pierside.models.execution import ExecutionView
 from pierside.models.mission import Mission
 from pierside.models.plan import PlanDocument
@@ -437,6 +439,48 @@ def test_start_and_abort_bodies(client, planned):
     assert r.status_code == 200 and r.json()["status"] == "running"
     assert r.json()["vehicles"][vehicles[0]]["status"] in ("aborted", "done")
     assert client.post(f"/api/executions/{eid}/abort", json={}, headers=OP).json()["status"] == "aborted"
+
+
+class _RefusingFleets(Fleets):
+    """Real vehicles as the IMC link reports them: unbound, busy, or refusing the plan."""
+
+    def kinds(self):
+        return {"sim", "imc"}
+
+    def create(self, plan, mission, options):
+        if options.kind == "sim":
+            return super().create(plan, mission, options)
+        vehicles = sorted({s.vehicle for s in plan.steps})
+        for v in vehicles:
+            if v not in options.bindings:
+                raise BindingError(v, f"plan vehicle {v!r} is not bound to a system", conflict=False)
+        if "lauv-busy" in options.bindings.values():
+            raise BindingError(vehicles[0], "lauv-busy runs another plan (plan-x)", conflict=True)
+        fleet = super().create(plan, mission, FleetOptions(seed=options.seed))
+
+        async def refuse() -> None:
+            raise DispatchError(vehicles[0], "Attitude: no valid altitude measurements", system="lauv-1")
+
+        fleet.dispatch = refuse
+        return fleet
+
+
+def test_bindings_and_refusals_of_real_vehicles(client, planned, monkeypatch):
+    mgr = client.app.state.pierside.executions
+    monkeypatch.setattr(mgr, "fleets", _RefusingFleets())
+    pid = planned["plan_id"]
+    vehicles = sorted({s["vehicle"] for s in planned["plan"]["steps"]})
+    before = len(client.get("/api/executions").json())
+    r = client.post(f"/api/plans/{pid}/executions", json={"fleet": "imc", "vehicles": {vehicles[0]: "lauv-1"}},
+                    headers=OP)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "vehicles", vehicles[1]], r.text
+    bound = {v: f"lauv-{i}" for i, v in enumerate(vehicles)}
+    r = client.post(f"/api/plans/{pid}/executions", json={"fleet": "imc", "vehicles": {**bound, vehicles[0]: "lauv-busy"}},
+                    headers=OP)
+    assert r.status_code == 409 and "another plan" in r.json()["detail"]
+    r = client.post(f"/api/plans/{pid}/executions", json={"fleet": "imc", "vehicles": bound}, headers=OP)
+    assert r.status_code == 409 and "Attitude: no valid altitude measurements" in r.json()["detail"]
+    assert len(client.get("/api/executions").json()) == before  # refused: nothing stored, send again
 
 
 def test_schema_lists_the_routes(client):

@@ -535,25 +535,29 @@ class ExecutionManager:
             raise KeyError(f"no execution {execution_id!r}")
         return self._view_from_record(rec, steps=steps)
 
-    async def list(self, status: ExecutionStatus | None = None) -> list[ExecutionSummary]:
-        rows = await asyncio.to_thread(self.store.list_execution_summaries, None)
-        out = []
-        for row in rows:
-            run = self.runs.get(row.id)
-            if run is not None:
-                item = ExecutionSummary(id=run.id, plan_id=run.plan_id, status=run.status, fleet=run.fleet.kind,
-                                        sim_time_s=round(run.fleet.t, 3), sea=run.options.sea,
-                                        time_scale=run.options.time_scale, seed=run.options.seed,
-                                        progress=run.fleet.progress(), created_at=run.created_at,
-                                        updated_at=run.updated_at)
-            else:
-                known = {k: v for k, v in row.summary.items() if k in ExecutionSummary.model_fields}
-                item = ExecutionSummary.model_validate({**known, "id": row.id, "plan_id": row.plan_id,
-                                                        "status": row.status, "created_at": row.created_at,
-                                                        "updated_at": row.updated_at})
-            if status is None or item.status == status:
+    async def list(self, status: ExecutionStatus | None = None, limit: int = 1000,
+                   offset: int = 0) -> list[ExecutionSummary]:
+        """Newest first, from the store's summaries (the live executions' own figures are fresher)."""
+        live = {run.id: ExecutionSummary(id=run.id, plan_id=run.plan_id, status=run.status, fleet=run.fleet.kind,
+                                         sim_time_s=round(run.fleet.t, 3), sea=run.options.sea,
+                                         time_scale=run.options.time_scale, seed=run.options.seed,
+                                         progress=run.fleet.progress(), created_at=run.created_at,
+                                         updated_at=run.updated_at)
+                for run in self.runs.values()}
+
+        def build() -> list[ExecutionSummary]:  # in a thread: a long history is many models
+            out = []
+            for row in self.store.list_execution_summaries(status, limit, offset):
+                item = live.get(row.id)
+                if item is None:
+                    known = {k: v for k, v in row.summary.items() if k in ExecutionSummary.model_fields}
+                    item = ExecutionSummary.model_validate({**known, "id": row.id, "plan_id": row.plan_id,
+                                                            "status": row.status, "created_at": row.created_at,
+                                                            "updated_at": row.updated_at})
                 out.append(item)
-        return out
+            return out
+
+        return await asyncio.to_thread(build)
 
     async def events(self, execution_id: str, after: int = 0, limit: int = 10000) -> list[dict[str, Any]]:
         """The stored messages after `after`, in order (a live execution's are written first)."""
@@ -563,8 +567,11 @@ class ExecutionManager:
             await run.writer.flush(FLUSH_WAIT_S)
         elif await asyncio.to_thread(self.store.get_execution, execution_id) is None:
             raise KeyError(f"no execution {execution_id!r}")
-        rows = await asyncio.to_thread(self.store.list_events, execution_id, after, limit)
-        return [parse_message({"execution_id": execution_id, **r}) for r in rows]
+        def read() -> list[dict[str, Any]]:  # in a thread: up to `limit` messages parsed and checked
+            return [parse_message({"execution_id": execution_id, **r})
+                    for r in self.store.list_events(execution_id, after, limit)]
+
+        return await asyncio.to_thread(read)
 
     async def opening(self, execution_id: str) -> list[dict[str, Any]]:
         """What a WebSocket is sent first: the state, and for an execution that is over, the same

@@ -184,12 +184,15 @@ class SqlStore:
                 else self._rows(self._EXEC + " ORDER BY created_at, id"))
         return [self._record(r) for r in rows]
 
-    def list_execution_summaries(self, status: str | None = None) -> list[ExecutionSummaryRow]:
+    def list_execution_summaries(self, status: str | None = None, limit: int = 10000,
+                                 offset: int = 0) -> list[ExecutionSummaryRow]:
         # the state column is read only for rows written before summaries were kept
         sql = ("SELECT id, plan_id, status, created_at, updated_at, summary, "
                "CASE WHEN summary IS NULL THEN state END FROM executions")
-        rows = (self._rows(sql + " WHERE status = ? ORDER BY created_at DESC, id", (status,)) if status
-                else self._rows(sql + " ORDER BY created_at DESC, id"))
+        page = " ORDER BY created_at DESC, id LIMIT ? OFFSET ?"
+        limit, offset = max(0, min(int(limit), MAX_SEQ)), max(0, min(int(offset), MAX_SEQ))
+        rows = (self._rows(sql + " WHERE status = ?" + page, (status, limit, offset)) if status
+                else self._rows(sql + page, (limit, offset)))
         return [ExecutionSummaryRow(r[0], r[1], r[2], json.loads(r[5]) if r[5] else _legacy_summary(r[6]),
                                     r[3], r[4]) for r in rows]
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import json
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, WebSocket, status
 from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from ...execution import imc_export
 from ...execution.fleet import BindingError, DispatchError, FleetOptions
@@ -165,11 +167,20 @@ async def start_execution(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest | N
         raise HTTPException(422, detail=[{"loc": ["body"], "msg": str(e), "type": "value_error"}]) from None
 
 
+# long answers are serialised in a thread: the event loop runs the executions meanwhile
+_SUMMARIES = TypeAdapter(list[ExecutionSummary])
+
+
+async def _json(dump: Callable[[Any], bytes | str], items: Any) -> Response:
+    return Response(await asyncio.to_thread(dump, items), media_type="application/json")
+
+
 @router.get("/api/executions", response_model=list[ExecutionSummary])
-async def list_executions(mgr: _MGR, status_: ExecutionStatus | None = Query(None, alias="status")
-                          ) -> list[ExecutionSummary]:
-    """Every execution, newest first."""
-    return await mgr.list(status_)
+async def list_executions(mgr: _MGR, status_: ExecutionStatus | None = Query(None, alias="status"),
+                          limit: int = Query(1000, ge=1, le=10000), offset: int = Query(0, ge=0, le=MAX_SEQ)
+                          ) -> Response:
+    """Executions, newest first (`limit` and `offset` page them)."""
+    return await _json(_SUMMARIES.dump_json, await mgr.list(status_, limit, offset))
 
 
 @router.get("/api/executions/{execution_id}", response_model=ExecutionView,
@@ -185,11 +196,12 @@ async def get_execution(execution_id: ExecutionId, mgr: _MGR,
 @router.get("/api/executions/{execution_id}/events", response_model=list[ExecutionMessage],
             responses={404: {"description": "no such execution"}})
 async def execution_events(execution_id: ExecutionId, mgr: _MGR, after: int = Query(0, ge=0, le=MAX_SEQ),
-                           limit: int = Query(10000, ge=1, le=100000)) -> list[dict[str, Any]]:
+                           limit: int = Query(10000, ge=1, le=100000)) -> Response:
     """Every stored message (events, alerts, proposals, vehicle notices, the end), in order, each with
     its `seq` (pass `after` to page)."""
     try:
-        return await mgr.events(execution_id, after=after, limit=limit)
+        # stored messages were checked against ExecutionMessage as they were read (models.execution.parse_message)
+        return await _json(json.dumps, await mgr.events(execution_id, after=after, limit=limit))
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
 
