@@ -496,7 +496,7 @@ def test_restart_resumes_running_executions_and_interrupts_only_what_cannot_go_o
     doc = mixed_mission()
     with make_client(tmp_path) as c:
         mid = c.post("/api/missions", json=doc, headers=OP).json()["id"]
-        pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 3}, headers=OP).json()["id"]
+        pid = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 8}, headers=OP).json()["id"]
         eid = start(c, pid, time_scale=500)["id"]
         gone = start(c, pid, time_scale=500)["id"]
         wait_for(c, eid, lambda v: v["progress"]["steps_done"] >= 1)

@@ -40,17 +40,19 @@ async def solve_and_store(store: Store, bus: EventBus, pool: SolverPool, *, miss
     pool.ensure_capacity(time_limit_s)
     bus.publish(topic, wire(PlanningStarted(plan_id=plan_id, engine=engine, time_limit_s=time_limit_s)))
     # a placeholder row: a server killed mid-solve leaves it, and start-up marks it interrupted
+    # on the loop on purpose: nothing may run between the capacity check and the pool taking the solve
     store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "solving", "engine": engine,
                      "solve_time_s": 0.0})
     try:
         out = await pool.solve(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
                                plan_id=plan_id, on_progress=on_progress)
     except BaseException:
+        # written whole even when this task is being cancelled (shutdown): the row must not stay "solving"
         store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "error", "engine": engine,
                          "solve_time_s": round(time.monotonic() - t0, 3),
                          "message": "the solve did not run (server busy or shutting down)"})
         raise
-    store.save_plan(out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
+    await asyncio.to_thread(store.save_plan, out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
     bus.publish(topic, wire(PlanningDone(plan_id=plan_id, status=out.plan.status, makespan_s=out.plan.makespan_s)))
     return out
 

@@ -264,7 +264,7 @@ async def vehicle_imc(plan_id: str, vehicle: str, store: StoreDep,
                                                         description="Unix time of dispatch (default now)")
                       ) -> Response:
     """That vehicle's part of the plan as one serialized IMC PlanSpecification (binary, as DUNE reads it)."""
-    plan, mission = _plan_and_mission(store, plan_id)
+    plan, mission = await asyncio.to_thread(_plan_and_mission, store, plan_id)
     if vehicle not in {v.id for v in mission.vehicles}:
         raise HTTPException(404, detail=f"no vehicle {vehicle!r} in the plan's mission")
     data = await asyncio.to_thread(imc_export.export_vehicle_plan, plan, mission, vehicle, timed=timed,
