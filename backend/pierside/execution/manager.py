@@ -555,7 +555,11 @@ class ExecutionManager:
                                                             "status": row.status, "created_at": row.created_at,
                                                             "updated_at": row.updated_at})
                 out.append(item)
-            return out
+            if offset == 0:  # started a moment ago, its first snapshot not written yet
+                seen = {i.id for i in out}
+                out[:0] = sorted((i for i in live.values() if i.id not in seen and status in (None, i.status)),
+                                 key=lambda i: i.created_at, reverse=True)
+            return out[:limit]
 
         return await asyncio.to_thread(build)
 
