@@ -20,7 +20,7 @@ MAX_TIME_SCALE = 10_000.0
 
 
 class Fleets:
-    def __init__(self, link: Any = None) -> None:
+    def __init__(self, link: object | None = None) -> None:
         self.link = link  # the IMC link (its own branch); unused by the simulator
 
     def kinds(self) -> set[FleetKind]:
