@@ -3,7 +3,7 @@
     pierside plan MISSION.json [--engine lpg] [--time-limit S] [-o PLAN.json] [--pddl DIR]
     pierside check MISSION.json PLAN.json
     pierside engines
-    pierside imc PLAN.json MISSION.json VEHICLE -o OUT.imc
+    pierside imc PLAN.json MISSION.json VEHICLE -o OUT.imc [--timed --padding S --dispatch-at T]
     pierside split MISSION.json --max-survey-s 1800 -o SPLIT.json
     pierside serve
 """
@@ -102,10 +102,24 @@ def cmd_engines(_: argparse.Namespace) -> int:
 
 
 def cmd_imc(a: argparse.Namespace) -> int:
-    from .execution.imc_export import export_vehicle_plan
+    from .execution.imc_export import export_vehicle_plan, parse_instant
 
-    plan = PlanDocument.model_validate_json(Path(a.plan).read_bytes())
-    data = export_vehicle_plan(plan, _load_mission(a.mission), a.vehicle, timed=a.timed, padding_s=a.padding)
+    mission = _load_mission(a.mission)
+    try:
+        plan = PlanDocument.model_validate_json(Path(a.plan).read_bytes())
+    except FileNotFoundError:
+        raise SystemExit(f"pierside: no such file: {a.plan}") from None
+    except ValidationError as e:
+        raise SystemExit(f"pierside: {a.plan} is not a valid plan document: {e.error_count()} error(s)") from None
+    if a.padding < 0:
+        raise SystemExit("pierside: --padding must be >= 0")
+    try:
+        at = parse_instant(a.dispatch_at) if a.dispatch_at is not None else None
+        data = export_vehicle_plan(plan, mission, a.vehicle, timed=a.timed, padding_s=a.padding, dispatch_at=at)
+    except KeyError:
+        raise SystemExit(f"pierside: no vehicle {a.vehicle!r} in the mission") from None
+    except ValueError as e:
+        raise SystemExit(f"pierside: {e}") from None
     Path(a.output).write_bytes(data)
     print(f"wrote {len(data)} bytes to {a.output}")
     return 0
@@ -150,8 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     i.add_argument("mission")
     i.add_argument("vehicle")
     i.add_argument("-o", "--output", required=True)
-    i.add_argument("--timed", action="store_true")
-    i.add_argument("--padding", type=float, default=0.0)
+    i.add_argument("--timed", action="store_true", help="hold before each step until its padded start")
+    i.add_argument("--padding", "--padding-s", type=float, default=0.0, help="slack per step for --timed, s")
+    i.add_argument("--dispatch-at", help="plan time 0 for --timed: Unix seconds or ISO 8601, in the vehicle's "
+                   "clock (default: now)")
     i.set_defaults(fn=cmd_imc)
     sp = sub.add_parser("split", help="split surveys longer than a limit into parts for several vehicles")
     sp.add_argument("mission")

@@ -5,6 +5,10 @@ keep only what they decided (who does what, in which order, and who goes first a
 place), recompute every duration and energy from the instance, and give each step the earliest
 start that respects: the vehicle's previous step, and at every place the vehicle that was there
 before having left before the next one arrives.
+
+Durations include what DUNE takes beyond distance / speed (`dune_timing`): a move that the
+export ends with a PopUp lasts its transit plus the PopUp, and a sample lasts the run out to its
+loiter circle plus the task's time on it; energy follows the durations, as the contract says.
 """
 
 from __future__ import annotations
@@ -12,7 +16,9 @@ from __future__ import annotations
 from collections import defaultdict
 from dataclasses import dataclass
 
+from ..models.mission import SampleTask
 from ..models.plan import PlanStep
+from . import dune_timing
 from .engines.base import RawStep
 from .instance import Instance
 
@@ -27,6 +33,8 @@ class _Step:
     order: int
     duration: float
     start: float = 0.0
+    popup_s: float = 0.0  # move: planned PopUp at its end (included in duration)
+    join_s: float = 0.0  # sample: planned run out to the loiter circle (included in duration)
 
     @property
     def end(self) -> float:
@@ -64,6 +72,8 @@ def retime(inst: Instance, raw: list[RawStep]) -> list[_Step]:
     by_vehicle: dict[str, list[_Step]] = defaultdict(list)
     for st in sorted(steps, key=lambda x: (x.raw.start, x.order)):
         by_vehicle[st.raw.vehicle].append(st)
+    for seq in by_vehicle.values():
+        _add_dune_time(inst, seq)
 
     # stays: (vehicle, place, arriving step or None for the start, leaving step or None, engine time)
     stays: dict[str, list[tuple[str, _Step | None, _Step | None, float]]] = defaultdict(list)
@@ -106,6 +116,25 @@ def retime(inst: Instance, raw: list[RawStep]) -> list[_Step]:
     raise DecodeError("the engine's ordering at shared places is cyclic")
 
 
+def _held(inst: Instance, task_id: str | None) -> bool:
+    task = inst.mission.task(task_id or "")
+    return isinstance(task, SampleTask) and task.held_by is not None
+
+
+def _add_dune_time(inst: Instance, seq: list[_Step]) -> None:
+    """One vehicle's steps in order: add the PopUps and loiter run-outs the vehicle will do."""
+    for k, st in enumerate(seq):
+        r = st.raw
+        if r.action == "move":
+            nxt = seq[k + 1].raw.action if k + 1 < len(seq) else None
+            if dune_timing.needs_popup(inst.dist(r.frm, r.to), nxt):
+                st.popup_s = dune_timing.POPUP_S
+        elif r.action == "sample" and not _held(inst, r.task):
+            # a held task's sample is instantaneous bookkeeping: the vehicle does not loiter for it
+            st.join_s = dune_timing.loiter_join_s(inst.vehicles[r.vehicle].speed)
+        st.duration += st.popup_s + st.join_s
+
+
 def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
     out: list[PlanStep] = []
     for st in sorted(retime(inst, raw), key=lambda x: (x.start, x.raw.vehicle, x.order)):
@@ -135,6 +164,8 @@ def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
                 duration_s=st.duration,
                 energy_wh=round(energy, 9),
                 path=path,
+                popup_s=st.popup_s if r.action == "move" else None,
+                loiter_join_s=st.join_s if r.action == "sample" else None,
             )
         )
     return out

@@ -21,6 +21,7 @@ from .decode import DecodeError, build_steps, makespan
 from .engines import registry
 from .engines.base import EngineResult, Improvement, ProgressFn
 from .instance import Instance, compile_mission
+from .working_z import working_z_notes
 
 DIAGNOSIS_BUDGET_S = 8.0
 
@@ -135,7 +136,8 @@ def _plan(
         if not report.valid:
             return finish("error", name, "the engine's plan breaks the rules: " + "; ".join(report.problems[:5]),
                           check=report, **common)
-        return finish("solved", name, result.message, makespan_s=doc.makespan_s, steps=steps, check=report, **common)
+        return finish("solved", name, result.message, makespan_s=doc.makespan_s, steps=steps, check=report,
+                      notes=working_z_notes(mission, steps), **common)
 
     diag = _diagnose_failure(mission, inst, result, time_limit_s) if diagnose else None
     return finish(result.status, name, result.message, diagnosis=diag, **common)

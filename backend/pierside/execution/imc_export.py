@@ -7,10 +7,20 @@ carries `step=12;action=survey;task=area-1` for tracing. Maneuvers are chained i
 for transit, communicate (0 = surface) and payloads without an altitude, ALTITUDE for surveys
 and samples with a payload altitude; speeds are METERS_PS. A payload is switched on by a
 `SetEntityParameters` (entity = the payload's DUNE label, `Active=true`) in the maneuver's
-start_actions and off (`Active=false`) in its end_actions.
+start_actions and off (`Active=false`) in its end_actions (a vehicle whose `entities` maps the
+payload to null gets no switch).
 
-Timed plans carry `ScheduledGoto`s whose `arrival_time` is absolute (Unix seconds): the plan's
-time plus `dispatch_at` (default: now, rounded to the second).
+Every maneuver that has a `timeout` gets one sized on the time the plan gives it: twice that plus
+two minutes (`timeout_s`; NEPTUS sends 10,000 s for any maneuver, which on a 60-s loiter hides a
+stuck vehicle for hours). DUNE fails the plan when a maneuver overruns it. A Goto's yaw is -1,
+DUNE's "don't care" (0 would be "head north at the end"). A PopUp surfaces where the vehicle is
+and keeps station there for its `duration` (`FLG_CURR_POS | FLG_WAIT_AT_SURFACE |
+FLG_STATION_KEEP`): with `FLG_CURR_POS` alone DUNE ignores `duration` and waits for a fix.
+
+Timed plans carry `ScheduledGoto`s whose `arrival_time` is absolute: the plan's time plus
+`dispatch_at` (Unix seconds in the vehicle's clock; default: now, rounded to the second). A
+simulated DUNE's clock runs at its time multiplier: give it `dispatch_at` from the timestamps of
+its own messages, not the wall clock.
 
     python -m pierside.execution.imc_export PLAN.json MISSION.json VEHICLE -o out.imc [--timed --padding-s 60]
 """
@@ -24,6 +34,7 @@ import re
 import sys
 import time
 from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +53,37 @@ _DELAYED = {
 }
 
 
+def parse_instant(text: str) -> float:
+    """A dispatch instant from the command line: Unix seconds ("1781600000.5") or ISO 8601
+    ("2026-12-16T05:00:00Z"; without a zone: UTC). ValueError names what was wrong."""
+    try:
+        value = float(text)
+    except ValueError:
+        try:
+            when = datetime.fromisoformat(text.strip().replace("Z", "+00:00").replace("z", "+00:00"))
+        except ValueError:
+            raise ValueError(f"--dispatch-at {text!r} is neither Unix seconds nor an ISO 8601 time") from None
+        if when.tzinfo is None:
+            when = when.replace(tzinfo=UTC)
+        value = when.timestamp()
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"--dispatch-at {text!r} is not a time after 1970")
+    return value
+
+
 def plan_id_for(plan: PlanDocument, vehicle: str) -> str:
     return f"{plan.id}-{vehicle}"[:64]
+
+
+TIMEOUT_FACTOR = 2.0
+TIMEOUT_MARGIN_S = 120.0
+IMC_MAX_TIMEOUT_S = 65535  # uint16 seconds
+YAW_DONT_CARE = -1.0
+
+
+def timeout_s(expected_s: float) -> int:
+    """A maneuver's timeout: twice the time the plan gives it plus two minutes, in uint16 s."""
+    return min(IMC_MAX_TIMEOUT_S, math.ceil(TIMEOUT_FACTOR * max(0.0, expected_s) + TIMEOUT_MARGIN_S))
 
 
 def _settings_msgs(settings: list[mv.PayloadSetting]) -> list[Any]:
@@ -70,6 +110,7 @@ def _maneuver_msg(m: mv.Maneuver, dispatch_at: float) -> Any:
         msg.delayed = _DELAYED[m.delayed]
     elif isinstance(m, mv.Goto):
         msg = imcpy.Goto()
+        msg.yaw = YAW_DONT_CARE
     elif isinstance(m, mv.FollowPath):
         msg = imcpy.FollowPath()
         frame = LocalFrame(m.lon, m.lat)
@@ -92,7 +133,12 @@ def _maneuver_msg(m: mv.Maneuver, dispatch_at: float) -> Any:
         msg = imcpy.PopUp()
         msg.duration = int(round(m.duration_s))
         msg.radius = float(m.radius_m)
-        msg.flags = int(imcpy.PopUp.FlagsBits.CURR_POS) if m.current_position else 0
+        flags = 0
+        if m.current_position:
+            flags |= int(imcpy.PopUp.FlagsBits.CURR_POS)
+        if m.wait_at_surface:
+            flags |= int(imcpy.PopUp.FlagsBits.WAIT_AT_SURFACE) | int(imcpy.PopUp.FlagsBits.STATION_KEEP)
+        msg.flags = flags
     else:  # pragma: no cover - every Maneuver subclass is handled above
         raise TypeError(f"no IMC message for {type(m).__name__}")
     msg.lat, msg.lon = lat, lon
@@ -101,6 +147,8 @@ def _maneuver_msg(m: mv.Maneuver, dispatch_at: float) -> Any:
     if hasattr(msg, "speed") and not isinstance(m, mv.ScheduledGoto):
         msg.speed = float(m.speed_mps)
         msg.speed_units = imcpy.SpeedUnits.METERS_PS
+    if hasattr(msg, "timeout"):
+        msg.timeout = timeout_s(m.expected_s)
     if hasattr(msg, "custom"):
         msg.custom = f"step={m.step};action={m.action};task={m.task or ''};role={m.role}"
     return msg
@@ -164,7 +212,8 @@ _MAN_ID = re.compile(r"^\d+-s(\d+)-([a-z]+)$")
 def _maneuver_dict(pm: Any) -> dict[str, Any]:
     d = pm.data
     out: dict[str, Any] = {"id": pm.maneuver_id, "type": d.msg_name}
-    for f in ("lat", "lon", "z", "speed", "duration", "radius", "arrival_time", "travel_z", "flags"):
+    for f in ("lat", "lon", "z", "speed", "duration", "radius", "arrival_time", "travel_z", "flags", "timeout",
+              "yaw"):
         if hasattr(d, f):
             out[f] = getattr(d, f)
     for f in ("z_units", "speed_units", "travel_z_units", "delayed", "type"):
@@ -238,7 +287,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("-o", "--output", type=Path, help="output file (default: <plan id>-<vehicle>.imc)")
     ap.add_argument("--timed", action="store_true", help="ScheduledGoto arrivals on the padded schedule")
     ap.add_argument("--padding-s", type=float, default=0.0, help="slack per action for --timed, seconds")
-    ap.add_argument("--dispatch-at", type=float, default=None, help="Unix time of dispatch (default: now)")
+    ap.add_argument("--dispatch-at", default=None,
+                    help="dispatch instant for --timed, Unix seconds or ISO 8601, in the vehicle's clock (default: now)")
     args = ap.parse_args(list(argv) if argv is not None else None)
     try:
         plan = PlanDocument.model_validate(json.loads(args.plan.read_text()))
@@ -250,8 +300,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("error: --padding-s must be >= 0", file=sys.stderr)
         return 2
     try:
+        dispatch_at = parse_instant(args.dispatch_at) if args.dispatch_at is not None else None
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
         data = export_vehicle_plan(plan, mission, args.vehicle, timed=args.timed, padding_s=args.padding_s,
-                                   dispatch_at=args.dispatch_at)
+                                   dispatch_at=dispatch_at)
     except KeyError:
         print(f"error: no vehicle {args.vehicle!r} in the mission", file=sys.stderr)
         return 2

@@ -8,32 +8,47 @@ The translation (NEPTUS's planner plugin, paper section IV):
 
 - move          -> `Goto` to the step's last point at the transit depth (3 m), at the vehicle's
                    speed; a move whose path has intermediate points becomes a `FollowPath` at the
-                   transit depth. After a transit longer than `popup_after_m` (300 m) DUNE appends
-                   a surfacing `PopUp` for a GPS fix, unless the next action is a communicate
-                   (the vehicle surfaces for it anyway) or there is no next action.
+                   transit depth. A move whose plan step has `popup_s` > 0 (the planner puts it after
+                   a transit longer than 300 m unless the next action is a communicate or there is
+                   none, `core.dune_timing`) ends with a surfacing `PopUp` for a GPS fix; its time is
+                   part of the step. Plans made before `popup_s` existed get the same rule here.
 - survey        -> `FollowPath` along the survey step's path (exactly the path the rule checker
-                   verified for coverage), at the payload's altitude (`altitude_m` of the catalogue;
-                   transit depth for a payload without one), the payload switched on by a
-                   `SetEntityParameters` start action and off by an end action. We never emit
-                   `Rows`: DUNE would re-derive the lawnmower from (bearing, width, hstep) and the
-                   result could differ from the path whose coverage was checked.
-- sample        -> `Loiter` (circular, 15 m radius) at the task's point for the step's duration,
-                   at the payload's altitude (transit depth for the CTD), payload on/off as above.
-                   A torpedo-shaped LAUV cannot hover: underwater "station keeping" is a loiter.
+                   verified for coverage), at the payload's altitude (`altitude_m` of the catalogue)
+                   on a vehicle with an altimeter, else at a depth (`core.working_z`), the payload
+                   switched on by a `SetEntityParameters` start action and off by an end action. We
+                   never emit `Rows`: DUNE would re-derive the lawnmower from (bearing, width, hstep)
+                   and the result could differ from the path whose coverage was checked.
+- sample        -> `Loiter` (circular, 15 m radius) at the task's point, at the payload's working z
+                   as for surveys (transit depth for the CTD), payload on/off as above. DUNE counts
+                   a Loiter's duration from the moment it is on the circle: the Loiter's duration is
+                   the step's minus its planned run-out (`loiter_join_s`). A torpedo-shaped LAUV
+                   cannot hover: underwater "station keeping" is a loiter.
 - communicate   -> `StationKeeping` at the surface (z = 0) at the vehicle's depot for the duration.
+
+Payload entities: DUNE switches a payload by its entity label. `PAYLOAD_ENTITIES` holds the
+labels a real LAUV's DUNE configuration gives them (etc/hardware/lctr-a6xx: Imagenex 872 and
+Edgetech 2205 are both "Sidescan", Imagenex 837B "Multibeam"; "Camera" and "CTD" as on the
+LAUVs that carry them); a vehicle's `entities` ({payload: label}, null for none) overrides them.
+DUNE's Simulation profile (lauv-noptilus-1 -p Simulation, its EntityList) has none of these
+entities (no Sidescan, Multibeam, Camera nor CTD; a "CTD Simulator" feeds simulated CTD data
+and is no switch), and only warns "schedule: entity label ... not found": for a simulated
+vehicle set its `entities` to null for each payload, and no switch is sent.
 
 Timed variant (`timed=True`, the paper's "conservative plans with padded time between actions"):
 every step gets `padding_s` of slack on top of its planned duration and the plan is re-timed with
 those longer slots (`padded_schedule`: each vehicle's order kept; at every shared place the plan's
-order of vehicles kept with the padding as a safety margin). Arrivals are then timed: each move
-becomes a `ScheduledGoto` whose `arrival_s` is its padded arrival (padded start + nominal
-duration), so a vehicle that is early paces itself (or holds where it is) and a vehicle that is
-late by less than the padding is back on schedule at its next arrival. An action that is not
-reached by a move (a second communicate at the depot, the very first action) is preceded by a
-"wait" `ScheduledGoto` to the place it is already at, arriving at the action's padded start: the
-vehicle holds there until then. Actions that are reached by a move start as soon as the vehicle
-is there (they cannot collide: the arrival was timed). `arrival_s` is in plan time (seconds from
-dispatch); the IMC export adds the dispatch instant.
+order of vehicles kept with the padding as a safety margin). Departures are then timed: before
+every move (and before an action not reached by a move: a second communicate at the depot) a
+"wait" `ScheduledGoto` to the place the vehicle is already at holds it until the step's padded
+start; the move itself is a `Goto` at the planned speed. DUNE's ScheduledGoto has no speed: it
+drives at distance / time left, and at its maximum speed (1.6 m/s on a LAUV) once late, so a
+ScheduledGoto transit would burn more than the planned energy on a late vehicle. Holding at the
+start and moving at the planned pace keeps the planned speed and energy; a vehicle late by less
+than the padding is back on schedule at its next departure. `arrival_s` is in plan time (seconds
+from dispatch); the IMC export adds the dispatch instant, in the vehicle's clock.
+
+Every maneuver carries `expected_s`, the time the plan gives it (transit, PopUp, run-out plus
+loiter, ...): the IMC export sizes the maneuver timeouts from it.
 """
 
 from __future__ import annotations
@@ -42,28 +57,31 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Literal
 
+from ..core import dune_timing
+from ..core.dune_timing import LOITER_RADIUS_M, POPUP_AFTER_M
 from ..core.geo import distance_m, path_length_m
-from ..models.mission import Mission, SampleTask, SurveyTask
+from ..core.working_z import TRANSIT_DEPTH_M, ZUnits, working_z
+from ..models.mission import Mission, SampleTask, SurveyTask, Vehicle
 from ..models.plan import PlanDocument, PlanStep
 
-TRANSIT_DEPTH_M = 3.0
-POPUP_AFTER_M = 300.0
-POPUP_TIMEOUT_S = 120.0  # IMC PopUp.duration: longest the vehicle waits at the surface for a fix
-LOITER_RADIUS_M = 15.0
+# IMC PopUp.duration with FLG_WAIT_AT_SURFACE | FLG_STATION_KEEP: the time DUNE keeps station at
+# the surface before it goes down again (measured: it stays the whole duration, navigation taking
+# its GPS fixes meanwhile); ascent and descent come on top (`core.dune_timing.POPUP_S` is the sum)
+POPUP_SURFACE_S = dune_timing.POPUP_SURFACE_S
 STATION_RADIUS_M = 10.0
 IMC_MAX_DURATION_S = 65535  # Loiter/StationKeeping/PopUp durations are uint16 seconds
 SAME_PLACE_M = 1.0
 
-# DUNE entity labels of the payloads (the built-in catalogue's; others: the name, capitalised)
-PAYLOAD_ENTITIES = {
+# DUNE entity labels of the payloads on a real LAUV (the module's words say where they come
+# from); a payload not listed: its name, capitalised; a vehicle's `entities` overrides them
+PAYLOAD_ENTITIES: dict[str, str] = {
     "sidescan": "Sidescan",
     "multibeam": "Multibeam",
-    "edgetech": "Edgetech 2205",
+    "edgetech": "Sidescan",
     "camera": "Camera",
     "ctd": "CTD",
 }
 
-ZUnits = Literal["DEPTH", "ALTITUDE"]
 Role = Literal["step", "popup", "wait"]
 
 
@@ -90,6 +108,7 @@ class Maneuver:
     speed_mps: float
     planned_start_s: float  # the step's planned start (padded start when timed)
     planned_duration_s: float  # the step's planned duration
+    expected_s: float = 0.0  # this maneuver's own share of the plan's time (timeouts are sized on it)
     payload: str | None = None
     start_settings: list[PayloadSetting] = field(default_factory=list)
     end_settings: list[PayloadSetting] = field(default_factory=list)
@@ -135,28 +154,30 @@ class StationKeeping(Maneuver):
 
 @dataclass(kw_only=True)
 class PopUp(Maneuver):
-    duration_s: float = POPUP_TIMEOUT_S
+    # DUNE's PopUp (Maneuver/Multiplexer/PopUp.hpp): with FLG_CURR_POS it surfaces where the
+    # vehicle is; with only that flag it ignores `duration` and waits for a fix as long as that
+    # takes (31-38 s in all, here). With FLG_WAIT_AT_SURFACE / FLG_STATION_KEEP (DUNE sets both
+    # when either is set) it keeps station at the surface for `duration` and then goes down: the
+    # time is the plan's, not the GPS's.
+    duration_s: float = POPUP_SURFACE_S
     radius_m: float = STATION_RADIUS_M
-    current_position: bool = True  # FLG_CURR_POS: surface where the vehicle is
+    current_position: bool = True  # FLG_CURR_POS
+    wait_at_surface: bool = True  # FLG_WAIT_AT_SURFACE | FLG_STATION_KEEP: at the surface for `duration_s`
 
 
-def payload_entity(payload: str) -> str:
+def payload_entity(payload: str, vehicle: Vehicle | None = None) -> str | None:
+    """The vehicle's entity label for the payload (None: it has none, nothing is switched)."""
+    if vehicle is not None and vehicle.entities is not None and payload in vehicle.entities:
+        return vehicle.entities[payload]
     return PAYLOAD_ENTITIES.get(payload, payload[:1].upper() + payload[1:])
 
 
-def _payload_on(payload: str) -> tuple[list[PayloadSetting], list[PayloadSetting]]:
-    ent = payload_entity(payload)
+def _payload_on(payload: str | None, vehicle: Vehicle) -> tuple[list[PayloadSetting], list[PayloadSetting]]:
+    ent = payload_entity(payload, vehicle) if payload else None
+    if ent is None:
+        return [], []
     return ([PayloadSetting(entity=ent, params={"Active": "true"})],
             [PayloadSetting(entity=ent, params={"Active": "false"})])
-
-
-def working_z(mission: Mission, payload: str | None) -> tuple[float, ZUnits]:
-    """Where a payload works: its catalogue altitude above the bottom, else the transit depth."""
-    if payload is not None:
-        spec = mission.catalogue().get(payload)
-        if spec is not None and spec.altitude_m is not None:
-            return float(spec.altitude_m), "ALTITUDE"
-    return TRANSIT_DEPTH_M, "DEPTH"
 
 
 def vehicle_steps(plan: PlanDocument, vehicle: str) -> list[tuple[int, PlanStep]]:
@@ -245,6 +266,15 @@ def _relax(plan: PlanDocument, by_vehicle: dict[str, list[int]], edges: list[tup
 
 
 # -- the translation ----------------------------------------------------------------------------
+def _popup_s(step: PlanStep, path: list[tuple[float, float]], nxt: PlanStep | None, after_m: float) -> float:
+    """The PopUp time planned at the end of this move; plans made before `popup_s` existed get
+    the planner's rule with the threshold `after_m` (their steps do not include the time)."""
+    if step.popup_s is not None:
+        return float(step.popup_s)
+    nxt_action = nxt.action if nxt is not None else None
+    return dune_timing.POPUP_S if dune_timing.needs_popup(path_length_m(path), nxt_action, after_m) else 0.0
+
+
 def vehicle_maneuvers(
     plan: PlanDocument,
     mission: Mission,
@@ -273,61 +303,65 @@ def vehicle_maneuvers(
     prev_z: tuple[float, ZUnits] = (0.0, "DEPTH")
     for k, (i, s) in enumerate(steps):
         t0 = schedule[i] if (timed and schedule is not None) else float(s.start_s)
+        dur = float(s.duration_s)
         common = {"vehicle": vehicle, "step": i, "action": s.action, "task": s.task,
-                  "planned_start_s": t0, "planned_duration_s": float(s.duration_s)}
+                  "planned_start_s": t0, "planned_duration_s": dur}
         start_ll = _lonlat(plan, s.from_, s.path[0] if s.path else None)
         end_ll = _lonlat(plan, s.to, s.path[-1] if s.path else None)
         reached_by_move = k > 0 and steps[k - 1][1].action in ("move", "survey") and s.action != "move"
-        if timed and s.action != "move" and not reached_by_move and t0 > 1e-6:
+        if timed and not reached_by_move and t0 > 1e-6:
+            # hold where the vehicle is until the step's padded start (the module's words say why)
             out.append(ScheduledGoto(man_id=mid(i, "wait"), role="wait", lon=start_ll[0], lat=start_ll[1],
                                      z=prev_z[0], z_units=prev_z[1], speed_mps=speed, arrival_s=t0,
                                      travel_z=prev_z[0], travel_z_units=prev_z[1], **common))
         if s.action == "move":
-            path = [tuple(p) for p in (s.path or [start_ll, end_ll])]
-            if timed:
-                out.append(ScheduledGoto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1],
-                                         z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed,
-                                         arrival_s=t0 + float(s.duration_s), **common))
-            elif len(path) > 2:
+            path = [(float(p[0]), float(p[1])) for p in (s.path or [start_ll, end_ll])]
+            nxt = steps[k + 1][1] if k + 1 < len(steps) else None
+            popup = _popup_s(s, path, nxt, popup_after_m)
+            transit = max(0.0, dur - popup)
+            if len(path) > 2:
                 out.append(FollowPath(man_id=mid(i, "move"), lon=path[0][0], lat=path[0][1],
                                       z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed,
-                                      points=[(float(p[0]), float(p[1])) for p in path], **common))
+                                      points=path, expected_s=transit, **common))
             else:
                 out.append(Goto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1], z=TRANSIT_DEPTH_M,
-                                z_units="DEPTH", speed_mps=speed, **common))
+                                z_units="DEPTH", speed_mps=speed, expected_s=transit, **common))
             prev_z = (TRANSIT_DEPTH_M, "DEPTH")
-            nxt = steps[k + 1][1] if k + 1 < len(steps) else None
-            if nxt is not None and nxt.action != "communicate" and path_length_m(path) > popup_after_m:
+            if popup > 0:
                 out.append(PopUp(man_id=mid(i, "popup"), role="popup", lon=end_ll[0], lat=end_ll[1],
-                                 z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed, **common))
+                                 z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed, expected_s=popup,
+                                 **common))
         elif s.action == "survey":
             task = tasks.get(s.task or "")
             payload = task.payload if isinstance(task, SurveyTask) else None
-            z, zu = working_z(mission, payload)
-            on, off = _payload_on(payload) if payload else ([], [])
+            z, zu = working_z(mission, veh, payload)
+            on, off = _payload_on(payload, veh)
             path = [(float(p[0]), float(p[1])) for p in (s.path or [start_ll, end_ll])]
             out.append(FollowPath(man_id=mid(i, "survey"), lon=path[0][0], lat=path[0][1], z=z, z_units=zu,
                                   speed_mps=speed, points=path, payload=payload, start_settings=on,
-                                  end_settings=off, **common))
+                                  end_settings=off, expected_s=dur, **common))
             prev_z = (z, zu)
         elif s.action == "sample":
             task = tasks.get(s.task or "")
             payload = task.payload if isinstance(task, SampleTask) else None
             point = tuple(task.point) if isinstance(task, SampleTask) else start_ll
-            z, zu = working_z(mission, payload)
-            on, off = _payload_on(payload) if payload else ([], [])
-            chunks = _chunks(float(s.duration_s))
-            for c, dur in enumerate(chunks):
+            z, zu = working_z(mission, veh, payload)
+            on, off = _payload_on(payload, veh)
+            join = float(s.loiter_join_s or 0.0)
+            chunks = _chunks(max(0.0, dur - join))
+            for c, hold in enumerate(chunks):
                 out.append(Loiter(man_id=mid(i, "sample"), lon=point[0], lat=point[1], z=z, z_units=zu,
-                                  speed_mps=speed, duration_s=dur, payload=payload,
+                                  speed_mps=speed, duration_s=hold, payload=payload,
                                   start_settings=on if c == 0 else [],
-                                  end_settings=off if c == len(chunks) - 1 else [], **common))
+                                  end_settings=off if c == len(chunks) - 1 else [],
+                                  expected_s=hold + (join if c == 0 else 0.0), **common))
             prev_z = (z, zu)
         else:  # communicate: at the surface at the depot
             depot = tuple(veh.depot)
-            for dur in _chunks(float(s.duration_s)):
+            for hold in _chunks(dur):
                 out.append(StationKeeping(man_id=mid(i, "communicate"), lon=depot[0], lat=depot[1], z=0.0,
-                                          z_units="DEPTH", speed_mps=speed, duration_s=dur, **common))
+                                          z_units="DEPTH", speed_mps=speed, duration_s=hold, expected_s=hold,
+                                          **common))
             prev_z = (0.0, "DEPTH")
     return out
 

@@ -69,6 +69,25 @@ class Vehicle(_Strict):
     move_w: float = Field(14.0, ge=0, le=100_000, description="Propulsion power while moving, W")
     payloads: list[str] = Field(default_factory=list, max_length=32)
     available: bool = Field(True, description="False keeps the vehicle out of planning")
+    # additive fields (contract v1.1)
+    altimeter: bool = Field(
+        True,
+        description=(
+            "Whether the vehicle can hold an altitude above the bottom. Without one, payloads that work at "
+            "an altitude (sidescan, multibeam, edgetech, camera) work at 3 m depth instead, and the plan's "
+            "notes say so"
+        ),
+    )
+    entities: dict[str, str | None] | None = Field(
+        None,
+        max_length=32,
+        description=(
+            "The vehicle's own entity labels (as its IMC EntityList names them) of its payloads, "
+            "{payload: label}, over the defaults (sidescan: Sidescan, multibeam: Multibeam, edgetech: "
+            "Sidescan, camera: Camera, ctd: CTD); null: the vehicle has no such entity, the plan does "
+            "not switch the payload"
+        ),
+    )
 
     @field_validator("depot", "position", mode="before")
     @classmethod
@@ -84,6 +103,14 @@ class Vehicle(_Strict):
     def _unique_payloads(cls, v: list[str]) -> list[str]:
         if len(set(v)) != len(v):
             raise ValueError("a payload is listed twice")
+        return v
+
+    @field_validator("entities")
+    @classmethod
+    def _entity_labels(cls, v: dict[str, str | None] | None) -> dict[str, str | None] | None:
+        for payload, label in (v or {}).items():
+            if label is not None and not (0 < len(label) <= 64 and label.isprintable()):
+                raise ValueError(f"entities[{payload!r}]: a label is 1 to 64 printable characters")
         return v
 
     @property

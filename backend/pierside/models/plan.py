@@ -24,6 +24,21 @@ class PlanStep(BaseModel):
     duration_s: float
     energy_wh: float
     path: list[LonLat] | None = Field(None, description="Move and survey: the polyline followed")
+    # additive fields
+    popup_s: float | None = Field(
+        None,
+        description=(
+            "Move: seconds of its duration spent surfacing for a GPS fix at its end (the PopUp DUNE runs "
+            "after a long transit), 0 for none; null in plans made before this was planned"
+        ),
+    )
+    loiter_join_s: float | None = Field(
+        None,
+        description=(
+            "Sample: seconds of its duration spent running out to the loiter circle before the task's "
+            "time on it starts; null in plans made before this was planned"
+        ),
+    )
 
     @property
     def end_s(self) -> float:
@@ -92,6 +107,11 @@ class PlanDocument(BaseModel):
     first_plan_s: float | None = Field(None, description="Seconds until the engine's first valid plan")
     created_at: str | None = None
     check: CheckReport | None = Field(None, description="The rule checker's verdict on this plan")
+    notes: list[str] = Field(
+        default_factory=list,
+        description="What the operator should know about how the vehicles will do this plan, in words "
+        "(e.g. a vehicle without an altimeter surveying at a depth instead of an altitude)",
+    )
     improvements: list[dict[str, float]] = Field(
         default_factory=list, description="Anytime progress: [{t_s, makespan_s}] as better plans were found"
     )
