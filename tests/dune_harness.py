@@ -1,0 +1,206 @@
+"""A minimal IMC console for the DUNE tests: start a DUNE, send it a plan, time its maneuvers.
+
+Test-only, on purpose small (the product's IMC link is elsewhere): one UDP socket on loopback,
+`Announce` and `Heartbeat` at 1 Hz to the vehicle, `PlanControl` START with a request id, and
+from what DUNE sends only the messages used here, chosen by the header's message id before
+anything is decoded (DUNE sends ~8,000 messages/s at x10).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import struct
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import imcpy
+from requirements import DUNE_DIR
+
+OWN_ID = 0x4201  # this test console's IMC id (a CCU address outside DUNE's vehicles)
+_KEEP = {
+    imcpy.PlanControl().msg_id,
+    imcpy.PlanControlState().msg_id,
+    imcpy.EntityList().msg_id,
+    imcpy.VehicleState().msg_id,
+}
+_HDR = struct.Struct("<HHHdHBHB")  # sync, mgid, size, timestamp, src, src_ent, dst, dst_ent
+
+
+@dataclass
+class Run:
+    """What one plan did on DUNE: the result and each maneuver's start/end in vehicle seconds."""
+
+    result: str  # "completed" | "failed" | "timeout" | "refused"
+    info: list[str] = field(default_factory=list)
+    # man_id -> [start, end] in the vehicle's clock, seconds since `t0`
+    maneuvers: dict[str, list[float]] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+
+    def durations(self) -> dict[str, float]:
+        return {k: v[1] - v[0] for k, v in self.maneuvers.items() if len(v) == 2}
+
+
+class Dune:
+    """One DUNE (start-dune) on instance K, its telemetry to 127.0.0.1:`own_port`."""
+
+    def __init__(self, vehicle: str, instance: int, own_port: int, *, mult: float = 10,
+                 altimeter: bool = True, lat: float = 41.186, lon: float = -8.704) -> None:
+        self.vehicle, self.mult = vehicle, float(mult)
+        self.addr = ("127.0.0.1", 6002 + instance)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind(("127.0.0.1", own_port))
+        self.sock.settimeout(0.05)
+        self.log = open(Path(os.environ.get("TMPDIR", "/tmp")) / f"dune-test-{instance}.log", "wb")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [str(DUNE_DIR / "start-dune"), "--vehicle", vehicle, "--instance", str(instance),
+             "--peer", f"127.0.0.1:{own_port}", "--mult", f"{mult:g}", "--altimeter",
+             "true" if altimeter else "false", "--lat", str(lat), "--lon", str(lon)],
+            stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.imc_id: int | None = None
+        self._last_beat = 0.0
+        # the vehicle's clock (its messages' timestamps): DUNE's clock runs x`mult` in simulation,
+        # so absolute times for it (ScheduledGoto arrivals) are in this clock, not the wall's
+        self.clock = 0.0
+
+    # -- transport --------------------------------------------------------------------------
+    def send(self, msg: object) -> None:
+        msg.src = OWN_ID  # type: ignore[attr-defined]
+        if self.imc_id is not None:
+            msg.dst = self.imc_id  # type: ignore[attr-defined]
+        msg.set_timestamp_now()  # type: ignore[attr-defined]
+        self.sock.sendto(bytes(imcpy.Packet.serialize(msg)), self.addr)
+
+    def _beat(self) -> None:
+        now = time.monotonic()
+        if now - self._last_beat < 1.0:
+            return
+        self._last_beat = now
+        ann = imcpy.Announce()
+        ann.sys_name = "pierside-test"
+        ann.sys_type = imcpy.SystemType.CCU
+        ann.owner = 0xFFFF
+        ann.services = f"imc+udp://127.0.0.1:{self.sock.getsockname()[1]}/"
+        self.send(ann)
+        self.send(imcpy.Heartbeat())
+
+    def recv(self) -> object | None:
+        """The next kept message from the vehicle (None after 50 ms of nothing kept)."""
+        self._beat()
+        try:
+            data, _ = self.sock.recvfrom(65535)
+        except TimeoutError:
+            return None
+        if len(data) < _HDR.size:
+            return None
+        _sync, mgid, _size, ts, src, *_ = _HDR.unpack_from(data)
+        self.clock = max(self.clock, ts)
+        if mgid not in _KEEP:
+            return None
+        self.imc_id = src  # only the vehicle sends to this socket (DUNE's Announce goes elsewhere)
+        msg = imcpy.Packet.deserialize(data)
+        return msg
+
+    # -- operations -------------------------------------------------------------------------
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = self.recv()
+            if (m is not None and m.msg_name == "VehicleState"
+                    and m.op_mode == imcpy.VehicleState.OperationModeEnum.SERVICE):
+                return
+        raise RuntimeError(f"{self.vehicle}: not ready after {timeout_s} s")
+
+    def settle(self, seconds: float) -> None:
+        """Keep reading (and heart-beating) for a while, wall seconds."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.recv()
+
+    def entity_labels(self, timeout_s: float = 10.0) -> list[str]:
+        """The labels of the vehicle's EntityList (asked for with a QUERY)."""
+        q = imcpy.EntityList()
+        q.op = imcpy.EntityList.OperationEnum.QUERY
+        end, asked = time.monotonic() + timeout_s, 0.0
+        while time.monotonic() < end:
+            if time.monotonic() - asked > 2.0:
+                self.send(q)
+                asked = time.monotonic()
+            m = self.recv()
+            if m is not None and m.msg_name == "EntityList" and m.op == imcpy.EntityList.OperationEnum.REPORT:
+                return [kv.split("=", 1)[0] for kv in m.list.split(";") if kv]
+        raise RuntimeError("no EntityList")
+
+    def run_plan(self, spec: object, *, t0: float | None = None, timeout_s: float = 180.0,
+                 retries: int = 6) -> Run:
+        """Start the PlanSpecification and follow it to its end. Maneuver times are in the
+        vehicle's clock from `t0` (default: when DUNE said "plan loaded")."""
+        run = Run(result="timeout")
+        req = 0
+        fixed_t0 = t0
+        sent_at = 0.0
+        current: str | None = None
+        deadline = time.monotonic() + timeout_s
+        loaded = False
+        while time.monotonic() < deadline:
+            if not loaded and time.monotonic() - sent_at > 3.0:
+                if req >= retries:
+                    run.result = "refused"
+                    return run
+                req += 1
+                pc = imcpy.PlanControl()
+                pc.type = imcpy.PlanControl.TypeEnum.REQUEST
+                pc.op = imcpy.PlanControl.OperationEnum.START
+                pc.request_id = req
+                pc.plan_id = spec.plan_id  # type: ignore[attr-defined]
+                pc.arg = spec
+                self.send(pc)
+                sent_at = time.monotonic()
+            m = self.recv()
+            if m is None:
+                continue
+            now = self.clock
+            if m.msg_name == "PlanControl" and m.type != imcpy.PlanControl.TypeEnum.REQUEST:
+                run.info.append(m.info)
+                if m.type == imcpy.PlanControl.TypeEnum.SUCCESS and 0 < m.request_id <= req and not loaded:
+                    loaded, t0 = True, (now if fixed_t0 is None else fixed_t0)
+                elif m.type == imcpy.PlanControl.TypeEnum.FAILURE:
+                    if not loaded and "CPU usage" in m.info:
+                        sent_at -= 1.0  # DUNE refuses plans right after start: send again soon
+                        continue
+                    run.result = "failed"
+                    run.errors.append(m.info)
+                    self._close_current(run, current, now, t0)
+                    return run
+                if loaded and "plan completed" in m.info:
+                    self._close_current(run, current, now, t0)
+                    run.result = "completed"
+                    return run
+            elif m.msg_name == "PlanControlState" and loaded and t0 is not None:
+                if m.state == imcpy.PlanControlState.StateEnum.EXECUTING and m.man_id and m.man_id != current:
+                    self._close_current(run, current, now, t0)
+                    current = m.man_id
+                    run.maneuvers.setdefault(current, [now - t0])
+            elif m.msg_name == "VehicleState" and m.last_error and m.last_error not in run.errors:
+                run.errors.append(m.last_error)
+        return run
+
+    def _close_current(self, run: Run, current: str | None, now: float, t0: float | None) -> None:
+        if current is not None and t0 is not None and len(run.maneuvers.get(current, [])) == 1:
+            run.maneuvers[current].append(now - t0)
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()  # start-dune execs dune: this PID is DUNE's
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self.log.close()
