@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import socket
 import struct
 import subprocess
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,11 +57,12 @@ class Dune:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", own_port))
         self.sock.settimeout(0.05)
+        self.workdir = tempfile.mkdtemp(prefix=f"dune-test-{instance}-")  # DUNE's db, logs, binary copy
         self.log = open(Path(os.environ.get("TMPDIR", "/tmp")) / f"dune-test-{instance}.log", "wb")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [str(DUNE_DIR / "start-dune"), "--vehicle", vehicle, "--instance", str(instance),
              "--peer", f"127.0.0.1:{own_port}", "--mult", f"{mult:g}", "--altimeter",
-             "true" if altimeter else "false", "--lat", str(lat), "--lon", str(lon)],
+             "true" if altimeter else "false", "--lat", str(lat), "--lon", str(lon), "--workdir", self.workdir],
             stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
         self.imc_id: int | None = None
         self._last_beat = 0.0
@@ -204,3 +207,4 @@ class Dune:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
         self.log.close()
+        shutil.rmtree(self.workdir, ignore_errors=True)

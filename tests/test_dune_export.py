@@ -12,7 +12,7 @@ circle to the point).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 from dune_harness import Dune, Run
@@ -76,6 +76,24 @@ def dune_factory() -> Iterator:
         d.stop()
 
 
+# DUNE's own health checks that abort a plan when the machine starves it of CPU (seen at load
+# average 20-38 on 2 cores): not the plan's fault, so the run is tried again (twice at most)
+STARVED = ("entity state timeout", "no measurements available", "CPU usage is too high", "vehicle state timeout")
+
+
+def _run(d: Dune, make_spec: Callable[[float], object], *, timed: bool = False, late_s: float = 0.0,
+         timeout_s: float = 240) -> Run:
+    """Run the plan `make_spec(dispatch_at)` on `d`, again if DUNE starved (fresh dispatch time).
+    `dispatch_at` is `late_s` before now in the vehicle's clock; a timed run's times count from it."""
+    for _ in range(3):
+        at = d.clock + 5.0 - late_s
+        run = d.run_plan(make_spec(at), t0=at if timed else None, timeout_s=timeout_s)
+        if not (run.result == "failed" and run.errors and all(any(x in e for x in STARVED) for e in run.errors)):
+            return run
+        d.settle(10.0)
+    return run
+
+
 def _rows(mans: list[mv.Maneuver], run: Run) -> list[tuple[mv.Maneuver, float]]:
     got = run.durations()
     return [(m, got[m.man_id]) for m in mans if m.man_id in got]
@@ -86,11 +104,10 @@ def test_no_altimeter_vehicle_completes_its_plan(dune_factory):
     mission = _mission(survey=True, altimeter=False)
     plan = _plan(mission)
     assert any("auv has no altimeter: its sidescan survey of box-1 runs at 3 m depth" in n for n in plan.notes)
-    spec = imc_export.plan_specification(plan, mission, "auv")
     assert {g["z_units"] for g in imc_export.decode_plan_specification(
         imc_export.export_vehicle_plan(plan, mission, "auv"))} == {"DEPTH"}
     d = dune_factory("lauv-xplore-1", 6, mult=10, altimeter=False)
-    run = d.run_plan(spec, timeout_s=240)
+    run = _run(d, lambda _at: imc_export.plan_specification(plan, mission, "auv"))
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     assert "plan completed" in run.info
     got = run.durations()
@@ -104,7 +121,7 @@ def test_planned_popups_and_loiters_match_dune(dune_factory):
     mans = mv.vehicle_maneuvers(plan, mission, "auv")
     assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "Goto", "StationKeeping"]
     d = dune_factory("lauv-noptilus-1", 5, mult=10)
-    run = d.run_plan(imc_export.plan_specification(plan, mission, "auv"), timeout_s=240)
+    run = _run(d, lambda _at: imc_export.plan_specification(plan, mission, "auv"))
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     rows = _rows(mans, run)
     assert len(rows) == len(mans)
@@ -127,11 +144,10 @@ def test_timed_plan_keeps_the_planned_pace_when_late(dune_factory):
     mission = _mission(survey=False)
     plan = _plan(mission)
     d = dune_factory("lauv-noptilus-1", 6, mult=10)
-    late_s = 150.0
-    at = d.clock + 5.0 - late_s  # dispatched "150 s ago" in the vehicle's clock: late from the start
+    late_s = 150.0  # dispatched "150 s ago" in the vehicle's clock: late from the start
     mans = mv.vehicle_maneuvers(plan, mission, "auv", timed=True, padding_s=60.0)
-    run = d.run_plan(imc_export.plan_specification(plan, mission, "auv", timed=True, padding_s=60.0,
-                                                   dispatch_at=at), t0=at, timeout_s=300)
+    run = _run(d, lambda at: imc_export.plan_specification(plan, mission, "auv", timed=True, padding_s=60.0,
+                                                           dispatch_at=at), timed=True, late_s=late_s, timeout_s=300)
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     got = run.durations()
     first = next(m for m in mans if m.action == "move" and m.role == "step")
