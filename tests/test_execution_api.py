@@ -152,8 +152,9 @@ def test_timed_execution_keeps_the_padded_schedule(client, planned):
     assert len(ends) == len(plan["steps"])
     for e in ends:
         assert e["planned_start_s"] >= plan["steps"][e["step"]]["start_s"] - 1e-3
-        if e["action"] == "move":  # timed arrivals: not early, and the padding absorbs the sea
-            assert -10.0 <= e["late_s"] <= 90.0
+        if e["action"] == "move":  # timed departures (a hold until then): never early; the padding absorbs the sea
+            assert e["actual_start_s"] >= e["planned_start_s"] - 1e-3
+            assert e["late_s"] <= 90.0
     v = client.get(f"/api/executions/{created['id']}").json()
     assert v["actual_makespan_s"] <= v["planned_makespan_s"] + 90
 

@@ -171,7 +171,8 @@ def test_calm_vs_rough_drift(solved):
 
 
 def test_table_one_shape(solved):
-    """Moves and surveys drift by tens of seconds to minutes; samples and communicates little."""
+    """Surveys drift by minutes, moves by tens of seconds either way (currents; their PopUps are
+    planned now), samples by seconds (their loiter run-out is planned), communicates hardly."""
     plan, mission = solved
     recs = []
     for seed in range(1, 6):
@@ -190,10 +191,11 @@ def test_table_one_shape(solved):
         by_action.setdefault(r.action, []).append(r.actual_duration_s - r.planned_duration_s)
     mean = {a: sum(xs) / len(xs) for a, xs in by_action.items()}
     assert set(mean) == {"move", "survey", "sample", "communicate"}
-    assert mean["move"] > 10.0 and mean["survey"] > 10.0
+    assert mean["survey"] > 30.0
+    assert max(by_action["move"]) - min(by_action["move"]) > 30.0  # the current helps or hinders
+    assert abs(mean["move"]) < mean["survey"] and mean["sample"] < mean["survey"]
     assert 0.0 <= mean["communicate"] < 2.0
-    assert mean["sample"] < min(mean["move"], mean["survey"])
-    assert mean["communicate"] < mean["sample"]
+    assert mean["communicate"] < mean["sample"] < 20.0
     # the fleet-wide table from dict records is the same computation
     from_dicts, from_recs = discrepancy_table([r.to_dict() for r in recs]), discrepancy_table(recs)
     assert [(r["vehicle"], r["action"], r["count"]) for r in from_dicts] == [
@@ -211,8 +213,9 @@ def test_timed_plan_keeps_its_padded_schedule(solved):
     assert sim.delivered() == {t.id for t in mission.tasks}
     for r in sim.records.values():
         assert r.status == "done"
-        if r.action == "move":  # arrivals are timed: never early (pacing or holding), late by less than the padding
-            assert r.actual_end_s >= r.planned_end_s - 10.0
+        if r.action == "move":  # departures are timed (a hold until then): never early; late by less than the padding
+            assert r.actual_start_s >= r.planned_start_s - 1e-6
+            assert r.actual_end_s <= r.planned_end_s + pad
     untimed = FleetSimulator(plan, mission, sea="realistic", seed=3)
     untimed.run()
     # the padded schedule's end is where the timed fleet ends; slower than running flat out

@@ -36,6 +36,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from ..core.dune_timing import loiter_join_s
 from ..core.geo import LocalFrame
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
@@ -381,11 +382,16 @@ class FleetSimulator:
             px, py = man.xy
             ph.append(_Phase(VERT, depth=sea.working_depth(px, py, m.z, m.z_units), moving=True,
                              label="surface" if m.z <= 0 and m.z_units == "DEPTH" else "dive"))
-            ph.append(_Phase(HOLD, left_s=m.duration_s + sea.timing_jitter_s(rng),
+            # DUNE's Loiter counts its duration only once on its circle: the run out to it comes first
+            join = loiter_join_s(v.speed) if isinstance(m, mv.Loiter) else 0.0
+            ph.append(_Phase(HOLD, left_s=join + m.duration_s + sea.timing_jitter_s(rng),
                              label="loiter" if isinstance(m, mv.Loiter) else "station"))
         elif isinstance(m, mv.PopUp):
             ph.append(_Phase(VERT, depth=0.0, moving=True, label="surface"))
-            ph.append(_Phase(HOLD, left_s=min(m.duration_s, sea.gps_fix_s(rng)), label="gps-fix"))
+            # keeping station at the surface lasts its duration (fixes come meanwhile); a bare
+            # PopUp waits for its fix, as long as that takes
+            hold = m.duration_s + sea.timing_jitter_s(rng) if m.wait_at_surface else sea.gps_fix_s(rng)
+            ph.append(_Phase(HOLD, left_s=hold, label="gps-fix"))
             ph.append(_Phase(VERT, depth=sea.working_depth(v.x, v.y, m.z, m.z_units), moving=True, label="dive"))
         v.phases, v.pi = ph, 0
         v.payload_on = m.payload
