@@ -318,7 +318,10 @@ def test_sigkill_mid_execution_resumes_it_to_the_same_end(servers, tmp_path):
     discrepancy are those of the same seed run without a kill (nothing lost, nothing said twice)."""
     s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
     mid = s.request("POST", "/api/missions", PAPER)[1]["id"]
-    plan = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 5})[1]
+    for _ in range(3):  # a loaded machine may time a solve out: this test is about the execution
+        plan = s.request("POST", f"/api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": 5})[1]
+        if plan["status"] == "solved":
+            break
     assert plan["status"] == "solved", plan
     status, ex, _ = s.request("POST", f"/api/plans/{plan['id']}/executions", {"time_scale": 100, "seed": 1,
                                                                               "sea": "calm"})
