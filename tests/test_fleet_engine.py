@@ -19,10 +19,11 @@ from pierside.core.decode import build_steps
 from pierside.core.engines.base import RawStep
 from pierside.core.engines.fleet.bound import compute_bound, lower_bound, trivial_bound
 from pierside.core.engines.fleet.construct import construct
-from pierside.core.engines.fleet.engine import FleetEngine, FleetUPPlanner, register_up_engine
+from pierside.core.engines.fleet.engine import FleetEngine
 from pierside.core.engines.fleet.model import FleetModel
 from pierside.core.engines.fleet.search import Search
 from pierside.core.engines.fleet.steps import routes_to_steps, schedule
+from pierside.core.engines.fleet.up_planner import FleetUPPlanner, register_up_engine
 from pierside.core.instance import compile_mission
 from pierside.core.pddl_problem import encode
 from pierside.core.planner import plan_mission

@@ -14,7 +14,9 @@ from pierside.models.mission import Mission
 ENGINES = ["lpg", "auto"]
 
 
-def plan(doc, engine="auto", limit=3.0, **kw):
+def plan(doc, engine="auto", limit=None, **kw):
+    # LPG-TD keeps the shortest of the plans it finds in its time: give it room on a loaded machine
+    limit = limit if limit is not None else (6.0 if engine == "lpg" else 3.0)
     return plan_mission(Mission.model_validate(doc), engine=engine, time_limit_s=limit, mission_id="m-test", **kw).plan
 
 
@@ -59,7 +61,7 @@ def test_paper_example_no_plan_when_neither_has_the_energy(engine):
 @pytest.mark.parametrize("seed, n_tasks, n_vehicles", [(1, 5, 2), (2, 9, 2), (3, 14, 3), (4, 20, 3)])
 def test_lpg_plans_random_missions_validly(seed, n_tasks, n_vehicles, oracle):
     doc = random_mission(n_tasks, n_vehicles, seed)
-    p = plan(doc, "lpg", limit=3.0)
+    p = plan(doc, "lpg")
     assert p.status == "solved", p.message
     assert p.check is not None and p.check.valid
     assert oracle(doc, p.model_dump(mode="json", by_alias=True)) == []
@@ -138,7 +140,7 @@ def test_every_solved_plan_is_checked_and_invalid_ones_never_pass(monkeypatch):
         return [s for s in real(text, enc) if s.action != "communicate"]
 
     monkeypatch.setattr(lpg, "parse_plan_text", drop_communicates)
-    p = plan(load_example("paper-example.json"), "lpg", limit=1.0, diagnose=False)
+    p = plan(load_example("paper-example.json"), "lpg", limit=2.0, diagnose=False)
     assert p.status == "error"
     assert "no data delivered" in p.message
     assert p.steps == []
@@ -146,7 +148,7 @@ def test_every_solved_plan_is_checked_and_invalid_ones_never_pass(monkeypatch):
 
 def test_checker_agrees_with_the_contract_oracle_on_broken_plans(oracle):
     doc = load_example("paper-example.json")
-    good = plan(doc, "lpg", limit=1.0)
+    good = plan(doc, "lpg", limit=2.0)
     assert good.status == "solved"
     mission = Mission.model_validate(doc)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -60,12 +61,21 @@ def summary(plan: PlanDocument, mission: Mission) -> str:
     return "\n".join(out)
 
 
+# kept back from the time limit for writing the plan file and the summary after planning
+CLI_OUTPUT_RESERVE_S = 0.1
+
+
 def cmd_plan(a: argparse.Namespace) -> int:
+    from .core.deadline import Deadline, process_age_s
     from .core.planner import plan_mission, progress_printer
 
+    # the operator's limit counts from when they pressed enter: the interpreter's start-up and
+    # the imports (0.3-1 s on a loaded machine) come out of it
+    started = time.monotonic() - process_age_s()
+    due = Deadline.after(a.time_limit - CLI_OUTPUT_RESERVE_S, started)
     mission = _load_mission(a.mission)
     out = plan_mission(mission, engine=a.engine, time_limit_s=a.time_limit, mission_id=Path(a.mission).stem,
-                       on_progress=progress_printer("  improved: ") if a.verbose else None)
+                       on_progress=progress_printer("  improved: ") if a.verbose else None, deadline=due)
     doc = out.plan.model_dump(mode="json", by_alias=True)
     if a.output:
         Path(a.output).write_text(json.dumps(doc, indent=1) + "\n")

@@ -20,13 +20,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ..core.planner import DIAGNOSIS_BUDGET_S, PlanOutcome, _now
+from ..core.deadline import Deadline
+from ..core.planner import PlanOutcome, _now
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
 
 CHILD_MEMORY_BYTES = 4 * 1024**3
 CHILD_FILE_BYTES = 256 * 1024**2  # any file a solve writes (PDDL, LPG's output)
-GRACE_S = 5.0  # start-up, decoding, checking after the engine's own limit
+# the child plans to the request's deadline (decoding, checking, diagnosis included); the parent
+# kills it this long after the deadline if it has not answered, and answers "timeout" itself
+KILL_AFTER_S = 0.3
+MIN_SOLVE_S = 0.2  # a request that waited in the queue until less than this is left is not started
 
 
 class Busy(Exception):
@@ -42,8 +46,8 @@ class _Running:
 
 
 def child_cpu_limit_s(time_limit_s: float) -> int:
-    """CPU seconds a solve may use: engines may run two threads (CP-SAT), plus diagnosis and start-up."""
-    return int(2 * (time_limit_s + DIAGNOSIS_BUDGET_S + GRACE_S)) + 30
+    """CPU seconds a solve may use: two threads (search and CP-SAT bound) for the whole limit, plus start-up."""
+    return int(2 * (time_limit_s + KILL_AFTER_S)) + 30
 
 
 def _limit_child(time_limit_s: float) -> None:
@@ -85,7 +89,7 @@ def _exit_with(server_pid: int) -> None:
 
 
 def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, mission_id: str, plan_id: str,
-           server_pid: int | None = None) -> None:
+           server_pid: int | None = None, deadline_at: float | None = None) -> None:
     _limit_child(time_limit_s)
     if server_pid is not None:
         _exit_with(server_pid)
@@ -96,8 +100,11 @@ def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, missi
         conn.send(("progress", imp.t_s, imp.makespan_s))
 
     mission = Mission.model_validate_json(mission_json)
+    # the request's deadline, on the machine-wide monotonic clock: the child's start-up and the
+    # parsing above already came out of it
+    due = Deadline(deadline_at) if deadline_at is not None else None
     out = plan_mission(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                       plan_id=plan_id, on_progress=progress)
+                       plan_id=plan_id, on_progress=progress, deadline=due)
     conn.send(("done", out.plan.model_dump_json(by_alias=True), out.pddl))
     conn.close()
 
@@ -124,21 +131,25 @@ def solve_in_child(
     plan_id: str,
     on_progress: Callable[[float, float], None] | None = None,
     register: Callable[[_Running], None] | None = None,
+    due: Deadline | None = None,
 ) -> PlanOutcome:
-    """Blocking: run one solve in a child process and always come back with a plan document."""
+    """Blocking: run one solve in a child process and always come back with a plan document.
+
+    `due` (default: `time_limit_s` from now) is when the answer is due; the child plans to it and
+    is killed KILL_AFTER_S later if it has not answered.
+    """
     t0 = time.monotonic()
+    due = due or Deadline.after(time_limit_s, t0)
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(child, mission.model_dump_json(), engine, time_limit_s,
-                                            mission_id, plan_id, os.getpid()), daemon=True)
+                                            mission_id, plan_id, os.getpid(), due.at), daemon=True)
     proc.start()
     child.close()
     running = _Running(proc)
     if register:
         register(running)
-    # the engine's limit, then (when it finds nothing) a check with the default engine and the
-    # diagnosis budget, then decoding and checking
-    deadline = t0 + time_limit_s + min(time_limit_s, 5.0) + DIAGNOSIS_BUDGET_S + GRACE_S + 5.0
+    deadline = due.at + KILL_AFTER_S
     result: tuple[str, dict[str, str]] | None = None
     try:
         while time.monotonic() < deadline:
@@ -171,7 +182,7 @@ def solve_in_child(
     if running.cancelled:
         return failed("error", "cancelled by the operator")
     if time.monotonic() >= deadline:
-        return failed("timeout", f"the planner did not answer within {deadline - t0:.0f} s and was stopped")
+        return failed("timeout", f"the planner did not answer within {deadline - t0:.1f} s and was stopped")
     code = proc.exitcode
     how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
     return failed("error", f"the planner process {how} without a plan (out of memory or a crash)")
@@ -212,17 +223,24 @@ class SolverPool:
         plan_id: str,
         on_progress: Callable[[float, float], None] | None = None,
     ) -> PlanOutcome:
+        # the operator's limit counts from now: time waiting for a free slot comes out of it
+        due = Deadline.after(time_limit_s)
         self.ensure_capacity(time_limit_s)
         self._pending += 1
         try:
             async with self._sem:
+                if due.left() < MIN_SOLVE_S:
+                    doc = PlanDocument(id=plan_id, mission_id=mission_id, status="timeout", engine=engine,
+                                       message=f"the planner was busy for the whole time limit ({time_limit_s:g} s)",
+                                       solve_time_s=round(time_limit_s - due.left(), 3), created_at=_now())
+                    return PlanOutcome(doc, {})
                 def register(r: _Running) -> None:
                     self._running[plan_id] = r
 
                 try:
                     return await asyncio.to_thread(
                         solve_in_child, mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                        plan_id=plan_id, on_progress=on_progress, register=register)
+                        plan_id=plan_id, on_progress=on_progress, register=register, due=due)
                 finally:
                     self._running.pop(plan_id, None)
         finally:

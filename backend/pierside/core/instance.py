@@ -7,6 +7,7 @@ energy is computed in one place. Names of locations are the ones the plan docume
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -129,15 +130,25 @@ class Instance:
 class _LocationBook:
     """Names locations and merges points closer than SAME_PLACE_M, as the checker would."""
 
+    # A degree of latitude is at least 110,574 m long, so two points whose latitudes differ by
+    # more than this many degrees are more than SAME_PLACE_M apart: only the neighbouring rows
+    # need a geodesic check (a mission of 1,000 tasks: 1M distance calls -> a few thousand).
+    ROW_DEG = SAME_PLACE_M / 110_000.0
+
     def __init__(self) -> None:
         self.locations: dict[str, Location] = {}
+        self._rows: dict[int, list[tuple[int, Location]]] = {}
 
     def add(self, name: str, lonlat: LonLat, *, merge: bool = True) -> str:
+        row = math.floor(float(lonlat[1]) / self.ROW_DEG)
         if merge:
-            for loc in self.locations.values():
-                if distance_m(loc.lonlat, lonlat) < SAME_PLACE_M:
-                    return loc.name
-        self.locations[name] = Location(name, (float(lonlat[0]), float(lonlat[1])))
+            near = [(i, loc) for r in (row - 1, row, row + 1) for i, loc in self._rows.get(r, ())
+                    if distance_m(loc.lonlat, lonlat) < SAME_PLACE_M]
+            if near:  # the first one added, as a scan in insertion order would find
+                return min(near, key=lambda x: x[0])[1].name
+        loc = Location(name, (float(lonlat[0]), float(lonlat[1])))
+        self._rows.setdefault(row, []).append((len(self.locations), loc))
+        self.locations[name] = loc
         return name
 
 

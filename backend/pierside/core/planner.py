@@ -7,22 +7,30 @@ a plan reaches the caller as `solved` only after the rule checker passed it.
 from __future__ import annotations
 
 import math
-import threading
 import time
 import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING
 
 from ..models.mission import Mission
 from ..models.plan import Diagnosis, DiagnosisIssue, PlanDocument
 from . import diagnosis
 from .checker import check_plan
+from .deadline import MIN_ENGINE_S, Deadline, engine_budget_s, finish_reserve_s
 from .decode import DecodeError, build_steps, makespan
 from .engines import registry
 from .engines.base import EngineResult, Improvement, ProgressFn
 from .instance import Instance, compile_mission
 
-DIAGNOSIS_BUDGET_S = 8.0
+if TYPE_CHECKING:  # pragma: no cover
+    from .engines.fleet.bound import BoundJob
+
+DIAGNOSIS_MAX_S = 8.0  # a diagnosis never takes longer than this, whatever is left of the deadline
+DIAGNOSIS_MIN_S = 0.3  # below this there is no time to plan relaxed missions: say so instead
+DIAGNOSIS_SHARE = 0.3  # of the time limit, kept for a diagnosis from engines that cannot prove unsolvability
+BOUND_SHARE = 0.5  # of the engine's budget, for the lower bound (beside the search, its own thread)
+BOUND_MAX_S = 10.0
 
 
 @dataclass
@@ -49,11 +57,20 @@ def plan_mission(
     on_progress: ProgressFn | None = None,
     diagnose: bool = True,
     bound: bool = True,
+    deadline: Deadline | None = None,
 ) -> PlanOutcome:
+    """Plan within `time_limit_s` from now, or by `deadline` when that is given and earlier.
+
+    The limit is the whole answer's: compile, engine, bound, decoding, checking and diagnosis
+    each take their budget from the one deadline (see `core/deadline.py`).
+    """
     t0 = time.monotonic()
+    due = Deadline.after(time_limit_s, t0)
+    if deadline is not None and deadline.at < due.at:
+        due = deadline
     pid = plan_id or new_plan_id()
     try:
-        return _plan(mission, engine, time_limit_s, mission_id, pid, on_progress, diagnose, bound, t0)
+        return _plan(mission, engine, due, mission_id, pid, on_progress, diagnose, bound, t0)
     except Exception as e:  # the last line of defence: a bug here is an error plan, not a crash
         doc = PlanDocument(id=pid, mission_id=mission_id, status="error", engine=engine,
                            message=f"internal error while planning: {type(e).__name__}: {e}",
@@ -64,7 +81,7 @@ def plan_mission(
 def _plan(
     mission: Mission,
     engine: str,
-    time_limit_s: float,
+    due: Deadline,
     mission_id: str,
     pid: str,
     on_progress: ProgressFn | None,
@@ -72,11 +89,18 @@ def _plan(
     with_bound: bool,
     t0: float,
 ) -> PlanOutcome:
+    timings: dict[str, float] = {}
+    mark = [t0]
+
+    def lap(name: str) -> None:
+        now = time.monotonic()
+        timings[name] = round(timings.get(name, 0.0) + now - mark[0], 4)
+        mark[0] = now
 
     def finish(status: str, name: str, message: str | None = None, **kw) -> PlanOutcome:
         doc = PlanDocument(
             id=pid, mission_id=mission_id, status=status, engine=name, message=message,
-            solve_time_s=round(time.monotonic() - t0, 4), created_at=_now(), **kw,
+            solve_time_s=round(time.monotonic() - t0, 4), created_at=_now(), timings_s=timings, **kw,
         )
         return PlanOutcome(doc, pddl)
 
@@ -92,7 +116,7 @@ def _plan(
 
     if not mission.tasks:
         return finish("solved", name, "nothing to do: the mission has no tasks",
-                      makespan_s=0.0, locations=locations, lower_bound_s=0.0)
+                      makespan_s=0.0, locations=locations, lower_bound_s=0.0, bound_status="complete")
     pre = diagnosis.pre_diagnose(inst)
     if pre is not None:
         return finish("unsolvable", name, pre.summary, locations=locations, diagnosis=pre)
@@ -101,26 +125,36 @@ def _plan(
         eng = registry.get(name)
     except KeyError:
         return finish("error", name, f"unknown engine {name!r}")
-    # the bound is independent of the engine: compute it beside the search (CP-SAT frees the GIL)
-    bound_box: list[float | None] = [None]
-    bounder = threading.Thread(target=lambda: bound_box.__setitem__(0, _lower_bound(inst)), daemon=True,
-                               name="lower-bound")
-    if with_bound:
-        bounder.start()
+    lap("compile_s")
+    n_tasks = len(inst.tasks)
+    limit = engine_budget_s(due, n_tasks)
+    if diagnose and not eng.proves_unsolvable:
+        # if this engine finds nothing, the answer is a diagnosis: it needs time of its own
+        limit = max(MIN_ENGINE_S, limit * (1.0 - DIAGNOSIS_SHARE))
+    # the engine's own search ends by `limit`; the bound runs beside it (CP-SAT frees the GIL)
+    # and is stopped, marked "timeout", when it is not done by the time the answer is due
+    job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit)) if with_bound else None
+    lap("bound_start_s")
     try:
-        result = eng.solve(inst, time_limit_s, on_progress)
+        result = eng.solve(inst, limit, on_progress)
     except Exception as e:  # an engine bug must not escape the core
         result = EngineResult("error", message=f"engine {name} failed: {type(e).__name__}: {e}")
+    lap("engine_s")
     pddl = dict(result.pddl)
     if "plan" in pddl:
         # the engine's own text keeps its clock; "plan" is written from the re-timed steps on demand
         pddl["engine_plan"] = pddl.pop("plan")
-    if with_bound:
-        bounder.join(timeout=5.0)
-    bound = bound_box[0]
+    bound: float | None = None
+    bound_status = "skipped"
+    if job is not None:
+        job.wait(due.left() - finish_reserve_s(n_tasks))
+        job.stop()
+        bound, bound_status = (job.value if math.isfinite(job.value) else None), job.status
+    lap("bound_wait_s")
     if result.lower_bound_s is not None and math.isfinite(result.lower_bound_s):
         bound = max(bound or 0.0, result.lower_bound_s)
-    common = {"locations": locations, "lower_bound_s": bound, "first_plan_s": result.first_plan_s,
+    common = {"locations": locations, "lower_bound_s": bound, "bound_status": bound_status,
+              "first_plan_s": result.first_plan_s,
               "improvements": [{"t_s": round(i.t_s, 4), "makespan_s": round(i.makespan_s, 3)}
                                for i in result.improvements]}
 
@@ -129,50 +163,58 @@ def _plan(
             steps = build_steps(inst, result.steps)
         except DecodeError as e:
             return finish("error", name, f"engine {name} returned a plan that does not fit the mission: {e}", **common)
+        lap("decode_s")
         doc = PlanDocument(id=pid, mission_id=mission_id, status="solved", engine=name,
                            makespan_s=round(makespan(steps), 3), solve_time_s=0.0, steps=steps, **common)
         report = check_plan(mission, doc)
+        lap("check_s")
         if not report.valid:
             return finish("error", name, "the engine's plan breaks the rules: " + "; ".join(report.problems[:5]),
                           check=report, **common)
         return finish("solved", name, result.message, makespan_s=doc.makespan_s, steps=steps, check=report, **common)
 
-    diag = _diagnose_failure(mission, inst, result, time_limit_s) if diagnose else None
+    diag = _diagnose_failure(mission, inst, result, due) if diagnose else None
+    lap("diagnosis_s")
     return finish(result.status, name, result.message, diagnosis=diag, **common)
 
 
-def _lower_bound(inst: Instance) -> float | None:
+def _start_bound(inst: Instance, budget_s: float) -> BoundJob | None:
     try:
-        from .engines.fleet.bound import lower_bound
+        from .engines.fleet.bound import start_shared_job
+        from .engines.fleet.model import FleetModel
     except ImportError:
         return None
-    try:
-        b = float(lower_bound(inst))
-    except Exception:
-        return None
-    return b if math.isfinite(b) else None
+    return start_shared_job(inst, FleetModel.from_instance(inst), budget_s)
 
 
-def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, time_limit_s: float) -> Diagnosis:
+def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, due: Deadline) -> Diagnosis:
     reason = result.message or result.status
     helper = registry.auto_engine()
     if helper is None:
         return Diagnosis(summary=f"No plan: {reason}",
                          issues=[DiagnosisIssue(kind="engine_failure", message=reason)])
+    # what is left of the deadline, less what building the answer takes
+    end = due.earlier(finish_reserve_s(len(inst.tasks)))
+    budget = min(DIAGNOSIS_MAX_S, end.left())
+    if budget < DIAGNOSIS_MIN_S:
+        return Diagnosis(summary=f"No plan: {reason} (not diagnosed: the time limit was spent searching)",
+                         issues=[DiagnosisIssue(kind="engine_failure", message=reason)])
+    end = Deadline.after(budget)
 
     def solve(m: Mission, limit: float) -> bool:
         # the diagnosis only asks "is there a plan": no bound, no nested diagnosis
-        out = plan_mission(m, engine=helper, time_limit_s=limit, diagnose=False, bound=False)
+        out = plan_mission(m, engine=helper, time_limit_s=min(limit, end.left()), diagnose=False, bound=False,
+                           deadline=end)
         return out.plan.status == "solved"
 
     # an engine that failed where the default one succeeds is not a property of the mission
-    if result.status in ("error", "timeout") and solve(mission, min(time_limit_s, 5.0)):
+    if result.status in ("error", "timeout") and solve(mission, min(0.5 * budget, 5.0)):
         kind = "too_large_for_engine" if "objects" in reason else "engine_failure"
         return Diagnosis(
             summary=f"{reason} The '{helper}' engine does find a plan for this mission.",
             issues=[DiagnosisIssue(kind=kind, message=reason)],
         )
-    return diagnosis.post_diagnose(mission, solve, DIAGNOSIS_BUDGET_S, reason)
+    return diagnosis.post_diagnose(mission, solve, end.left(), reason)
 
 
 def progress_printer(prefix: str = "") -> ProgressFn:

@@ -90,6 +90,17 @@ class PlanDocument(BaseModel):
     message: str | None = Field(None, description="What happened, in words (engine errors, time-outs)")
     lower_bound_s: float | None = Field(None, description="A proven lower bound on the makespan")
     first_plan_s: float | None = Field(None, description="Seconds until the engine's first valid plan")
+    bound_status: Literal["complete", "timeout", "infeasible", "error", "skipped"] | None = Field(
+        None,
+        description=(
+            "How far the lower bound got within the time limit: complete; timeout (cut off by the deadline, "
+            "lower_bound_s is what was proven by then); infeasible; error; skipped (not asked for)"
+        ),
+    )
+    timings_s: dict[str, float] = Field(
+        default_factory=dict,
+        description="Where the time limit went: compile_s, engine_s, bound_wait_s, decode_s, check_s, diagnosis_s",
+    )
     created_at: str | None = None
     check: CheckReport | None = Field(None, description="The rule checker's verdict on this plan")
     improvements: list[dict[str, float]] = Field(

@@ -51,6 +51,10 @@ ProgressFn = Callable[[Improvement], None]
 class PlanningEngine(Protocol):
     name: str
     description: str
+    # whether a failure of this engine can be a proof (the fleet engine's CP-SAT bound proves a
+    # mission unsolvable) or only means "nothing found in time" (LPG-TD, the routing peers);
+    # the planner keeps time back for a diagnosis from the engines that cannot prove
+    proves_unsolvable: bool
 
     def probe(self) -> tuple[bool, str]:
         """(can run here, why or why not) without solving anything."""

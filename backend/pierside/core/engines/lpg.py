@@ -113,6 +113,7 @@ def raw_makespan(steps: list[RawStep]) -> float:
 
 class LpgEngine:
     name = "lpg"
+    proves_unsolvable = False
     description = "LPG-TD 1.4 (the paper's planner) via up-lpg, on the PDDL domain; keeps the best of several plans"
 
     def __init__(self, solutions: int = 20, seed: int = 12345) -> None:

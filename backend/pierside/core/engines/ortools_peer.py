@@ -37,6 +37,7 @@ MAX_MATRIX_ENTRIES = 40_000_000  # per-vehicle time and energy matrices, V * N^2
 
 class OrToolsEngine:
     name = "ortools"
+    proves_unsolvable = False
     description = (
         "OR-Tools vehicle routing (multi-depot, per-vehicle speeds and batteries, payload "
         "capability, makespan via global span cost, guided local search)"

@@ -88,8 +88,24 @@ def refresh() -> tuple[EngineInfo, ...]:
 
 
 def auto_engine() -> str | None:
-    ok = {e.name for e in available() if e.available}
-    return next((n for n in AUTO_ORDER if n in ok), None)
+    """The first engine of AUTO_ORDER that can run here.
+
+    Probes in that order and stops at the first that can run (the fleet engine, nearly always):
+    probing every engine imports unified-planning and LPG-TD's wrapper, a second or more of a
+    CLI's time limit for nothing. A full probe already cached is used as it is.
+    """
+    with _cache_lock:
+        cached = _cache if _cache is not None and _cache[0] == _probe_key() else None
+    if cached is not None and time.monotonic() - cached[1] < PROBE_TTL_S:
+        ok = {e.name for e in cached[2] if e.available}
+        return next((n for n in AUTO_ORDER if n in ok), None)
+    for name in AUTO_ORDER:
+        try:
+            if _load(name).probe()[0]:
+                return name
+        except Exception:  # noqa: BLE001 - an engine that cannot load is not the one to pick
+            continue
+    return None
 
 
 def get(name: str) -> PlanningEngine:

@@ -4,8 +4,9 @@
 - `construct.construct`  a first plan by regret-2 insertion, routes polished by 2-opt / or-opt
 - `search.Search`        anytime ruin & recreate with simulated annealing
 - `bound.lower_bound`    a proven lower bound on the makespan (trivial, exclusive walks, CP-SAT)
-- `engine.FleetEngine`   the PlanningEngine ("fleet"); `engine.FleetUPPlanner` the same behind
-  unified-planning's OneshotPlanner ("pierside-fleet", see `engine.register_up_engine`)
+- `engine.FleetEngine`   the PlanningEngine ("fleet")
+- `up_planner.FleetUPPlanner` the same behind unified-planning's OneshotPlanner
+  ("pierside-fleet", see `up_planner.register_up_engine`)
 
 Names are loaded lazily so importing the bound (as the planner does) stays light.
 """
@@ -22,8 +23,8 @@ _EXPORTS = {
     "Search": "search",
     "lower_bound": "bound",
     "FleetEngine": "engine",
-    "FleetUPPlanner": "engine",
-    "register_up_engine": "engine",
+    "FleetUPPlanner": "up_planner",
+    "register_up_engine": "up_planner",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -55,10 +55,12 @@ and the bounds below only under-estimate travel_v.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
 import weakref
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -283,7 +285,10 @@ def assignment_bound(
 
 
 def compute_bound(
-    model: FleetModel, time_limit_s: float = 1.0, stop: threading.Event | None = None
+    model: FleetModel,
+    time_limit_s: float = 1.0,
+    stop: threading.Event | None = None,
+    on_bound: Callable[[float], None] | None = None,
 ) -> tuple[float, dict[str, Any]]:
     """max(trivial, assignment relaxation with exclusive-task walks), and how it was obtained.
 
@@ -313,6 +318,8 @@ def compute_bound(
                 float(model.task_s[v, t]) + model.comm_s for t in excl[v]
             )
             lb = max(lb, secs)
+            if on_bound is not None:
+                on_bound(lb)
         info["exclusive"] = lb
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
         ab, status = assignment_bound(model, left, stop, paths)
@@ -323,37 +330,89 @@ def compute_bound(
     return lb, info
 
 
-_CACHE: dict[int, tuple[weakref.ref, float]] = {}
+class BoundJob:
+    """The bound computed beside a search, cut off at a deadline if need be.
+
+    `value` is always a proven bound: the trivial one at once, raised as the exclusive walks and
+    the assignment relaxation finish. `status` says how far it got: "running", "complete" (every
+    part ran its course), "timeout" (stopped by `stop()` before it finished: `value` is what was
+    proven by then), "infeasible" (no assignment fits the batteries: the mission is unsolvable)
+    or "error". One job per Instance may be shared (`shared_job`): the planner starts it, the
+    fleet engine reads the same one rather than solving the relaxation twice.
+    """
+
+    def __init__(self, model: FleetModel, budget_s: float) -> None:
+        self.model = model
+        self.budget_s = max(0.05, float(budget_s))
+        self.value = trivial_bound(model)
+        self.status = "running"
+        self.info: dict[str, Any] = {}
+        self.done = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="lower-bound", daemon=True)
+
+    def start(self) -> BoundJob:
+        self._thread.start()
+        return self
+
+    def _work(self) -> None:
+        try:
+            lb, info = compute_bound(self.model, self.budget_s, self._stop, on_bound=self._raise)
+            self.info = info
+            self._raise(lb)
+            if info.get("status") == "INFEASIBLE" or not math.isfinite(lb):
+                self.status = "infeasible"
+            elif "error" in info:
+                self.status = "error"
+            else:
+                self.status = "timeout" if self._stop.is_set() else "complete"
+        except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
+            self.info = {"error": f"{type(e).__name__}: {e}"}
+            self.status = "error"
+        finally:
+            self.done.set()
+
+    def _raise(self, lb: float) -> None:
+        if lb > self.value:
+            self.value = lb
+
+    @property
+    def infeasible(self) -> bool:
+        return self.status == "infeasible"
+
+    def stop(self) -> None:
+        """Stop now (CP-SAT is interrupted within ~50 ms); a job not done by then is a timeout."""
+        self._stop.set()
+        if not self.done.is_set():
+            self.status = "timeout"
+
+    def wait(self, timeout_s: float) -> bool:
+        return self.done.wait(max(0.0, timeout_s))
 
 
-def cached_bound(inst: Any) -> float | None:
-    hit = _CACHE.get(id(inst))
+_JOBS: dict[int, tuple[weakref.ref, BoundJob]] = {}
+_JOBS_LOCK = threading.Lock()
+
+
+def start_shared_job(inst: Any, model: FleetModel, budget_s: float) -> BoundJob:
+    """Start the bound for `inst` and remember it, so an engine planning `inst` finds it."""
+    job = BoundJob(model, budget_s)
+    with _JOBS_LOCK:
+        for k in [k for k, (ref, _) in _JOBS.items() if ref() is None]:
+            del _JOBS[k]
+        with contextlib.suppress(TypeError):
+            _JOBS[id(inst)] = (weakref.ref(inst), job)
+    return job.start()
+
+
+def shared_job(inst: Any) -> BoundJob | None:
+    with _JOBS_LOCK:
+        hit = _JOBS.get(id(inst))
     if hit is not None and hit[0]() is inst:
         return hit[1]
     return None
 
 
-def remember_bound(inst: Any, lb: float) -> None:
-    try:
-        ref = weakref.ref(inst)
-    except TypeError:
-        return
-    for k in [k for k, v in _CACHE.items() if v[0]() is None]:
-        del _CACHE[k]
-    _CACHE[id(inst)] = (ref, lb)
-
-
-def lower_bound(inst_or_model: Any, time_limit_s: float = 1.0) -> float:
-    """The best makespan bound we can prove in `time_limit_s`. Accepts an Instance or a FleetModel.
-
-    Results for an Instance are remembered (keyed on the object), so the planner and the engine
-    do not solve the relaxation twice in one planning call.
-    """
-    if isinstance(inst_or_model, FleetModel):
-        return compute_bound(inst_or_model, time_limit_s)[0]
-    hit = cached_bound(inst_or_model)
-    if hit is not None:
-        return hit
-    lb = compute_bound(FleetModel.from_instance(inst_or_model), time_limit_s)[0]
-    remember_bound(inst_or_model, lb)
-    return lb
+def lower_bound(model: FleetModel, time_limit_s: float = 1.0) -> float:
+    """The best makespan bound we can prove in `time_limit_s` (blocking)."""
+    return compute_bound(model, time_limit_s)[0]

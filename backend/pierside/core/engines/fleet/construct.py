@@ -164,10 +164,12 @@ def insert_tasks(
     rng: np.random.Generator | None = None,
     blink: float = 0.0,
     alpha: float | None = None,
+    stop_at: float | None = None,
 ) -> None:
     """Insert `tasks` into `sol` one by one (regret-2 order, or in the given order when mode="order").
 
-    Tasks that fit nowhere (capability, energy) stay in `sol.unassigned`.
+    Tasks that fit nowhere (capability, energy) stay in `sol.unassigned`, and so do those not
+    inserted yet when `time.perf_counter()` passes `stop_at` (a deadline cuts a long construction).
     """
     m = sol.model
     if not tasks:
@@ -189,7 +191,9 @@ def insert_tasks(
     tw = m.task_wh[:, todo].T
     okk = ok[:, todo].T
     order_i = 0
-    for _ in range(K):
+    for step in range(K):
+        if stop_at is not None and step % 8 == 7 and time.perf_counter() > stop_at:
+            break
         dist = np.asarray(sol.dist)
         cur_t = np.array(sol.times())
         M = cur_t.max() if V else 0.0
@@ -370,11 +374,13 @@ def polish(sol: Solution, vehicles: list[int] | None = None) -> None:
 
 
 # -- the first plan ----------------------------------------------------------------------------
-def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15) -> Solution:
+def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15,
+              stop_at: float | None = None) -> Solution:
     """A first solution: regret-2 insertion, polished; a few variants if the budget allows.
 
     Returns the best by (missing tasks, makespan, total time). Deterministic for a seed; the
-    budget only limits how many variants are tried after the first.
+    budget only limits how many variants are tried after the first. `stop_at` (perf_counter)
+    is a hard deadline: a first variant not finished by then comes back incomplete.
     """
     t0 = time.perf_counter()
     usable = model.allowed()
@@ -393,10 +399,14 @@ def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15) 
         if k > 0 and time.perf_counter() - t0 > time_budget_s:
             break
         sol = Solution.empty(model)
-        insert_tasks(sol, list(order), mode=mode, usable=usable, rng=rng, alpha=alpha)
+        insert_tasks(sol, list(order), mode=mode, usable=usable, rng=rng, alpha=alpha, stop_at=stop_at)
+        if stop_at is not None and time.perf_counter() > stop_at:
+            if best is None or sol.key(penalty) < best.key(penalty):
+                best = sol
+            break
         polish(sol)
         if sol.unassigned:  # retry the missing ones now that routes are shorter
-            insert_tasks(sol, sorted(sol.unassigned), mode="regret", usable=usable, rng=rng)
+            insert_tasks(sol, sorted(sol.unassigned), mode="regret", usable=usable, rng=rng, stop_at=stop_at)
         if best is None or sol.key(penalty) < best.key(penalty):
             best = sol
     assert best is not None
