@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -86,8 +87,11 @@ def cmd_plan(a: argparse.Namespace) -> int:
         d.mkdir(parents=True, exist_ok=True)
         for k, v in {**pddl_texts(mission, out.plan), **out.pddl}.items():
             (d / f"{k}.pddl").write_text(v)
-    print(summary(out.plan, mission))
-    return 0 if out.plan.status == "solved" else 2
+    print(summary(out.plan, mission), flush=True)
+    # the answer is out: leave without tearing the interpreter down (a CP-SAT bound thread told to
+    # stop may still be unwinding, and finalising numpy/OR-Tools costs time the operator waits for)
+    sys.stderr.flush()
+    os._exit(0 if out.plan.status == "solved" else 2)
 
 
 def cmd_check(a: argparse.Namespace) -> int:

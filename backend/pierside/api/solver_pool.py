@@ -118,7 +118,9 @@ def _context() -> Any:
     with _ctx_lock:
         if _ctx is None:
             _ctx = mp.get_context("forkserver")
-            _ctx.set_forkserver_preload(["pierside.core.planner", "pierside.core.engines.lpg"])
+            # what a solve needs, imported once: the bound's CP-SAT takes 0.3-2 s to import
+            _ctx.set_forkserver_preload(["pierside.core.planner", "pierside.core.engines.lpg",
+                                         "pierside.core.engines.fleet.engine", "ortools.sat.python.cp_model"])
         return _ctx
 
 

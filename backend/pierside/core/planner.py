@@ -148,7 +148,7 @@ def _plan(
     bound_status = "skipped"
     if job is not None:
         job.wait(due.left() - finish_reserve_s(n_tasks))
-        job.stop()
+        job.stop_and_wait(min(0.05, due.left()))
         bound, bound_status = (job.value if math.isfinite(job.value) else None), job.status
     lap("bound_wait_s")
     if result.lower_bound_s is not None and math.isfinite(result.lower_bound_s):

@@ -192,7 +192,7 @@ def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[st
     if stop is not None:
 
         def watch() -> None:
-            while not done.wait(0.05):
+            while not done.wait(0.01):
                 if stop.is_set():
                     solver.stop_search()
                     return
@@ -322,6 +322,9 @@ def compute_bound(
                 on_bound(lb)
         info["exclusive"] = lb
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
+        if stop is not None and stop.is_set():
+            info["status"] = "stopped"
+            return lb, info
         ab, status = assignment_bound(model, left, stop, paths)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
@@ -385,6 +388,11 @@ class BoundJob:
         self._stop.set()
         if not self.done.is_set():
             self.status = "timeout"
+
+    def stop_and_wait(self, timeout_s: float = 0.2) -> None:
+        """Stop, and let the thread leave CP-SAT (an interpreter exiting under it would abort)."""
+        self.stop()
+        self.done.wait(timeout_s)
 
     def wait(self, timeout_s: float) -> bool:
         return self.done.wait(max(0.0, timeout_s))

@@ -140,7 +140,7 @@ def run(
             out["iterations"] = search.iterations
     finally:
         if own:
-            job.stop()
+            job.stop_and_wait()
     lb = job.value
     out["lb"] = lb if math.isfinite(lb) else None
     if not best.complete:
