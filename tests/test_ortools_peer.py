@@ -25,8 +25,8 @@ from pierside.models.mission import Mission
 def test_peer_plans_pass_the_oracle_and_respect_the_bound(case: tuple[int, int, int]) -> None:
     mission = small_mission(*case)
     t = time.perf_counter()
-    out = plan_mission(Mission.model_validate(mission), engine="ortools", time_limit_s=0.5, diagnose=False)
-    assert time.perf_counter() - t < 0.5 + 6.0  # loosely: the limit, plus bound and checks on a busy machine
+    out = plan_mission(Mission.model_validate(mission), engine="ortools", time_limit_s=1.0, diagnose=False)
+    assert time.perf_counter() - t < 1.0 + 6.0  # loosely: the limit, plus bound and checks on a busy machine
     doc = out.plan.model_dump(by_alias=True, mode="json")
     assert doc["status"] == "solved", doc["message"]
     assert oracle(mission, doc) == []

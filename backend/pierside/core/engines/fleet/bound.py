@@ -70,6 +70,7 @@ from .model import FleetModel
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
+BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
 def trivial_bound(model: FleetModel) -> float:
@@ -185,7 +186,7 @@ def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[st
 
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = max(0.02, float(time_limit_s))
-    solver.parameters.num_workers = 1
+    solver.parameters.num_workers = BOUND_WORKERS
     solver.parameters.random_seed = 0
     watcher = None
     done = threading.Event()
@@ -211,17 +212,125 @@ def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[st
 
 
 
+def task_gaps(model: FleetModel) -> tuple[np.ndarray, np.ndarray]:
+    """(T, T) least distance between two tasks' ends, and (V, T) from a vehicle's start/depot to a task's."""
+    D = model.dist
+    a = np.array([ls[0] for ls in model.task_locs], dtype=np.int64)
+    b = np.array([ls[-1] for ls in model.task_locs], dtype=np.int64)
+    td = np.minimum.reduce([D[a][:, a], D[a][:, b], D[b][:, a], D[b][:, b]])
+    homes = np.minimum.reduce([D[model.start][:, a], D[model.start][:, b], D[model.depot][:, a], D[model.depot][:, b]])
+    return td, homes
+
+
+def routes_travel_bounds(td: np.ndarray, root: np.ndarray, max_routes: int) -> np.ndarray:
+    """out[k-1]: a lower bound (metres) on the total travel of k routes from home visiting all the tasks.
+
+    Contract every start and depot into one root: each route leaves it and comes back once, so k
+    routes have 2k root edges, each ending at a task (a task ends at most two of them), and what
+    is left of the routes without their root edges is a forest of k paths spanning all tasks. So
+    travel >= 2 * (the k smallest root distances) + the lightest forest of T - k edges (Kruskal
+    stopped early: the minimum spanning tree without its k - 1 longest edges). `td` are least
+    task-to-task distances, `root` least home-to-task distances.
+    """
+    T = td.shape[0]
+    K = max(1, min(max_routes, T))
+    if T == 0:
+        return np.zeros(K)
+    C = td.copy()
+    np.fill_diagonal(C, np.inf)
+    edges = _mst_edges(C)
+    heavy = np.sort(edges)[::-1]
+    near = np.sort(root)
+    ks = np.arange(1, K + 1)
+    forest = float(edges.sum()) - np.concatenate(([0.0], np.cumsum(heavy)))[ks - 1]
+    return 2.0 * np.cumsum(near)[ks - 1] + forest
+
+
+def _mst_edges(C: np.ndarray) -> np.ndarray:
+    """Prim on a dense symmetric matrix: the lengths of the minimum spanning tree's edges."""
+    n = C.shape[0]
+    if n <= 1:
+        return np.zeros(0)
+    inside = np.zeros(n, dtype=bool)
+    inside[0] = True
+    best = C[0].copy()
+    best[0] = np.inf
+    out = np.empty(n - 1)
+    for i in range(n - 1):
+        j = int(np.argmin(best))
+        out[i] = best[j]
+        inside[j] = True
+        best[j] = np.inf
+        np.minimum(best, np.where(inside, np.inf, C[j]), out=best)
+    return out
+
+
+def radial_travel(model: FleetModel) -> np.ndarray:
+    """(V, T) metres vehicle v travels at least on any route through task t, from start to depot.
+
+    Not start -> t -> depot directly: a survey on the way carries the vehicle from its entry to
+    its exit as part of the task, not as travel. So shortest paths in the graph of tasks as
+    single nodes (an edge: the least distance between two tasks' ends), from the start and to
+    the depot, one Dijkstra per vehicle and end, all vehicles at once.
+    """
+    td, _ = task_gaps(model)
+    D = model.dist
+    a = np.array([ls[0] for ls in model.task_locs], dtype=np.int64)
+    b = np.array([ls[-1] for ls in model.task_locs], dtype=np.int64)
+    out = np.zeros((model.n_vehicles, model.n_tasks))
+    for ends in (model.start, model.depot):
+        out += _dijkstra(td, np.minimum(D[ends][:, a], D[ends][:, b]))
+    return out
+
+
+def _dijkstra(C: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Shortest paths on a dense graph C (n, n), from S sources whose direct distances are first (S, n)."""
+    S, n = first.shape
+    dist = first.copy()
+    done = np.zeros((S, n), dtype=bool)
+    rows = np.arange(S)
+    for _ in range(n):
+        j = np.where(done, np.inf, dist).argmin(axis=1)
+        done[rows, j] = True
+        np.minimum(dist, dist[rows, j][:, None] + C[j], out=dist)
+    return dist
+
+
+def fleet_groups(model: FleetModel, ok: np.ndarray) -> list[tuple[list[int], list[int]]]:
+    """(vehicles, tasks) groups for the fleet travel bound: all tasks, and per payload.
+
+    The tasks needing payload p can only be done by the vehicles that may do them, so those
+    vehicles' routes together visit them all (and, skipping the others, are no shorter than a
+    set of routes through those tasks alone).
+    """
+    T = model.n_tasks
+    groups = [(list(range(model.n_vehicles)), list(range(T)))]
+    for p in sorted(set(model.task_payload)):
+        tasks = [t for t in range(T) if model.task_payload[t] == p]
+        vehicles = sorted({int(v) for t in tasks for v in np.flatnonzero(ok[:, t])})
+        if tasks and vehicles and len(vehicles) < model.n_vehicles:
+            groups.append((vehicles, tasks))
+    return groups
+
+
 def assignment_bound(
     model: FleetModel,
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
     exclusive_paths: list[float] | None = None,
+    fleet_travel: list[tuple[list[int], np.ndarray]] | None = None,
 ) -> tuple[float, str]:
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
-    `exclusive_paths[v]`, when given, is a lower bound (metres) on v's walk through the tasks
-    only v can do; any route of v contains them, and adding tasks to a walk never shortens it
-    (triangle inequality), so it bounds v's travel whatever else v is assigned.
+    Each vehicle has a travel-time variable tr[v] (1/100 s), at least each of its edge forms,
+    its exclusive walk, and its least travel out to and back from each task it does
+    (`radial_travel`); then
+    M >= tr[v] + its tasks' and communicates' time. `fleet_travel`, when given, is
+    (vehicles, bounds): bounds[k-1] lower-bounds the total travel (metres) of k routes of those
+    vehicles visiting their group's tasks (`routes_travel_bounds`; the least over k' <= k is
+    used, as fewer routes than vehicles may visit the group). So sum_v speed_v * tr[v] >= bounds[K-1], K the
+    vehicles used: the load and the trips out to it must be shared, which no single vehicle's
+    bound sees.
     """
     try:
         from ortools.sat.python import cp_model
@@ -235,6 +344,7 @@ def assignment_bound(
         return math.inf, "INFEASIBLE"
     em = edge_minima(model)
     secs, _ = model.round_trips()
+    radial = radial_travel(model)  # (V, T) metres: start -> t -> depot at least
     cm = cp_model.CpModel()
     fl = math.floor
 
@@ -253,17 +363,22 @@ def assignment_bound(
             x[v, int(t)] = cm.new_bool_var(f"x{v}_{t}")
     for t in range(T):
         cm.add_exactly_one([x[v, t] for v in range(V) if (v, t) in x])
+    tr: dict[int, Any] = {}
+    used: dict[int, Any] = {}
     for v in range(V):
         ts = [t for t in range(T) if (v, t) in x]
         if not ts:
             continue
         y = cm.new_bool_var(f"y{v}")
-        for t in ts:
-            cm.add_implication(x[v, t], y)
-            cm.add(tcoef(secs[v, t]) * x[v, t] <= M)
+        used[v] = y
+        tr[v] = cm.new_int_var(0, horizon, f"tr{v}")
         sp = float(model.speed[v])
         wpm = float(model.wh_per_m[v])
+        for t in ts:
+            cm.add_implication(x[v, t], y)
+            cm.add(tcoef(radial[v, t] / sp) * x[v, t] <= tr[v])
         svc = {t: float(model.task_s[v, t]) + model.comm_s for t in ts}
+        cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) <= M)
         forms = [
             ({t: em["in"][v, t] for t in ts}, em["dd"][v]),
             ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
@@ -273,12 +388,28 @@ def assignment_bound(
             forms.append(({t: 0.0 for t in ts}, exclusive_paths[v]))
         cap = int(math.ceil(float(model.battery_wh[v]) * ENERGY_SCALE))
         for per_task, fixed in forms:
-            cm.add(sum(tcoef(per_task[t] / sp + svc[t]) * x[v, t] for t in ts) + tcoef(fixed / sp) * y <= M)
+            cm.add(sum(tcoef(per_task[t] / sp) * x[v, t] for t in ts) + tcoef(fixed / sp) * y <= tr[v])
             cm.add(
                 sum(int(fl((per_task[t] * wpm + float(model.task_wh[v, t])) * ENERGY_SCALE)) * x[v, t] for t in ts)
                 + int(fl(fixed * wpm * ENERGY_SCALE)) * y
                 <= cap
             )
+    for vehicles, bounds in fleet_travel or []:
+        group = [v for v in vehicles if v in tr]
+        if not group:
+            continue
+        # the routes through the group's tasks are at most the vehicles used, K: what holds for
+        # every k <= K is the least bound over those k
+        need = np.minimum.accumulate(np.asarray(bounds, dtype=float))
+        need = np.concatenate((need, np.full(max(0, len(group) - len(need)), need[-1])))
+        z = [cm.new_bool_var(f"k{id(bounds)}_{k}") for k in range(len(group))]
+        cm.add_exactly_one(z)
+        cm.add(sum((k + 1) * zk for k, zk in enumerate(z)) >= sum(used[v] for v in group))
+        # speed_v * tr_v / 100 is metres; tr_v is the true travel time rounded down, by < 1/100 s
+        coef = {v: int(math.ceil(float(model.speed[v]) * 100.0)) for v in group}
+        slack = sum(coef.values())
+        cm.add(sum(coef[v] * tr[v] for v in group) + slack
+               >= sum(int(fl(float(need[k]) * 1e4)) * zk for k, zk in enumerate(z)))
     cm.minimize(M)
     name, bnd = _run(cm, time_limit_s, stop)
     return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
@@ -325,7 +456,14 @@ def compute_bound(
         if stop is not None and stop.is_set():
             info["status"] = "stopped"
             return lb, info
-        ab, status = assignment_bound(model, left, stop, paths)
+        travel = []
+        td, homes = task_gaps(model)
+        for vehicles, tasks in fleet_groups(model, model.usable()):
+            root = homes[vehicles][:, tasks].min(axis=0)
+            travel.append((vehicles, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles))))
+        info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, b in travel]
+        left = max(0.05, time_limit_s - (time.perf_counter() - t0))
+        ab, status = assignment_bound(model, left, stop, paths, travel)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
     except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
