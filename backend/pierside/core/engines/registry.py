@@ -21,8 +21,9 @@ KNOWN = {
     "fleet": "pierside.core.engines.fleet.engine:FleetEngine",
     "lpg": "pierside.core.engines.lpg:LpgEngine",
     "ortools": "pierside.core.engines.ortools_peer:OrToolsEngine",
+    "pyvrp": "pierside.core.engines.pyvrp_peer:PyVrpEngine",
 }
-AUTO_ORDER = ("fleet", "lpg", "ortools")
+AUTO_ORDER = ("fleet", "lpg", "ortools", "pyvrp")
 
 
 @dataclass(frozen=True)
