@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
 
-.PHONY: setup run test test-fast lint bench frontend clean
+.PHONY: setup run test test-fast lint bench bench-quick frontend clean
 
 setup: $(VENV)/.installed frontend/dist/index.html
 
@@ -40,6 +40,11 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) bench/run.py --out docs/benchmarks.md
+	$(PY) bench/walltime.py --out docs/benchmarks-walltime.md
+
+bench-quick: $(VENV)/.installed
+	$(PY) bench/run.py --quick
+	$(PY) bench/walltime.py --quick
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist

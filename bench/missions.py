@@ -48,6 +48,12 @@ SUITE: dict[str, tuple[int, int, int, bool]] = {
     "t200v10": (200, 10, 1, False),
 }
 QUICK = ("t20v3-s1", "t20v3-tight", "t50v5")
+# small enough for an exact optimum (bench/exact.py) to calibrate the bound and the search
+CALIBRATION: dict[str, tuple[int, int, int, bool]] = {
+    "t8v2": (8, 2, 1, False),
+    "t10v3": (10, 3, 1, False),
+    "t12v3": (12, 3, 2, False),
+}
 
 
 def _lonlat(x: float, y: float) -> list[float]:
@@ -196,7 +202,7 @@ def _two_opt(inst: Any, v: str, seq: list[str]) -> list[str]:
 def suite(names: tuple[str, ...] | list[str] | None = None) -> dict[str, dict[str, Any]]:
     out = {}
     for key in names or SUITE:
-        n, v, s, tight = SUITE[key]
+        n, v, s, tight = SUITE[key] if key in SUITE else CALIBRATION[key]
         out[key] = generate(n, v, s, tight=tight, name=key)
     return out
 
