@@ -277,3 +277,20 @@ def test_task_at_another_vehicles_depot_is_left_to_that_vehicle() -> None:
     assert doc["status"] == "solved", doc["message"]
     assert oracle(mission, doc) == []
     assert {s["vehicle"] for s in doc["steps"] if s["task"] == "on-depot"} == {"home"}
+
+
+def test_exact_model_calibrates_bound_and_search() -> None:
+    # a small mission: CP-SAT proves the optimum of the engine's routing model; the bound is at
+    # most that, and the engine (search + the exact model beside it) reaches it
+    from pierside.core.engines.fleet.engine import run
+    from pierside.core.engines.fleet.exact import exact_makespan
+
+    m = FleetModel.from_instance(compile_mission(Mission.model_validate(small_mission(7, 2, 6))))
+    ex = exact_makespan(m, 10.0)
+    assert ex["status"] == "OPTIMAL" and ex["routes"] is not None
+    assert m.feasible(ex["routes"]) == []
+    assert m.makespan(ex["routes"]) == pytest.approx(ex["makespan_s"], abs=0.01 * (2 * m.n_tasks + 2))
+    lb, _ = compute_bound(m, 2.0)
+    assert lb <= ex["makespan_s"] + 1e-6
+    _, best = run(m, 3.0)
+    assert best is not None and best.makespan <= ex["makespan_s"] + 1e-6

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import math
+import threading
 import time
 from typing import Any
 
@@ -23,11 +24,14 @@ from ...instance import Instance
 from ..base import EngineResult, Improvement, ProgressFn
 from .bound import BoundJob, shared_job
 from .construct import Solution, construct
+from .exact import exact_makespan
 from .model import FleetModel
 from .search import Search
 from .steps import ScheduleError, routes_to_steps, schedule
 
 MARGIN_S = 0.05  # kept back from the time limit for building the answer
+EXACT_MAX_TASKS = 12  # up to this many tasks CP-SAT's exact model runs beside the search
+EXACT_SHARE = 0.8  # of the limit, at most, for it
 
 
 class FleetEngine:
@@ -123,6 +127,22 @@ def run(
             with contextlib.suppress(Exception):  # a broken listener must not stop planning
                 on_progress(imp)
 
+    # small missions: CP-SAT's exact model beside the search (a portfolio): it proves the
+    # optimum in about a second where the search can stall a few percent above it
+    exact: dict[str, Any] = {}
+    exact_stop = threading.Event()
+    exact_thread = None
+    if model.n_tasks <= EXACT_MAX_TASKS and importlib.util.find_spec("ortools") is not None:
+
+        def solve_exact() -> None:
+            exact.update(exact_makespan(model, EXACT_SHARE * limit, workers=1, stop=exact_stop))
+
+        exact_thread = threading.Thread(target=solve_exact, name="fleet-exact", daemon=True)
+        exact_thread.start()
+
+    def exact_optimal() -> bool:
+        return exact.get("status") == "OPTIMAL"
+
     try:
         sol = construct(model, seed=seed, time_budget_s=min(0.15, 0.2 * limit), stop_at=t0 + limit - MARGIN_S)
         report(time.perf_counter() - t0, sol)
@@ -136,11 +156,21 @@ def run(
                 bound=lambda: job.value,
                 stall=stall,
                 t_start=t0,
+                should_stop=exact_optimal,
             )
             out["iterations"] = search.iterations
     finally:
         if own:
             job.stop_and_wait()
+        if exact_thread is not None:
+            exact_stop.set()
+            exact_thread.join(timeout=0.3)
+    routes = exact.get("routes")
+    if routes is not None and not model.feasible(routes) and (
+        not best.complete or model.makespan(routes) < best.makespan - 1e-6
+    ):
+        best = Solution.from_routes(model, routes)
+        report(time.perf_counter() - t0, best)
     lb = job.value
     out["lb"] = lb if math.isfinite(lb) else None
     if not best.complete:

@@ -178,6 +178,7 @@ class Search:
         max_iters: int | None = None,
         stall: bool = True,
         t_start: float | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> Solution:
         """Improve `init` until the time limit (or `max_iters`, the bound, stagnation). Returns the best."""
         t0 = time.perf_counter() if t_start is None else t_start
@@ -196,6 +197,8 @@ class Search:
         while True:
             now = time.perf_counter()
             if now >= deadline or (max_iters is not None and it >= max_iters):
+                break
+            if should_stop is not None and should_stop():
                 break
             lb = bound() if bound is not None else None
             if lb is not None and (math.isinf(lb) or (best.complete and best.makespan <= lb + bound_tol)):
