@@ -134,3 +134,20 @@ def test_a_hung_planner_leaves_no_process_behind(tmp_path, monkeypatch):
     time.sleep(0.2)
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def test_object_count_is_known_before_encoding(monkeypatch):
+    # the count LPG-TD's limit is checked against is encode's, without building the PDDL
+    from pierside.core.engines import lpg
+
+    for doc in (load_example("paper-example.json"), random_mission(14, 3, 3)):
+        inst = inst_of(doc)
+        assert lpg.pddl_object_count(inst) == encode(inst).object_count
+    big = random_mission(120, 3, 5)
+
+    def no_encoding(*a, **k):  # a mission over the limit must not be encoded at all
+        raise AssertionError("encoded")
+
+    monkeypatch.setattr(lpg, "encode", no_encoding)
+    res = LpgEngine().solve(inst_of(big), 5.0)
+    assert res.status == "error" and "cannot take" in (res.message or "")

@@ -111,6 +111,12 @@ def raw_makespan(steps: list[RawStep]) -> float:
     return max((s.start + (s.duration or 0.0) for s in steps), default=0.0)
 
 
+def pddl_object_count(inst: Instance) -> int:
+    """The objects `pddl_problem.encode` declares: locations, vehicles, payloads used, a task and a phenomenon per task."""
+    payloads = {t.payload for t in inst.tasks.values()}
+    return len(inst.locations) + len(inst.active_vehicles) + len(payloads) + 2 * len(inst.tasks)
+
+
 class LpgEngine:
     name = "lpg"
     proves_unsolvable = False
@@ -142,18 +148,20 @@ class LpgEngine:
         binary = lpg_binary()
         if binary is None or not binary.exists():
             return EngineResult("error", message="LPG-TD is not installed (up-lpg missing)")
-        enc = encode(inst)
-        domain, problem = enc.texts()
-        pddl = {"domain": domain, "problem": problem}
-        if enc.object_count > MAX_OBJECTS:
+        # counted before encoding: building and writing the PDDL of a mission LPG-TD cannot take
+        # costs 10-40 s on a loaded machine (a 100-task mission), far beyond any time limit
+        count = pddl_object_count(inst)
+        if count > MAX_OBJECTS:
             return EngineResult(
                 "error",
                 message=(
-                    f"LPG-TD cannot take this mission: it has {enc.object_count} PDDL objects and this LPG "
+                    f"LPG-TD cannot take this mission: it has {count} PDDL objects and this LPG "
                     f"build crashes at 255 or more. Use the 'fleet' engine, or split the mission."
                 ),
-                pddl=pddl,
             )
+        enc = encode(inst)
+        domain, problem = enc.texts()
+        pddl = {"domain": domain, "problem": problem}
         with tempfile.TemporaryDirectory(prefix="pierside-lpg-") as tmp:
             d, p, out = Path(tmp, "domain.pddl"), Path(tmp, "problem.pddl"), Path(tmp, "plan")
             d.write_text(domain)
