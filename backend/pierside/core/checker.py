@@ -7,6 +7,7 @@ every engine alike. Tolerances match the contract's reading: 1 ms on times, 2 m 
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 
 from shapely.geometry import LineString, Point
@@ -162,8 +163,16 @@ class _Checker:
     def _collisions(self, stays: dict[str, list[tuple[str, float, float]]]) -> None:
         locs = self.plan.locations
         place: dict[str, str] = {}
+        # representatives by latitude row: points in rows further apart than 1 m of latitude are
+        # more than SAME_PLACE_M apart, so only neighbouring rows are compared (was every pair)
+        rows: dict[int, list[str]] = defaultdict(list)
+        row_deg = SAME_PLACE_M / 110_000.0
         for name, xy in locs.items():
-            place[name] = next((p for p in set(place.values()) if distance_m(locs[p], xy) < SAME_PLACE_M), name)
+            r = math.floor(xy[1] / row_deg)
+            near = (p for k in (r - 1, r, r + 1) for p in rows.get(k, ()) if distance_m(locs[p], xy) < SAME_PLACE_M)
+            place[name] = next(near, name)
+            if place[name] == name:
+                rows[r].append(name)
         merged: dict[str, list[tuple[str, float, float]]] = defaultdict(list)
         for name, occ in stays.items():
             merged[place.get(name, name)].extend(occ)
