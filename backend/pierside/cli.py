@@ -72,11 +72,14 @@ def cmd_plan(a: argparse.Namespace) -> int:
 
     # the operator's limit counts from when they pressed enter: the interpreter's start-up and
     # the imports (0.3-1 s on a loaded machine) come out of it
-    started = time.monotonic() - process_age_s()
+    age = process_age_s()
+    started = time.monotonic() - age
     due = Deadline.after(a.time_limit - CLI_OUTPUT_RESERVE_S, started)
     mission = _load_mission(a.mission)
     out = plan_mission(mission, engine=a.engine, time_limit_s=a.time_limit, mission_id=Path(a.mission).stem,
                        on_progress=progress_printer("  improved: ") if a.verbose else None, deadline=due)
+    # the process's start-up (interpreter, imports) before planning began: part of the limit too
+    out.plan.timings_s["cli_startup_s"] = round(age, 3)
     doc = out.plan.model_dump(mode="json", by_alias=True)
     if a.output:
         Path(a.output).write_text(json.dumps(doc, indent=1) + "\n")
