@@ -63,7 +63,7 @@ def summary(plan: PlanDocument, mission: Mission) -> str:
 
 
 # kept back from the time limit for writing the plan file and the summary after planning
-CLI_OUTPUT_RESERVE_S = 0.1
+CLI_OUTPUT_RESERVE_S = 0.2
 
 
 def cmd_plan(a: argparse.Namespace) -> int:

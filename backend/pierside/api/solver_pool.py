@@ -27,10 +27,15 @@ from ..models.plan import PlanDocument
 
 CHILD_MEMORY_BYTES = 4 * 1024**3
 CHILD_FILE_BYTES = 256 * 1024**2  # any file a solve writes (PDDL, LPG's output)
-# the child plans to the request's deadline (decoding, checking, diagnosis included); the parent
-# kills it this long after the deadline if it has not answered, and answers "timeout" itself
-KILL_AFTER_S = 0.3
+# the child plans to the request's deadline (decoding, checking, diagnosis included) and so
+# answers in time on its own; the parent kills it this long after the deadline only if it has
+# not answered (hung, or starved of CPU on an overloaded machine: then a late plan is still
+# better than none), and answers "timeout" itself
+KILL_AFTER_S = 10.0
 MIN_SOLVE_S = 0.2  # a request that waited in the queue until less than this is left is not started
+# kept back from the child's deadline for sending the plan over the pipe, storing it and answering
+# (measured ~0.3 s for a 200-task plan on a heavily loaded 2-core machine)
+RESPONSE_RESERVE_S = 0.25
 
 
 class Busy(Exception):
@@ -242,7 +247,8 @@ class SolverPool:
                 try:
                     return await asyncio.to_thread(
                         solve_in_child, mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                        plan_id=plan_id, on_progress=on_progress, register=register, due=due)
+                        plan_id=plan_id, on_progress=on_progress, register=register,
+                        due=due.earlier(RESPONSE_RESERVE_S))
                 finally:
                     self._running.pop(plan_id, None)
         finally:
