@@ -251,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     if check is None:
         print("warning: the contract's check_plan.py was not found; using the product's checker", file=sys.stderr)
     suite = bench_missions.suite(names)
+    head = preface(args)  # now: the commit and the load average when the run starts
     # warm up imports and caches so the first engine is not charged for them
     plan_mission(Mission.model_validate(bench_missions.generate(3, 2, 99)), engine="fleet", time_limit_s=0.2,
                  diagnose=False)
@@ -275,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
     scale = [] if args.no_scale else ["## Scale (fleet engine, each run in a fresh process)", "", *scale_rows(), ""]
     md = [f"# Pierside planning benchmark ({args.time_limit:g} s per engine and mission)", "",
-          *preface(args), "", table(rows, bounds, sizes, optima), "", *scale,
+          *head, "", table(rows, bounds, sizes, optima), "", *scale,
           "## Targets", "", *targets(rows, args.time_limit, bounds), ""]
     notes = HERE / "NOTES.md"  # how it was measured, what lost and why: kept by hand, appended as it is
     if notes.exists() and not args.quick:
