@@ -147,6 +147,14 @@ def solve_in_child(
     """
     t0 = time.monotonic()
     due = due or Deadline.after(time_limit_s, t0)
+    if not _warm.is_set():
+        # a cold forkserver (no warm_up at start, as under a test client) imports the planning
+        # core first: seconds, a minute on an overloaded machine. That is the server's start-up,
+        # not this request's planning: the deadline moves by what it took
+        started = time.monotonic()
+        warm_up()
+        due = Deadline(due.at + time.monotonic() - started)
+        t0 = time.monotonic() - (started - t0)
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(child, mission.model_dump_json(), engine, time_limit_s,
@@ -255,9 +263,13 @@ class SolverPool:
             self._pending -= 1
 
 
+_warm = threading.Event()
+
+
 def warm_up() -> None:
     """Start the forkserver now so the first plan request does not pay for it."""
     ctx = _context()
     p = ctx.Process(target=os.getpid)
     p.start()
     p.join(30)
+    _warm.set()
