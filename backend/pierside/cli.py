@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -63,12 +64,24 @@ def summary(plan: PlanDocument, mission: Mission) -> str:
     return "\n".join(out)
 
 
+# kept back from the time limit for writing the plan file and the summary after planning
+CLI_OUTPUT_RESERVE_S = 0.2
+
+
 def cmd_plan(a: argparse.Namespace) -> int:
+    from .core.deadline import Deadline, process_age_s
     from .core.planner import plan_mission, progress_printer
 
+    # the operator's limit counts from when they pressed enter: the interpreter's start-up and
+    # the imports (0.3-1 s on a loaded machine) come out of it
+    age = process_age_s()
+    started = time.monotonic() - age
+    due = Deadline.after(a.time_limit - CLI_OUTPUT_RESERVE_S, started)
     mission = _load_mission(a.mission)
     out = plan_mission(mission, engine=a.engine, time_limit_s=a.time_limit, mission_id=Path(a.mission).stem,
-                       on_progress=progress_printer("  improved: ") if a.verbose else None)
+                       on_progress=progress_printer("  improved: ") if a.verbose else None, deadline=due)
+    # the process's start-up (interpreter, imports) before planning began: part of the limit too
+    out.plan.timings_s["cli_startup_s"] = round(age, 3)
     doc = out.plan.model_dump(mode="json", by_alias=True)
     if a.output:
         Path(a.output).write_text(json.dumps(doc, indent=1) + "\n")
@@ -79,8 +92,11 @@ def cmd_plan(a: argparse.Namespace) -> int:
         d.mkdir(parents=True, exist_ok=True)
         for k, v in {**pddl_texts(mission, out.plan), **out.pddl}.items():
             (d / f"{k}.pddl").write_text(v)
-    print(summary(out.plan, mission))
-    return 0 if out.plan.status == "solved" else 2
+    print(summary(out.plan, mission), flush=True)
+    # the answer is out: leave without tearing the interpreter down (a CP-SAT bound thread told to
+    # stop may still be unwinding, and finalising numpy/OR-Tools costs time the operator waits for)
+    sys.stderr.flush()
+    os._exit(0 if out.plan.status == "solved" else 2)
 
 
 def cmd_check(a: argparse.Namespace) -> int:

@@ -20,13 +20,22 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from ..core.planner import DIAGNOSIS_BUDGET_S, PlanOutcome, _now
+from ..core.deadline import Deadline
+from ..core.planner import PlanOutcome, _now
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
 
 CHILD_MEMORY_BYTES = 4 * 1024**3
 CHILD_FILE_BYTES = 256 * 1024**2  # any file a solve writes (PDDL, LPG's output)
-GRACE_S = 5.0  # start-up, decoding, checking after the engine's own limit
+# the child plans to the request's deadline (decoding, checking, diagnosis included) and so
+# answers in time on its own; the parent kills it this long after the deadline only if it has
+# not answered (hung, or starved of CPU on an overloaded machine: then a late plan is still
+# better than none), and answers "timeout" itself
+KILL_AFTER_S = 10.0
+MIN_SOLVE_S = 0.2  # a request that waited in the queue until less than this is left is not started
+# kept back from the child's deadline for sending the plan over the pipe, storing it and answering
+# (measured ~0.3 s for a 200-task plan on a heavily loaded 2-core machine)
+RESPONSE_RESERVE_S = 0.25
 
 
 class Busy(Exception):
@@ -42,8 +51,8 @@ class _Running:
 
 
 def child_cpu_limit_s(time_limit_s: float) -> int:
-    """CPU seconds a solve may use: engines may run two threads (CP-SAT), plus diagnosis and start-up."""
-    return int(2 * (time_limit_s + DIAGNOSIS_BUDGET_S + GRACE_S)) + 30
+    """CPU seconds a solve may use: two threads (search and CP-SAT bound) for the whole limit, plus start-up."""
+    return int(2 * (time_limit_s + KILL_AFTER_S)) + 30
 
 
 def _limit_child(time_limit_s: float) -> None:
@@ -85,7 +94,7 @@ def _exit_with(server_pid: int) -> None:
 
 
 def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, mission_id: str, plan_id: str,
-           server_pid: int | None = None) -> None:
+           server_pid: int | None = None, deadline_at: float | None = None) -> None:
     _limit_child(time_limit_s)
     if server_pid is not None:
         _exit_with(server_pid)
@@ -96,8 +105,11 @@ def _child(conn: Any, mission_json: str, engine: str, time_limit_s: float, missi
         conn.send(("progress", imp.t_s, imp.makespan_s))
 
     mission = Mission.model_validate_json(mission_json)
+    # the request's deadline, on the machine-wide monotonic clock: the child's start-up and the
+    # parsing above already came out of it
+    due = Deadline(deadline_at) if deadline_at is not None else None
     out = plan_mission(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                       plan_id=plan_id, on_progress=progress)
+                       plan_id=plan_id, on_progress=progress, deadline=due)
     conn.send(("done", out.plan.model_dump_json(by_alias=True), out.pddl))
     conn.close()
 
@@ -111,7 +123,9 @@ def _context() -> Any:
     with _ctx_lock:
         if _ctx is None:
             _ctx = mp.get_context("forkserver")
-            _ctx.set_forkserver_preload(["pierside.core.planner", "pierside.core.engines.lpg"])
+            # what a solve needs, imported once: the bound's CP-SAT takes 0.3-2 s to import
+            _ctx.set_forkserver_preload(["pierside.core.planner", "pierside.core.engines.lpg",
+                                         "pierside.core.engines.fleet.engine", "ortools.sat.python.cp_model"])
         return _ctx
 
 
@@ -124,21 +138,33 @@ def solve_in_child(
     plan_id: str,
     on_progress: Callable[[float, float], None] | None = None,
     register: Callable[[_Running], None] | None = None,
+    due: Deadline | None = None,
 ) -> PlanOutcome:
-    """Blocking: run one solve in a child process and always come back with a plan document."""
+    """Blocking: run one solve in a child process and always come back with a plan document.
+
+    `due` (default: `time_limit_s` from now) is when the answer is due; the child plans to it and
+    is killed KILL_AFTER_S later if it has not answered.
+    """
     t0 = time.monotonic()
+    due = due or Deadline.after(time_limit_s, t0)
+    if not _warm.is_set():
+        # a cold forkserver (no warm_up at start, as under a test client) imports the planning
+        # core first: seconds, a minute on an overloaded machine. That is the server's start-up,
+        # not this request's planning: the deadline moves by what it took
+        started = time.monotonic()
+        warm_up()
+        due = Deadline(due.at + time.monotonic() - started)
+        t0 = time.monotonic() - (started - t0)
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(child, mission.model_dump_json(), engine, time_limit_s,
-                                            mission_id, plan_id, os.getpid()), daemon=True)
+                                            mission_id, plan_id, os.getpid(), due.at), daemon=True)
     proc.start()
     child.close()
     running = _Running(proc)
     if register:
         register(running)
-    # the engine's limit, then (when it finds nothing) a check with the default engine and the
-    # diagnosis budget, then decoding and checking
-    deadline = t0 + time_limit_s + min(time_limit_s, 5.0) + DIAGNOSIS_BUDGET_S + GRACE_S + 5.0
+    deadline = due.at + KILL_AFTER_S
     result: tuple[str, dict[str, str]] | None = None
     try:
         while time.monotonic() < deadline:
@@ -171,7 +197,7 @@ def solve_in_child(
     if running.cancelled:
         return failed("error", "cancelled by the operator")
     if time.monotonic() >= deadline:
-        return failed("timeout", f"the planner did not answer within {deadline - t0:.0f} s and was stopped")
+        return failed("timeout", f"the planner did not answer within {deadline - t0:.1f} s and was stopped")
     code = proc.exitcode
     how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
     return failed("error", f"the planner process {how} without a plan (out of memory or a crash)")
@@ -212,21 +238,32 @@ class SolverPool:
         plan_id: str,
         on_progress: Callable[[float, float], None] | None = None,
     ) -> PlanOutcome:
+        # the operator's limit counts from now: time waiting for a free slot comes out of it
+        due = Deadline.after(time_limit_s)
         self.ensure_capacity(time_limit_s)
         self._pending += 1
         try:
             async with self._sem:
+                if due.left() < MIN_SOLVE_S:
+                    doc = PlanDocument(id=plan_id, mission_id=mission_id, status="timeout", engine=engine,
+                                       message=f"the planner was busy for the whole time limit ({time_limit_s:g} s)",
+                                       solve_time_s=round(time_limit_s - due.left(), 3), created_at=_now())
+                    return PlanOutcome(doc, {})
                 def register(r: _Running) -> None:
                     self._running[plan_id] = r
 
                 try:
                     return await asyncio.to_thread(
                         solve_in_child, mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                        plan_id=plan_id, on_progress=on_progress, register=register)
+                        plan_id=plan_id, on_progress=on_progress, register=register,
+                        due=due.earlier(RESPONSE_RESERVE_S))
                 finally:
                     self._running.pop(plan_id, None)
         finally:
             self._pending -= 1
+
+
+_warm = threading.Event()
 
 
 def warm_up() -> None:
@@ -235,3 +272,4 @@ def warm_up() -> None:
     p = ctx.Process(target=os.getpid)
     p.start()
     p.join(30)
+    _warm.set()
