@@ -66,3 +66,16 @@ def test_dockerfile_stages():
         assert (ROOT / path).is_file(), path
     ignored = (ROOT / ".dockerignore").read_text().split()
     assert {".venv", "frontend/node_modules", "data", "pierside.env"} <= set(ignored)
+
+
+def test_no_deployment_file_echoes_a_token():
+    """The container passes the tokens to the server through its environment and nothing else: no
+    command, health check or entry point interpolates them (which would put them in `ps`, logs or
+    the image's history)."""
+    for name in ("docker-compose.yml", "Dockerfile", "pierside.env.example"):
+        text = (ROOT / name).read_text()
+        for var in ("PIERSIDE_OPERATOR_TOKEN", "PIERSIDE_OBSERVER_TOKEN"):
+            assert not re.search(r"\$\{?" + var, text), f"{name} interpolates {var}"
+        assert not re.search(r"\b(echo|printf|print)\b.*PIERSIDE_\w*TOKEN", text), name
+    app = compose()["services"]["app"]
+    assert not any("TOKEN" in k for k in app["environment"]), app["environment"]

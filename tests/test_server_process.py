@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import http.client
-import importlib.util
 import json
 import os
 import re
@@ -26,7 +25,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = load_example("paper-example.json")
 HARD = random_mission(40, 3, seed=1)
 TOKEN = "server-test-token-" + "k" * 20
-HAS_EXECUTIONS = importlib.util.find_spec("pierside.execution.manager") is not None
 
 
 class Server:
@@ -181,12 +179,59 @@ def test_restart_keeps_missions_plans_and_the_generated_token(servers, db_env, t
 
     s.start()
     again = s.output()
-    assert f"Pierside operator token: {token}" in again and "generated" not in again
+    # printed once, when generated; read back from the file on a restart, it is never printed again
+    assert out.count(token) == 1, out
+    assert token not in again and "generated" not in again, again
+    assert "kept in" in again and "operator-token" in again, again
     assert s.request("GET", f"/api/missions/{mid}")[1]["mission"] == created["mission"]
     assert s.request("GET", f"/api/plans/{plan['id']}")[1] == plan
     assert [p["id"] for p in s.request("GET", f"/api/missions/{mid}/plans")[1]] == [plan["id"]]
     # the kept token still works after the restart
     assert s.request("DELETE", f"/api/missions/{mid}")[0] == 204
+
+
+def _websocket_with_query_token(port: int, path: str) -> bytes:
+    """A WebSocket handshake the way the console makes it (token in the query), then a close."""
+    import base64
+    import socket
+
+    key = base64.b64encode(os.urandom(16)).decode()
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+        sock.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+                      f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n")
+                     .encode())
+        head = sock.recv(4096)
+        with contextlib.suppress(OSError):
+            sock.sendall(b"\x88\x82" + b"\x00\x00\x00\x00" + b"\x03\xe8")  # close, code 1000, zero mask
+    return head
+
+
+def test_a_given_token_appears_in_no_output_of_the_server(servers, tmp_path):
+    """PIERSIDE_OPERATOR_TOKEN set: across two starts, requests that carry it in the header and in a
+    WebSocket's query, and a request with a wrong token, the token is nowhere in what the server writes."""
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
+    status, created, _ = s.request("POST", "/api/missions", PAPER)
+    assert status == 201
+    assert s.request("GET", f"/api/missions/{created['id']}?token={TOKEN}")[0] == 200
+    head = _websocket_with_query_token(s.port, f"/ws/missions/{created['id']}/progress?token={TOKEN}")
+    assert head.startswith(b"HTTP/1.1 101"), head
+    s.token = TOKEN[:-1] + "x"
+    assert s.request("POST", "/api/missions", PAPER)[0] == 401
+    s.token = TOKEN
+    time.sleep(0.5)  # let the access log lines out
+    s.kill()
+    first = s.output()
+    s.start()
+    assert s.request("GET", "/api/health")[0] == 200
+    s.kill()
+    second = s.output()
+    assert "from PIERSIDE_OPERATOR_TOKEN" in first and "from PIERSIDE_OPERATOR_TOKEN" in second
+    # the lines that would carry it are there, redacted
+    assert "token=[redacted]" in first and "WebSocket" in first, first
+    for out in (first, second):
+        assert TOKEN not in out, out
+        assert TOKEN[:12] not in out, out
+    assert not (tmp_path / "data" / "operator-token").exists()
 
 
 def test_sigkill_mid_solve_marks_the_plan_interrupted(servers, tmp_path):
@@ -295,7 +340,6 @@ def test_raw_traversal_paths_on_the_real_server(servers, tmp_path):
         assert "TOP-SECRET" not in str(body) and "root:" not in str(body), raw
 
 
-@pytest.mark.skipif(not HAS_EXECUTIONS, reason="the execution manager is not there yet")
 def test_sigkill_mid_execution_keeps_its_state_and_events(servers, tmp_path):
     s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
     mid = s.request("POST", "/api/missions", PAPER)[1]["id"]

@@ -22,7 +22,9 @@ class Settings:
     max_queue: int = 4  # solves waiting before 503
     max_time_limit_s: float = 300.0
     frontend_dist: Path | None = None
-    token_generated: bool = False
+    # where the operator token came from: "environment", "file" (kept from an earlier start) or
+    # "generated" (just now, into the data dir). Only a generated token is ever printed.
+    token_source: str = "environment"
 
     @property
     def loopback(self) -> bool:
@@ -55,7 +57,8 @@ def load_settings(env: dict[str, str] | None = None) -> Settings:
             raise SystemExit(
                 f"refusing to serve on {s.host} without PIERSIDE_OPERATOR_TOKEN: set a token for a non-loopback host"
             )
-        s.operator_token, s.token_generated = _kept_token(data_dir)
+        s.operator_token, generated = _kept_token(data_dir)
+        s.token_source = "generated" if generated else "file"
     return s
 
 
