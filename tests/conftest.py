@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import random
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from requirements import CONTRACT, PARTS, require
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "domains" / "examples"
-CONTRACT = Path(os.environ.get("PIERSIDE_CONTRACT_DIR", ROOT.parent / "shared" / "contract"))
 
 
 def load_example(name: str) -> dict[str, Any]:
@@ -36,9 +35,13 @@ _ORACLE = _oracle_module()
 
 
 def oracle_check(mission: dict[str, Any], plan: dict[str, Any]) -> list[str]:
-    """The contract's own checker (shares no code with the project)."""
+    """The contract's own checker (shares no code with the project).
+
+    A test that uses it calls require("checker") first (or takes the `oracle` fixture): a skip here,
+    half-way through, would hide the assertions before it behind a "skipped"."""
     if _ORACLE is None:
-        pytest.skip(f"the contract's check_plan.py is not at {CONTRACT}")
+        raise AssertionError(f"the contract's checker is not at {CONTRACT}: the test must call "
+                             "require('checker') as its first line")
     import warnings
 
     with warnings.catch_warnings():
@@ -49,7 +52,26 @@ def oracle_check(mission: dict[str, Any], plan: dict[str, Any]) -> list[str]:
 
 @pytest.fixture
 def oracle():
+    require("checker")
     return oracle_check
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """One line per missing outside part, before pytest's own list of skips (-ra): what was not tested."""
+    parts: dict[str, tuple[int, str]] = {}
+    for rep in terminalreporter.stats.get("skipped", []):
+        if not isinstance(rep.longrepr, tuple):
+            continue
+        reason = rep.longrepr[2].removeprefix("Skipped: ")
+        part, _, why = reason.partition(": ")
+        if part in PARTS:
+            n, _ = parts.get(part, (0, why))
+            parts[part] = (n + 1, why)
+    if parts:
+        terminalreporter.section("skipped parts", sep="-", bold=True)
+        for part, (n, why) in sorted(parts.items()):
+            terminalreporter.write_line(f"{part}: {n} test(s) not run: {why}")
+        terminalreporter.write_line("(with CI=true a missing part fails instead)")
 
 
 PAYLOAD_SETS = [

@@ -3,7 +3,9 @@
 Debian's initdb/pg_ctl (/usr/lib/postgresql/*/bin), a cluster in a temporary directory, a free
 port, trust authentication on loopback only, fsync off. initdb refuses to run as root, so as root
 the cluster belongs to the `postgres` user (created if missing). Without the binaries the tests
-that need it skip, except under CI (CI=true), where a missing PostgreSQL fails them.
+that need it skip with the reason at their start (`require("postgresql")`), except under CI
+(CI=true), where a missing PostgreSQL fails them; binaries that are there but cannot start a
+server are a failure everywhere.
 """
 
 from __future__ import annotations
@@ -22,14 +24,11 @@ import uuid
 from pathlib import Path
 
 import pytest
+from requirements import require
 
 _lock = threading.Lock()
 _server: _Cluster | None = None
 _failure: str | None = None
-
-
-def in_ci() -> bool:
-    return os.environ.get("CI", "").lower() not in ("", "0", "false", "no")
 
 
 def pg_bindir() -> Path | None:
@@ -95,11 +94,12 @@ class _Cluster:
 def cluster() -> _Cluster:
     """The session's server, started on first use; skips (or fails under CI) without PostgreSQL."""
     global _server, _failure
+    require("postgresql")
     with _lock:
         if _server is None and _failure is None:
             bindir = pg_bindir()
             if bindir is None:
-                _failure = "PostgreSQL binaries (initdb, pg_ctl) not found; apt-get install postgresql"
+                _failure = "initdb is there but pg_ctl is not beside it"
             else:
                 c = _Cluster(bindir)
                 try:
@@ -111,9 +111,7 @@ def cluster() -> _Cluster:
                     _server = c
                     atexit.register(c.stop)
         if _server is None:
-            if in_ci():
-                pytest.fail(f"CI needs PostgreSQL for these tests: {_failure}", pytrace=False)
-            pytest.skip(_failure or "no PostgreSQL")
+            pytest.fail(f"PostgreSQL is installed but no server could be started: {_failure}", pytrace=False)
         return _server
 
 

@@ -19,6 +19,8 @@ SHARED = Path(os.environ.get("PIERSIDE_SHARED_DIR", ROOT.parent / "shared"))
 CONTRACT = Path(os.environ.get("PIERSIDE_CONTRACT_DIR", SHARED / "contract"))
 DUNE_DIR = Path(os.environ.get("PIERSIDE_DUNE_DIR", SHARED / "dune"))
 CHROMIUM = Path("/usr/bin/chromium")
+PARTS = ("checker", "dune", "chromium", "console", "postgresql")
+CONSOLE_DIST = ROOT / "frontend" / "dist"
 
 
 def in_ci() -> bool:
@@ -42,14 +44,23 @@ def _missing(part: str) -> str | None:
         p = DUNE_DIR / "start-dune"
         return None if p.is_file() and (DUNE_DIR / "bin" / "dune").is_file() else f"DUNE is not at {DUNE_DIR}"
     if part == "chromium":
-        return None if CHROMIUM.is_file() else f"Chromium is not at {CHROMIUM} (apt-get install chromium)"
+        if not CHROMIUM.is_file():
+            return f"Chromium is not at {CHROMIUM} (apt-get install chromium)"
+        import importlib.util
+
+        if importlib.util.find_spec("playwright") is None:
+            return "the playwright package is not installed (make setup)"
+        return None
+    if part == "console":
+        p = CONSOLE_DIST / "index.html"
+        return None if p.is_file() else f"the console is not built at {p.parent} (make frontend)"
     if part == "postgresql":
         return _postgres()
     raise ValueError(f"unknown part {part!r}")
 
 
 def require(part: str) -> None:
-    """Skip the calling test (fail it under CI) when `part` is missing: checker | dune | chromium | postgresql."""
+    """Skip the calling test (fail it under CI) when `part` is missing: one of PARTS."""
     why = _missing(part)
     if why is None:
         return

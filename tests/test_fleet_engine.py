@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from requirements import require
 
 from conftest import ll, small_mission
 from conftest import oracle_check as oracle
@@ -57,6 +58,7 @@ missions_st = st.tuples(st.integers(0, 10**6), st.integers(2, 4), st.integers(3,
 @cfg(60)
 @given(missions_st)
 def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, int]) -> None:
+    require("checker")
     mission = small_mission(*case)
     inst, m = model_of(mission)
     first = construct(m, seed=1)
@@ -79,6 +81,7 @@ def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, 
 @cfg(6)
 @given(missions_st)
 def test_engine_through_plan_mission(case: tuple[int, int, int]) -> None:
+    require("checker")
     mission = small_mission(*case)
     t = time.perf_counter()
     out = plan_mission(Mission.model_validate(mission), engine="fleet", time_limit_s=0.5, diagnose=False)
@@ -176,6 +179,7 @@ def test_jointly_infeasible_batteries_are_unsolvable() -> None:
 
 
 def test_bound_is_tight_when_one_vehicle_owns_the_critical_tasks() -> None:
+    require("checker")
     # only "cam" carries a camera: its walk through the camera contacts is forced
     mission = small_mission(21, 3, 8)
     mission["vehicles"][0]["payloads"] = ["camera"]
@@ -195,6 +199,7 @@ def test_bound_is_tight_when_one_vehicle_owns_the_critical_tasks() -> None:
 
 # -- unified-planning ---------------------------------------------------------------------------
 def test_up_oneshot_planner_solves_an_encoded_problem() -> None:
+    require("checker")
     from unified_planning.engines import PlanGenerationResultStatus
     from unified_planning.shortcuts import OneshotPlanner, get_environment
 
@@ -259,6 +264,7 @@ def test_first_plan_is_fast(n_tasks: int, n_vehicles: int) -> None:
 
 
 def test_task_at_another_vehicles_depot_is_left_to_that_vehicle() -> None:
+    require("checker")
     # "home" parks on its depot all along; a contact right on that spot can only be its job
     mission = {
         "name": "contact-on-a-depot",

@@ -8,6 +8,7 @@ import time
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from requirements import require
 
 from conftest import ll, small_mission
 from conftest import oracle_check as oracle
@@ -23,6 +24,7 @@ from pierside.models.mission import Mission
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.tuples(st.integers(0, 10**6), st.integers(2, 4), st.integers(3, 15)))
 def test_peer_plans_pass_the_oracle_and_respect_the_bound(case: tuple[int, int, int]) -> None:
+    require("checker")
     mission = small_mission(*case)
     t = time.perf_counter()
     out = plan_mission(Mission.model_validate(mission), engine="ortools", time_limit_s=0.5, diagnose=False)

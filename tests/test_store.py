@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator
 import pg_cluster
 import psycopg
 import pytest
+from requirements import require
 
 from pierside.store import ExecutionRecord, NotFound, open_store
 from pierside.store.migrations import MIGRATIONS, MIGRATIONS_BY_DIALECT, POSTGRES_MIGRATIONS
@@ -55,6 +56,7 @@ def test_migration_lists_stay_in_step():
 
 
 def test_open_store_picks_the_backend(tmp_path):
+    require("postgresql")
     s = open_store(tmp_path, None)
     assert isinstance(s, SqliteStore)
     s.close()
@@ -273,6 +275,7 @@ def test_data_survives_reopening(backend):
 
 
 def test_postgres_two_stores_migrate_one_database_at_once():
+    require("postgresql")
     url = pg_cluster.fresh_database()
     out: list[object] = []
     try:
@@ -298,6 +301,7 @@ def test_postgres_two_stores_migrate_one_database_at_once():
 
 
 def test_postgres_store_recovers_after_its_connections_are_killed():
+    require("postgresql")
     url = pg_cluster.fresh_database()
     s = PostgresStore(url)
     try:
