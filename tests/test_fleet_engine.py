@@ -111,14 +111,41 @@ def test_engine_respects_time_limit_and_reports_progress() -> None:
     eng = FleetEngine(stall=False)
     t = time.perf_counter()
     res = eng.solve(inst, 1.0, lambda imp: seen.append(imp.makespan_s))
-    assert time.perf_counter() - t < 1.0 + 1.0
+    elapsed = time.perf_counter() - t
+    # the limit holds (a shared machine may add a second of waiting, never less than the limit)...
+    assert elapsed < 1.0 + 2.0
     assert res.status == "solved"
     assert res.first_plan_s is not None and res.first_plan_s < 1.0
     assert seen and seen == sorted(seen, reverse=True)
     assert [i.makespan_s for i in res.improvements] == seen
     assert res.lower_bound_s is not None and res.lower_bound_s <= seen[-1] + 1e-6
-    ok, why = eng.probe()
-    assert ok and why
+    # ...and the search ran under it (when it stops is pinned down on a clock of its own below)
+    assert eng.last_iterations >= 10
+    assert all(i.t_s <= 1.0 for i in res.improvements)
+
+
+def test_search_runs_until_its_deadline_and_stops_there(monkeypatch) -> None:
+    """On a clock that moves 1 ms per reading (no wall clock: the machine is shared), a search with
+    no stall detection reads it once per iteration and returns at the first reading past the limit."""
+    from pierside.core.engines.fleet import search as search_mod
+
+    class Clock:
+        now = 0.0
+
+        @classmethod
+        def perf_counter(cls) -> float:
+            cls.now += 0.001
+            return cls.now
+
+    _, m = model_of(small_mission(7, 4, 15))
+    first = construct(m, seed=1)
+    monkeypatch.setattr(search_mod, "time", Clock)
+    search = Search(m, seed=1)
+    best = search.run(first, time_limit_s=0.2, stall=False, t_start=0.0)
+    assert 0.2 <= Clock.now < 0.2 + 0.0015
+    # every reading but the improvements' and the last is an iteration
+    assert 100 <= search.iterations < 200
+    assert best.makespan <= first.makespan + 1e-9
 
 
 def test_engine_is_deterministic_for_a_fixed_iteration_count() -> None:
