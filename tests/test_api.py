@@ -722,12 +722,11 @@ def test_openapi_has_the_contract(client):
                          ("post", "/api/plans/{plan_id}/cancel"), ("get", "/api/engines"), ("post", "/api/coverage"),
                          ("get", "/api/auth/whoami")):
         assert method in paths.get(path, {}), f"{method.upper()} {path} missing from the OpenAPI schema"
-    if any(p.startswith("/api/executions") for p in paths):
-        for method, path in (("post", "/api/plans/{plan_id}/executions"), ("get", "/api/executions/{execution_id}"),
-                             ("post", "/api/executions/{execution_id}/abort"),
-                             ("post", "/api/executions/{execution_id}/replan"),
-                             ("get", "/api/plans/{plan_id}/vehicles/{vehicle}/imc")):
-            assert method in paths.get(path, {}), f"{method.upper()} {path} missing"
+    for method, path in (("post", "/api/plans/{plan_id}/executions"), ("get", "/api/executions/{execution_id}"),
+                         ("post", "/api/executions/{execution_id}/abort"),
+                         ("post", "/api/executions/{execution_id}/replan"),
+                         ("get", "/api/plans/{plan_id}/vehicles/{vehicle}/imc")):
+        assert method in paths.get(path, {}), f"{method.upper()} {path} missing from the OpenAPI schema"
     s = doc["components"]["schemas"]
     assert {"name", "vehicles", "payloads", "tasks", "settings"} <= set(_component(s, "Mission")["properties"])
     assert {"id", "depot", "position", "speed_mps", "battery_wh", "move_w", "payloads"} <= set(
