@@ -747,27 +747,48 @@ def test_openapi_has_the_contract(client):
 
 
 def test_prefer_p90_returns_the_most_robust_valid_candidate(tmp_path):
-    """Plans from two engines are candidates; asking for p90 returns the one that is best in the sea."""
+    """Earlier plans are candidates; asking for p90 returns the one that is best in the sea. One
+    candidate is the LPG plan with every step 15 min late (valid, and worse in any sea), so a ranking
+    turned upside down would pick it."""
     from fastapi.testclient import TestClient
 
     from pierside.api.app import create_app
     from pierside.config import load_settings
+    from pierside.core.checker import check_plan
+    from pierside.execution import robustness
+    from pierside.models.mission import Mission
+    from pierside.models.plan import PlanDocument
 
     settings = load_settings({"PIERSIDE_DATA_DIR": str(tmp_path), "PIERSIDE_OPERATOR_TOKEN": "t0k"})
     h = {"Authorization": "Bearer t0k"}
+    mission = Mission.model_validate(load_example("paper-example.json"))
     with TestClient(create_app(settings)) as c:
         mid = c.post("/api/missions", json=load_example("paper-example.json"), headers=h).json()["id"]
-        lpg = c.post(f"/api/missions/{mid}/plans", json={"engine": "lpg", "time_limit_s": 1}, headers=h).json()
+        lpg = c.post(f"/api/missions/{mid}/plans", json={"engine": "lpg", "time_limit_s": 5}, headers=h).json()
         assert lpg["status"] == "solved"
+        late = PlanDocument.model_validate({
+            **lpg, "id": "p-late", "makespan_s": lpg["makespan_s"] + 900,
+            "steps": [{**st, "start_s": st["start_s"] + 900} for st in lpg["steps"]]})
+        assert check_plan(mission, late).valid
+        c.app.state.pierside.store.save_plan(late.model_dump(mode="json", by_alias=True))
         r = c.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1, "prefer": "p90",
                                                       "robust_runs": 8}, headers=h)
         assert r.status_code == 201
         best = r.json()
         rob = best["robustness"]
-        assert rob["candidates"] == 2 and rob["rank"] == 1 and rob["runs"] == 8
+        assert rob["candidates"] == 3 and rob["rank"] == 1 and rob["runs"] == 8
         assert rob["p90_makespan_s"] >= rob["p50_makespan_s"] >= best["makespan_s"] * 0.9
-        other = lpg["id"] if best["id"] != lpg["id"] else None
-        assert other is None or rob["preferred_over"] == other
+        ids = [p["id"] for p in c.get(f"/api/missions/{mid}/plans", headers=h).json() if p["status"] == "solved"]
+        assert len(ids) == 3 and best["id"] in ids and best["id"] != "p-late"
+        assert set(rob["preferred_over"].split(", ")) == set(ids) - {best["id"]}
+        # evaluated on their own (same seeds, same sea), the chosen plan is the best of the three
+        key = {}
+        for pid in ids:
+            doc = PlanDocument.model_validate(c.get(f"/api/plans/{pid}", headers=h).json())
+            rep = robustness.evaluate(doc, mission, runs=8, seeds=list(range(1, 9)), sea="realistic")
+            key[pid] = (round(rep["p90_makespan_s"], 1), round(rep["p50_makespan_s"], 1), doc.makespan_s)
+        assert key[best["id"]][0] == rob["p90_makespan_s"]
+        assert key[best["id"]] == min(key.values()) and key[best["id"]] < key["p-late"], key
         # the choice is stored with its evaluation
         assert c.get(f"/api/plans/{best['id']}", headers=h).json()["robustness"] == rob
         bad = c.post(f"/api/missions/{mid}/plans", json={"prefer": "p99"}, headers=h)
