@@ -355,6 +355,8 @@ def test_imc_route(client, planned):
 
 def test_evaluate_route(client, planned):
     pid = planned["plan_id"]
+    # an execution run to its end here, so the learnt factors below do not lean on earlier tests
+    assert watch(client, start(client, pid)["id"])[-1]["type"] == "done"
     r = client.get(f"/api/plans/{pid}/evaluate", params={"runs": 10, "sea": "realistic"})
     assert r.status_code == 200, r.text
     rep = r.json()
@@ -362,7 +364,7 @@ def test_evaluate_route(client, planned):
     assert rep["p50_makespan_s"] <= rep["p90_makespan_s"]
     assert rep["p90_makespan_s"] > planned["plan"]["makespan_s"]
     assert 0.0 <= rep["p_all_delivered_before_deadline"] <= 1.0
-    assert rep["learnt_factors"]["move"]["source"] == "learnt"  # the executions above taught it
+    assert rep["learnt_factors"]["move"]["source"] == "learnt"  # the execution above taught it
     assert client.get(f"/api/plans/{pid}/evaluate", params={"runs": 0}).status_code == 422
     assert client.get(f"/api/plans/{pid}/evaluate", params={"sea": "stormy"}).status_code == 422
     assert client.get("/api/plans/p-nope/evaluate").status_code == 404
