@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
 
-.PHONY: setup run test test-fast lint bench frontend clean
+.PHONY: setup run test test-fast lint bench bench-sim frontend clean
 
 setup: $(VENV)/.installed frontend/dist/index.html
 
@@ -40,6 +40,11 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) bench/run.py --out docs/benchmarks.md
+	$(PY) bench/simulator_speed.py
+
+# the simulator's speed target alone (ten vehicles, per-step time), a few seconds
+bench-sim: $(VENV)/.installed
+	$(PY) bench/simulator_speed.py --strict
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist

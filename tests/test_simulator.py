@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
-from conftest import mixed_mission, random_mission
+from conftest import mixed_mission
 from pierside.core.geo import distance_m
 from pierside.core.planner import plan_mission
 from pierside.execution import robustness
@@ -252,20 +251,6 @@ def test_prediction(solved):
     end = sim.predict()
     assert end["predicted_makespan_s"] == pytest.approx(sim.actual_makespan(), abs=1e-3)
     assert end["predicted_delay_s"] == pytest.approx(sim.actual_makespan() - plan.makespan_s, abs=1e-2)
-
-
-def test_fast_enough_for_ten_vehicles():
-    mission = Mission.model_validate(random_mission(24, 10, 3, battery_wh=2000, side_m=4000))
-    plan = plan_mission(mission, engine="fleet", time_limit_s=2.0).plan
-    assert plan.status == "solved", plan.message
-    sim = FleetSimulator(plan, mission, sea="realistic", seed=1, dt=1.0)
-    t0 = time.perf_counter()
-    sim.run()
-    elapsed = time.perf_counter() - t0
-    steps = sim.t / sim.dt
-    # at 600x with 1 s steps the executive needs 600 steps per real second: each must be far below 1/600 s
-    assert elapsed / steps < 1.0 / 600 / 20, (elapsed, steps)
-    assert sim.delivered() == {t.id for t in mission.tasks}
 
 
 # -- robustness -------------------------------------------------------------------------------
