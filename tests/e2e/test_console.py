@@ -13,6 +13,7 @@ import pytest
 pytestmark = pytest.mark.e2e
 
 AREA = [(-120, -40), (-60, -55), (-45, 10), (-115, 25)]
+REAL_S = 150  # real seconds the dispatch test's fleet stays out at least
 
 
 def test_console_is_offline_and_read_only_without_a_token(console):
@@ -80,7 +81,7 @@ def test_draw_edit_undo_and_plan(console):
     assert page.locator(".vis-item.act-survey").count() >= 2
     assert page.locator("path.route-move").count() >= 1
     assert page.locator("path.route-survey").count() >= 2
-    assert page.get_attribute("[data-testid=plan-check]", "data-valid") in ("true", "unknown")
+    assert page.get_attribute("[data-testid=plan-check]", "data-valid") == "true"
     assert page.is_visible(f"[data-testid=imc-link-{vehicles[0]}]")
     # the mission was saved on the way
     assert page.evaluate("window.pierside.missionId")
@@ -112,7 +113,10 @@ def test_dispatch_watch_replan_with_a_phase2_contact_and_abort(console):
     console.draw_point((60, -40))
     first = console.plan()
     assert first["status"] == "solved"
-    page.fill("[data-testid=dispatch-time-scale]", "100")
+    # a time scale that leaves the fleet out for at least REAL_S real seconds: everything below (the
+    # replan, the first actions ending) is over long before, so the abort meets a running execution
+    scale = max(1, min(100, int(first["makespan_s"] // REAL_S)))
+    page.fill("[data-testid=dispatch-time-scale]", str(scale))
     page.select_option("[data-testid=dispatch-sea]", "realistic")
     page.click("[data-testid=dispatch-button]")
     page.wait_for_function("() => window.pierside.executionId")
@@ -134,10 +138,15 @@ def test_dispatch_watch_replan_with_a_phase2_contact_and_abort(console):
     page.wait_for_function(f"() => window.pierside.missionId === {json.dumps(new_mission)}")
     assert page.evaluate("window.pierside.executionId")
     # the same execution goes on; the discrepancy table fills as actions end
-    page.wait_for_selector("[data-testid=discrepancy-table] table", timeout=60_000)
-    if page.get_attribute("[data-testid=execution-status]", "data-status") == "running":
-        page.click("[data-testid=abort-button]")
-        page.wait_for_selector("[data-testid=execution-status][data-status=aborted]")
+    page.wait_for_selector("[data-testid=discrepancy-table] table", timeout=REAL_S * 1000)
+    eid = page.evaluate("window.pierside.executionId")
+    assert page.get_attribute("[data-testid=execution-status]", "data-status") == "running"
+    page.click("[data-testid=abort-button]")
+    page.wait_for_selector("[data-testid=execution-status][data-status=aborted]")
+    # the server agrees: the execution stopped before its end
+    doc = page.evaluate("(id) => fetch(`api/executions/${id}`).then((r) => r.json())", eid)
+    assert doc["status"] == "aborted", doc["status"]
+    assert doc["sim_time_s"] < first["makespan_s"]
 
 
 def test_export_and_import(console, tmp_path):
