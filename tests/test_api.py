@@ -746,6 +746,49 @@ def test_openapi_has_the_contract(client):
     assert {"201", "401", "422"} <= set(paths["/api/missions"]["post"]["responses"])
 
 
+def _resolve(doc: dict, ref: str) -> dict:
+    assert ref.startswith("#/"), ref
+    node = doc
+    for part in ref[2:].split("/"):
+        node = node[part.replace("~1", "/").replace("~0", "~")]
+    return node
+
+
+def test_openapi_links_lead_from_what_creates_to_what_uses_it(client):
+    doc = client.get("/openapi.json").json()
+    paths = doc["paths"]
+    want = {
+        "/api/missions": {("get", "/api/missions/{mission_id}"), ("put", "/api/missions/{mission_id}"),
+                          ("delete", "/api/missions/{mission_id}"), ("post", "/api/missions/{mission_id}/plans")},
+        "/api/missions/{mission_id}/plans": {("get", "/api/plans/{plan_id}"),
+                                             ("post", "/api/plans/{plan_id}/executions"),
+                                             ("get", "/api/plans/{plan_id}/vehicles/{vehicle}/imc")},
+    }
+    for source, targets in want.items():
+        links = paths[source]["post"]["responses"]["201"]["links"]
+        got = set()
+        for link in links.values():
+            op = _resolve(doc, link["operationRef"])  # every link points at an operation that exists
+            names = {p["name"] for p in op.get("parameters", []) if p["in"] == "path"}
+            assert names == set(link["parameters"]), link  # and fills every path parameter it has
+            _, path, method = link["operationRef"].rsplit("/", 2)
+            got.add((method, path.replace("~1", "/").replace("~0", "~")))
+        assert targets <= got, (source, targets - got)
+
+
+@pytest.mark.parametrize("bad", ["x" * 65, "m%00a", "-m", "m%20x", "%C3%A9t%C3%A9"])
+def test_ids_out_of_their_bounds_are_422_naming_the_parameter(client, bad):
+    for method, path, name in (("GET", f"/api/missions/{bad}", "mission_id"),
+                               ("PUT", f"/api/missions/{bad}", "mission_id"),
+                               ("DELETE", f"/api/missions/{bad}", "mission_id"),
+                               ("GET", f"/api/missions/{bad}/plans", "mission_id"),
+                               ("GET", f"/api/plans/{bad}", "plan_id"),
+                               ("GET", f"/api/plans/{bad}/pddl", "plan_id")):
+        r = client.request(method, path, headers=AUTH, json=PAPER if method == "PUT" else None)
+        assert r.status_code == 422, (method, path, r.status_code, r.text)
+        assert ["path", name] in [d["loc"] for d in r.json()["detail"]], r.json()
+
+
 def test_prefer_p90_returns_the_most_robust_valid_candidate(tmp_path):
     """Earlier plans are candidates; asking for p90 returns the one that is best in the sea. One
     candidate is the LPG plan with every step 15 min late (valid, and worse in any sea), so a ranking

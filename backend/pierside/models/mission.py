@@ -54,6 +54,14 @@ LonLat = Annotated[
     tuple[float, float],
     Field(description="WGS84 degrees, GeoJSON order [lon, lat]"),
 ]
+# a position the operator gives: the schema says the ranges _check_lonlat enforces
+Position = Annotated[
+    tuple[Annotated[float, Field(ge=-180, le=180)], Annotated[float, Field(ge=-85, le=85)]],
+    Field(description="WGS84 degrees, GeoJSON order [lon, lat]; latitude within ±85"),
+]
+# a payload named by a task or vehicle is one of the catalogue's, whose names are all of this form
+PayloadName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_\-]*$",
+                                   description="A name from the payload catalogue")]
 
 
 class _Strict(BaseModel):
@@ -62,12 +70,12 @@ class _Strict(BaseModel):
 
 class Vehicle(_Strict):
     id: Identifier
-    depot: LonLat = Field(description="Where the vehicle delivers data (communicate), [lon, lat]")
-    position: LonLat | None = Field(None, description="Where it is now; default: the depot")
+    depot: Position = Field(description="Where the vehicle delivers data (communicate), [lon, lat]")
+    position: Position | None = Field(None, description="Where it is now; default: the depot")
     speed_mps: float = Field(gt=0, le=10, description="Cruise speed, m/s")
     battery_wh: float = Field(ge=0, le=1_000_000, description="Energy the vehicle has now, Wh")
     move_w: float = Field(14.0, ge=0, le=100_000, description="Propulsion power while moving, W")
-    payloads: list[str] = Field(default_factory=list, max_length=32)
+    payloads: list[PayloadName] = Field(default_factory=list, max_length=32)
     available: bool = Field(True, description="False keeps the vehicle out of planning")
 
     @field_validator("depot", "position", mode="before")
@@ -93,7 +101,8 @@ class Vehicle(_Strict):
 
 class PolygonGeometry(_Strict):
     type: Literal["Polygon"]
-    coordinates: list[list[LonLat]] = Field(min_length=1, max_length=20)
+    coordinates: list[Annotated[list[Position], Field(min_length=4, max_length=2000)]] = Field(
+        min_length=1, max_length=20, description="Closed linear rings (first position = last): the shell, then holes")
 
     @field_validator("coordinates", mode="before")
     @classmethod
@@ -139,15 +148,15 @@ class PolygonGeometry(_Strict):
 class SurveyTask(_Strict):
     id: Identifier
     type: Literal["survey"]
-    payload: str
+    payload: PayloadName
     area: PolygonGeometry
 
 
 class SampleTask(_Strict):
     id: Identifier
     type: Literal["sample"]
-    payload: str
-    point: LonLat
+    payload: PayloadName
+    point: Position
     duration_s: float | None = Field(None, gt=0, le=86_400, description="Default: settings.sample_s")
     held_by: Identifier | None = Field(
         None,
@@ -177,7 +186,7 @@ class Settings(_Strict):
 class Mission(_Strict):
     name: str = Field(min_length=1, max_length=200)
     # payloads before vehicles and tasks: their validators look names up in it
-    payloads: dict[str, PayloadSpec] | None = Field(
+    payloads: dict[PayloadName, PayloadSpec] | None = Field(
         None, description="Overrides or extends the built-in payload catalogue"
     )
     vehicles: list[Vehicle] = Field(min_length=1, max_length=64)

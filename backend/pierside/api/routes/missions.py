@@ -10,6 +10,7 @@ from pydantic import BaseModel
 from ...models.mission import Mission
 from ...store import MissionRecord, NotFound
 from ..deps import Operator, StoreDep
+from ..openapi_refs import MISSION_LINKS, MissionId
 
 router = APIRouter(prefix="/api/missions", tags=["missions"])
 
@@ -58,7 +59,8 @@ def load_mission(store: StoreDep, mission_id: str) -> tuple[MissionRecord, Missi
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=Created, dependencies=[Operator],
-             responses={401: {"description": "no or wrong operator token"},
+             responses={201: {"description": "Stored", "links": MISSION_LINKS},
+                        401: {"description": "no or wrong operator token"},
                         422: {"description": "invalid mission; the error names the field"}})
 async def create_mission(body: Mission, store: StoreDep) -> MissionOut:
     return _out(store.create_mission(new_mission_id(), mission_doc(body)))
@@ -73,7 +75,7 @@ async def list_missions(store: StoreDep, limit: int = Query(200, ge=1, le=1000),
 
 
 @router.get("/{mission_id}", response_model=MissionOut, responses={404: {"description": "no such mission"}})
-async def get_mission(mission_id: str, store: StoreDep) -> MissionOut:
+async def get_mission(mission_id: MissionId, store: StoreDep) -> MissionOut:
     rec, _ = load_mission(store, mission_id)
     return _out(rec)
 
@@ -81,7 +83,7 @@ async def get_mission(mission_id: str, store: StoreDep) -> MissionOut:
 @router.put("/{mission_id}", response_model=MissionOut, dependencies=[Operator],
             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
                        422: {"description": "invalid mission"}})
-async def replace_mission(mission_id: str, body: Mission, store: StoreDep) -> MissionOut:
+async def replace_mission(mission_id: MissionId, body: Mission, store: StoreDep) -> MissionOut:
     try:
         return _out(store.update_mission(mission_id, mission_doc(body)))
     except NotFound:
@@ -90,7 +92,7 @@ async def replace_mission(mission_id: str, body: Mission, store: StoreDep) -> Mi
 
 @router.delete("/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[Operator],
                responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"}})
-async def delete_mission(mission_id: str, store: StoreDep) -> Response:
+async def delete_mission(mission_id: MissionId, store: StoreDep) -> Response:
     if not store.delete_mission(mission_id):
         raise HTTPException(404, detail=f"no mission {mission_id!r}")
     return Response(status_code=204)

@@ -14,6 +14,7 @@ from ...core.pddl_plan import pddl_texts
 from ...models.mission import Mission
 from ...models.plan import PlanDocument
 from ..deps import Operator, State, StoreDep, websocket_allowed
+from ..openapi_refs import PLAN_LINKS, MissionId, PlanId
 from ..planning import prefer_robust, progress_topic, run_plan
 from ..solver_pool import Busy
 from ..ws_stream import stream_topic
@@ -24,7 +25,7 @@ router = APIRouter(tags=["plans"])
 
 class PlanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    engine: str = Field("auto", description="`auto` or a name from GET /api/engines")
+    engine: str = Field("auto", min_length=1, max_length=64, description="`auto` or a name from GET /api/engines")
     time_limit_s: float = Field(10.0, gt=0, le=300, description="The engine's time limit, s")
     prefer: Literal["makespan", "p90"] = Field(
         "makespan",
@@ -78,9 +79,10 @@ def busy_response(e: Busy) -> JSONResponse:
 
 @router.post("/api/missions/{mission_id}/plans", status_code=status.HTTP_201_CREATED, response_model=PlanDocument,
              dependencies=[Operator], response_model_by_alias=True,
-             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
+             responses={201: {"description": "Planned (solved or not: see status)", "links": PLAN_LINKS},
+                        401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
                         503: {"description": "planner busy; see Retry-After"}})
-async def plan(mission_id: str, state: State, body: PlanRequest | None = None) -> PlanDocument | JSONResponse:
+async def plan(mission_id: MissionId, state: State, body: PlanRequest | None = None) -> PlanDocument | JSONResponse:
     body = body or PlanRequest()
     _, mission = load_mission(state.store, mission_id)
     engine = await asyncio.to_thread(engine_or_422, body.engine)
@@ -97,7 +99,7 @@ async def plan(mission_id: str, state: State, body: PlanRequest | None = None) -
 
 @router.get("/api/missions/{mission_id}/plans", response_model=list[PlanSummary],
             responses={404: {"description": "no such mission"}})
-async def list_plans(mission_id: str, store: StoreDep) -> list[PlanSummary]:
+async def list_plans(mission_id: MissionId, store: StoreDep) -> list[PlanSummary]:
     load_mission(store, mission_id)
     return [PlanSummary(**p) for p in store.list_plans(mission_id)]
 
@@ -112,7 +114,7 @@ def _plan_or_404(store: StoreDep, plan_id: str) -> dict:
 @router.get("/api/plans/{plan_id}", response_model=PlanDocument, response_model_by_alias=True,
             responses={202: {"model": Solving, "description": "still being solved"},
                        404: {"description": "no such plan"}})
-async def get_plan(plan_id: str, store: StoreDep) -> PlanDocument | JSONResponse:
+async def get_plan(plan_id: PlanId, store: StoreDep) -> PlanDocument | JSONResponse:
     doc = _plan_or_404(store, plan_id)
     if doc["status"] == "solving":
         return JSONResponse(Solving(id=plan_id).model_dump(), status_code=202)
@@ -122,7 +124,7 @@ async def get_plan(plan_id: str, store: StoreDep) -> PlanDocument | JSONResponse
 @router.post("/api/plans/{plan_id}/cancel", status_code=202, dependencies=[Operator],
              responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
                         409: {"description": "not being solved"}})
-async def cancel_plan(plan_id: str, state: State) -> dict:
+async def cancel_plan(plan_id: PlanId, state: State) -> dict:
     doc = _plan_or_404(state.store, plan_id)
     if doc["status"] != "solving" or not state.pool.cancel(plan_id):
         raise HTTPException(409, detail=f"plan {plan_id} is not being solved")
@@ -131,7 +133,7 @@ async def cancel_plan(plan_id: str, state: State) -> dict:
 
 @router.get("/api/plans/{plan_id}/pddl", response_model=PddlTexts,
             responses={404: {"description": "no such plan"}, 409: {"description": "still being solved"}})
-async def get_pddl(plan_id: str, store: StoreDep) -> PddlTexts:
+async def get_pddl(plan_id: PlanId, store: StoreDep) -> PddlTexts:
     doc = _plan_or_404(store, plan_id)
     if doc["status"] == "solving":
         raise HTTPException(409, detail="the plan is still being solved")

@@ -12,7 +12,7 @@ from ...core import catalogue
 from ...core.coverage import plan_coverage
 from ...core.engines import registry
 from ...core.geo import LocalFrame
-from ...models.mission import PolygonGeometry
+from ...models.mission import PayloadName, PolygonGeometry
 from ..deps import Reader, RoleDep, State
 
 router = APIRouter(prefix="/api", tags=["system"])
@@ -64,9 +64,10 @@ async def payloads() -> dict[str, catalogue.PayloadSpec]:
 class CoverageIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     area: PolygonGeometry
-    payload: str
+    payload: PayloadName
     speed_mps: float = Field(1.0, gt=0, le=10)
-    payloads: dict[str, catalogue.PayloadSpec] | None = None
+    payloads: dict[PayloadName, catalogue.PayloadSpec] | None = Field(
+        None, description="Extends the built-in payload catalogue for this request")
 
 
 class CoverageOut(BaseModel):
