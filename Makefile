@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
 
-.PHONY: setup run test test-fast lint bench bench-quick frontend clean api-types
+.PHONY: setup run test test-fast lint bench bench-quick bench-sim frontend clean api-types
 
 setup: $(VENV)/.installed frontend/dist/index.html
 
@@ -46,10 +46,15 @@ lint: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) bench/run.py --out docs/benchmarks.md
 	$(PY) bench/walltime.py --out docs/benchmarks-walltime.md
+	$(PY) bench/simulator_speed.py
 
 bench-quick: $(VENV)/.installed
 	$(PY) bench/run.py --quick
 	$(PY) bench/walltime.py --quick
+
+# the simulator's speed target alone (ten vehicles, per-step time), a few seconds
+bench-sim: $(VENV)/.installed
+	$(PY) bench/simulator_speed.py --strict
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist
