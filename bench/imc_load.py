@@ -1,16 +1,17 @@
-"""IMC load: DUNE vehicles at x5 feeding one `ImcLink` in a process with an asyncio loop.
+"""IMC load: three DUNE vehicles at x5 feeding a real Pierside server that follows an execution on them.
 
-Three vehicles' traffic on one link: two real DUNE (lauv-noptilus-1 and -2, instances 3 and 4,
-udp 6005/6006: this machine allows at most two DUNE at once, and these instance numbers are the
-only ones free for this bench) running a plan each, and a third vehicle, lauv-noptilus-3, whose
-datagrams are DUNE-1's own, relayed as they come by a separate process that re-addresses them
-(src 0x001C, sent from 127.0.0.1:6108): the link sees three vehicles' datagrams at DUNE's real
-rate and burstiness. (The relay costs less CPU than a third DUNE would; the link's work is the same.)
+Three real DUNE (lauv-noptilus-1..3, instances 0..2: udp 127.0.0.1:6002..6004, telemetry to
+127.0.0.1:6001) each run its part of a plan of CTD samples. The Pierside app (`create_app`, SQLite
+in a temporary data dir, PIERSIDE_IMC_PEERS naming the three) is served by uvicorn in this process,
+on 127.0.0.1 and a free port; the execution is started through the REST API (fleet imc) and the
+executive follows it from the vehicles' telemetry while a client polls GET /api/systems (1 s) and
+GET /api/executions/{id} (0.5 s) and reads the execution's WebSocket, as the console does.
 
-Measured in the link's process, over --duration seconds after a warm-up:
+Measured on the server's loop, over --duration seconds after a warm-up:
   - event-loop lag: a task sleeping 10 ms, its overshoot, p50 / p99 / max;
   - datagrams received and decoded per second (the link's counters);
-  - the socket's receive queue (bytes waiting, /proc/net/udp) and the kernel's drops for it.
+  - the socket's receive queue (bytes waiting, /proc/net/udp) and the kernel's drops for it,
+    sampled every second (a backlog that grows shows as a rising queue and drops).
 
     .venv/bin/python bench/imc_load.py [--duration 60] [--mult 5]
     .venv/bin/python bench/imc_load.py --flood 12000 --duration 10   # no DUNE: why a reader thread
@@ -20,7 +21,7 @@ Measured in the link's process, over --duration seconds after a warm-up:
 asyncio DatagramProtocol doing the same header filtering on the loop, then by the `ImcLink`
 reader thread; loop lag of each.
 
-Loopback only; every process started here is stopped by its PID at the end.
+Loopback only; every DUNE started here is stopped by its PID at the end.
 """
 
 from __future__ import annotations
@@ -41,134 +42,158 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "backend"))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from pierside.core.planner import plan_mission  # noqa: E402
-from pierside.execution.fleet import FleetOptions  # noqa: E402
-from pierside.execution.imc_fleet import ImcFleet  # noqa: E402
 from pierside.execution.imc_link import ImcLink  # noqa: E402
-from pierside.models.mission import Mission  # noqa: E402
 
 DUNE_DIR = Path(os.environ.get("PIERSIDE_DUNE_DIR", ROOT.parent / "shared" / "dune"))
-LINK = ("127.0.0.1", 6101)
-RELAY_IN = ("127.0.0.1", 6109)  # DUNE-1 sends a copy here
-RELAY_OUT = ("127.0.0.1", 6108)  # ... and the relay sends it on from here, as a third vehicle
-STARTS = {3: (-8.704, 41.186), 4: (-8.7034, 41.1863)}
-
-RELAY = r"""
-import socket, struct, sys, imcpy
-USED = {151, 5, 350, 560, 500, 559, 279}  # not LogBookEntry (103): its text names DUNE-1; dropped here
-inp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); inp.bind(("127.0.0.1", int(sys.argv[1])))
-out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); out.bind(("127.0.0.1", int(sys.argv[2])))
-dst = ("127.0.0.1", int(sys.argv[3]))
-while True:
-    data, _ = inp.recvfrom(65535)
-    b = bytearray(data)
-    if len(b) < 22 or struct.unpack_from("<H", b, 2)[0] == 103:
-        continue
-    if struct.unpack_from("<H", b, 2)[0] in USED:   # decoded by the link: a valid message of its own
-        try:
-            m = imcpy.Packet.deserialize(data); m.src = 0x001C
-            b = bytearray(imcpy.Packet.serialize(m))
-        except Exception:
-            continue
-    else:                                           # skipped on its header: re-addressed only
-        b[14:16] = struct.pack("<H", 0x001C)
-    try:
-        out.sendto(bytes(b), dst)
-    except OSError:
-        pass
-"""
+LINK = ("127.0.0.1", 6001)
+VEHICLES = {0: ("lauv-noptilus-1", "noptilus-1", (-8.704, 41.186)),
+            1: ("lauv-noptilus-2", "noptilus-2", (-8.7034, 41.1863)),
+            2: ("lauv-noptilus-3", "noptilus-3", (-8.7028, 41.1866))}
+TOKEN = "imc-load-operator-" + "x" * 16
 
 
-def start_dune(k: int, name: str, mult: float, work: Path, extra_peer: tuple[str, int] | None) -> subprocess.Popen:
-    lon, lat = STARTS[k]
+def start_dune(k: int, mult: float, work: Path) -> subprocess.Popen:
+    name, _vid, (lon, lat) = VEHICLES[k]
     cmd = [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", f"{LINK[0]}:{LINK[1]}",
            "--lat", str(lat), "--lon", str(lon), "--mult", str(mult), "--workdir", str(work / f"dune-{k}")]
-    if extra_peer:
-        cmd += ["--peer", f"{extra_peer[0]}:{extra_peer[1]}"]
-    return subprocess.Popen(cmd, stdout=open(work / f"dune-{k}.log", "wb"), stderr=subprocess.STDOUT)
+    with open(work / f"dune-{k}.log", "wb") as log:
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
 
 
-def mission() -> Mission:
+def mission() -> dict:
+    """Three CTD samples a vehicle, east of its depot (in ~12 m of DUNE's water), long enough to run
+    through the measurement at x5."""
     vehicles, tasks = [], []
-    for i, (lon, lat) in enumerate(STARTS.values(), start=1):
-        vehicles.append({"id": f"noptilus-{i}", "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700,
-                         "move_w": 14, "payloads": ["ctd"]})
+    for _name, vid, (lon, lat) in VEHICLES.values():
+        vehicles.append({"id": vid, "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700, "move_w": 14,
+                         "payloads": ["ctd"]})
         for j in range(3):
-            tasks.append({"id": f"ctd-{i}-{j}", "type": "sample", "payload": "ctd",
+            tasks.append({"id": f"ctd-{vid}-{j}", "type": "sample", "payload": "ctd",
                           "point": [lon + 0.0015 * (j + 1), lat - 0.0006 * (j % 2)]})
-    return Mission.model_validate({"name": "imc-load", "vehicles": vehicles, "tasks": tasks,
-                                   "settings": {"communicate_s": 30, "sample_s": 60}})
+    return {"name": "imc-load", "vehicles": vehicles, "tasks": tasks,
+            "settings": {"communicate_s": 30, "sample_s": 60}}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def pct(xs: list[float], p: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, max(0, round(p / 100 * (len(xs) - 1))))] if xs else float("nan")
 
 
 async def measure(duration: float, warmup: float, mult: float) -> dict[str, object]:
-    link = ImcLink(LINK, [("127.0.0.1", 6005), ("127.0.0.1", 6006), RELAY_OUT], 0x4F50)
-    await link.start()
+    import httpx
+    import uvicorn
+    import websockets
+
+    from pierside.api.app import create_app
+    from pierside.config import load_settings
+
+    port = free_port()
+    data = Path(tempfile.mkdtemp(prefix="pierside-imc-load-"))
+    peers = ",".join(f"127.0.0.1:{6002 + k}" for k in VEHICLES)
+    app = create_app(load_settings({"PIERSIDE_DATA_DIR": str(data), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
+                                    "PIERSIDE_PORT": str(port), "PIERSIDE_IMC_BIND": f"{LINK[0]}:{LINK[1]}",
+                                    "PIERSIDE_IMC_PEERS": peers}))
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
+    serving = asyncio.create_task(server.serve())
+    while not server.started:
+        await asyncio.sleep(0.05)
+    link = app.state.pierside.imc
+    assert link is not None
     lags: list[float] = []
     per_s: list[tuple[int, int]] = []
-    queue_max, drops0, drops1 = 0, None, None
+    queue: list[int] = []
+    drops0 = drops1 = None
+    ws_messages = [0]
     try:
-        end_wait = time.monotonic() + 40
-        while len(link.systems) < 3 and time.monotonic() < end_wait:
-            await asyncio.sleep(0.2)
-        print(f"systems heard: {sorted(s.name for s in link.systems.values())}", flush=True)
-        m = mission()
-        plan = plan_mission(m, engine="fleet", time_limit_s=1.0, mission_id="imc-load").plan
-        fleet = None
-        for _ in range(8):  # DUNE refuses right after start while its CPU is busy: as an operator, again
-            try:
-                fleet = ImcFleet(plan, m, FleetOptions(kind="imc", time_scale=mult, bindings={
-                    "noptilus-1": "lauv-noptilus-1", "noptilus-2": "lauv-noptilus-2"}), link)
-                await fleet.dispatch()
-                break
-            except Exception as e:  # noqa: BLE001 - a refusal or not heard yet: say it and try again
-                print(f"dispatch: {e}", flush=True)
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{port}", timeout=60,
+                                     headers={"Authorization": f"Bearer {TOKEN}"}) as client:
+            names = {vid: name for name, vid, _ in VEHICLES.values()}
+            end_wait = time.monotonic() + 60
+            while time.monotonic() < end_wait:
+                heard = {x["name"]: x for x in (await client.get("/api/systems")).json()}
+                if all(n in heard and heard[n]["op_mode"] == "SERVICE" for n in names.values()):
+                    break
+                await asyncio.sleep(0.5)
+            print(f"systems heard: {sorted(heard)}", flush=True)
+            mid = (await client.post("/api/missions", json=mission())).json()["id"]
+            plan = (await client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 2})).json()
+            assert plan["status"] == "solved", plan
+            eid = None
+            for _ in range(8):  # DUNE refuses right after start while its CPU is busy: as an operator, again
+                r = await client.post(f"/api/plans/{plan['id']}/executions",
+                                      json={"fleet": "imc", "vehicles": names, "time_scale": mult})
+                if r.status_code == 201:
+                    eid = r.json()["id"]
+                    break
+                print(f"dispatch: {r.status_code} {r.text}", flush=True)
                 await asyncio.sleep(3.0)
-        await asyncio.sleep(warmup)
-        stop = time.monotonic() + duration
-        q = link.receive_queue() or {}
-        drops0 = q.get("drops")
+            assert eid is not None, "DUNE kept refusing the plan"
+            print(f"execution {eid}, planned makespan {plan['makespan_s']:.0f} s", flush=True)
+            await asyncio.sleep(warmup)
+            stop = time.monotonic() + duration
+            drops0 = (link.receive_queue() or {}).get("drops")
 
-        async def sleeper() -> None:
-            while time.monotonic() < stop:
-                t0 = time.perf_counter()
-                await asyncio.sleep(0.01)
-                lags.append(time.perf_counter() - t0 - 0.01)
+            async def sleeper() -> None:
+                while time.monotonic() < stop:
+                    t0 = time.perf_counter()
+                    await asyncio.sleep(0.01)
+                    lags.append(time.perf_counter() - t0 - 0.01)
 
-        async def sampler() -> None:
-            nonlocal queue_max
-            last = (link.stats["datagrams"], link.stats["decoded"])
-            while time.monotonic() < stop:
-                await asyncio.sleep(1.0)
-                now = (link.stats["datagrams"], link.stats["decoded"])
-                per_s.append((now[0] - last[0], now[1] - last[1]))
-                last = now
-                q = link.receive_queue() or {}
-                queue_max = max(queue_max, q.get("rx_queue_bytes", 0))
-                if fleet is not None:
-                    fleet.advance(0.0, 0.0)
-                    fleet.vehicle_views()
+            async def sampler() -> None:
+                last = (link.stats["datagrams"], link.stats["decoded"])
+                while time.monotonic() < stop:
+                    await asyncio.sleep(1.0)
+                    now = (link.stats["datagrams"], link.stats["decoded"])
+                    per_s.append((now[0] - last[0], now[1] - last[1]))
+                    last = now
+                    queue.append((link.receive_queue() or {}).get("rx_queue_bytes", 0))
 
-        await asyncio.gather(sleeper(), sampler())
-        q = link.receive_queue() or {}
-        drops1 = q.get("drops")
-        if fleet is not None:
-            fleet.advance(0.0, 0.0)
-            await fleet.hold()
+            async def poll(path: str, every: float) -> None:
+                while time.monotonic() < stop:
+                    (await client.get(path)).raise_for_status()
+                    await asyncio.sleep(every)
+
+            async def watch() -> None:
+                with contextlib.suppress(Exception):
+                    async with websockets.connect(f"ws://127.0.0.1:{port}/ws/executions/{eid}") as ws:
+                        while time.monotonic() < stop:
+                            with contextlib.suppress(TimeoutError):
+                                await asyncio.wait_for(ws.recv(), timeout=max(0.1, stop - time.monotonic()))
+                                ws_messages[0] += 1
+
+            await asyncio.gather(sleeper(), sampler(), poll("/api/systems", 1.0),
+                                 poll(f"/api/executions/{eid}", 0.5), watch())
+            drops1 = (link.receive_queue() or {}).get("drops")
+            view = (await client.get(f"/api/executions/{eid}")).json()
+            await client.post(f"/api/executions/{eid}/abort")
     finally:
-        await link.close()
+        server.should_exit = True
+        await serving
     lags_ms = sorted(x * 1000 for x in lags)
     dg = [a for a, _ in per_s]
     dec = [b for _, b in per_s]
+    half = len(queue) // 2
     return {
-        "lag_p50_ms": round(statistics.median(lags_ms), 2),
-        "lag_p99_ms": round(lags_ms[int(0.99 * (len(lags_ms) - 1))], 2),
+        "lag_p50_ms": round(pct(lags_ms, 50), 2),
+        "lag_p99_ms": round(pct(lags_ms, 99), 2),
         "lag_max_ms": round(lags_ms[-1], 2),
         "lag_samples": len(lags_ms),
         "datagrams_per_s_mean": round(statistics.mean(dg)) if dg else 0,
         "datagrams_per_s_max": max(dg) if dg else 0,
         "decoded_per_s_mean": round(statistics.mean(dec)) if dec else 0,
-        "rx_queue_max_bytes": queue_max,
+        "rx_queue_max_bytes": max(queue) if queue else 0,
+        "rx_queue_mean_bytes_first_half": round(statistics.mean(queue[:half])) if half else 0,
+        "rx_queue_mean_bytes_second_half": round(statistics.mean(queue[half:])) if half else 0,
         "kernel_drops": None if drops0 is None or drops1 is None else drops1 - drops0,
+        "ws_messages": ws_messages[0],
+        "execution_status": view["status"], "steps_done": view["progress"]["steps_done"],
+        "steps_total": view["progress"]["steps_total"], "executive_lag_s": view["lag_s"],
         "systems": len(link.systems),
         "stats": dict(link.stats),
     }
@@ -254,15 +279,14 @@ def main() -> int:
     if not (DUNE_DIR / "start-dune").is_file():
         print(f"DUNE is not at {DUNE_DIR}", file=sys.stderr)
         return 2
-    for port in (LINK[1], RELAY_IN[1], RELAY_OUT[1]):  # fail early, before starting anything
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", port))
-    work = Path(tempfile.mkdtemp(prefix="pierside-imc-load-"))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # fail early, before starting anything
+        s.bind(LINK)
+    work = Path(tempfile.mkdtemp(prefix="pierside-imc-load-dune-"))
     procs: list[subprocess.Popen] = []
+    load0 = os.getloadavg()
     try:
-        procs.append(subprocess.Popen([sys.executable, "-c", RELAY, str(RELAY_IN[1]), str(RELAY_OUT[1]), str(LINK[1])]))
-        procs.append(start_dune(3, "lauv-noptilus-1", a.mult, work, RELAY_IN))
-        procs.append(start_dune(4, "lauv-noptilus-2", a.mult, work, None))
+        for k in VEHICLES:
+            procs.append(start_dune(k, a.mult, work))
         res = asyncio.run(measure(a.duration, a.warmup, a.mult))
     finally:
         for p in procs:
@@ -273,7 +297,8 @@ def main() -> int:
             if p.poll() is None:
                 p.kill()
                 p.wait(5)
-    print(f"three vehicles at x{a.mult:g} (two DUNE + one relayed), {a.duration:g} s, on {os.cpu_count()} cores")
+    print(f"three DUNE at x{a.mult:g} and the server in one process, {a.duration:g} s, on {os.cpu_count()} cores; "
+          f"load average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f}")
     for k, v in res.items():
         print(f"  {k}: {v}")
     return 0
