@@ -46,13 +46,16 @@ class VehicleStandIn:
                  entities: tuple[str, ...] = ("Daemon", "Attitude", "Path Control", "Sidescan"),
                  answer: bool = True, refuse: str | None = None, fail_at: int | None = None,
                  fail_words: str = "Attitude: no valid altitude measurements", popup_s: float = 30.0,
-                 noise_per_s: float = 200.0, port: int | None = None, fuel_pct: float | None = None) -> None:
+                 noise_per_s: float = 200.0, port: int | None = None, fuel_pct: float | None = None,
+                 answer_delay_s: float = 0.0) -> None:
         assert all(h == "127.0.0.1" for h, _ in peers), "loopback only"
         self.name, self.imc_id, self.peers = name, imc_id, list(peers)
         self.mult, self.announce, self.entities = mult, announce, entities
         self.answer, self.refuse, self.fail_at, self.fail_words = answer, refuse, fail_at, fail_words
         self.popup_s, self.noise_per_s = popup_s, noise_per_s
         self.fuel_pct = fuel_pct  # FuelLevel at 1 Hz when set (DUNE's Xplore simulation sends none)
+        self.answer_delay_s = answer_delay_s  # a busy DUNE: runs the plan at once, says SUCCESS this much later
+        self.starts_run = 0  # STARTs that (re)started the plan, as DUNE restarts it on each
         self.rng = random.Random(seed)
         self.drop = self.duplicate = self.reorder = 0.0
         self.silent = False
@@ -205,7 +208,11 @@ class VehicleStandIn:
                     cur = nxt.get(cur, "")
                 self.mans, self.mi, self.plan_id = order, 0, spec.plan_id
                 self.state, self.outcome, self.op_mode, self.last_error = "EXECUTING", "NONE", "MANEUVER", ""
-                self._plan_reply(m, True, "plan loaded")
+                self.starts_run += 1
+                if self.answer_delay_s > 0:
+                    threading.Timer(self.answer_delay_s, self._plan_reply, (m, True, "plan loaded")).start()
+                else:
+                    self._plan_reply(m, True, "plan loaded")
                 self._begin()
             elif op == "STOP":
                 if self.state == "EXECUTING":

@@ -177,6 +177,22 @@ def test_start_plan_retries_with_the_same_request_id_until_answered(solved):
     run(go())
 
 
+def test_start_not_sent_again_once_the_vehicle_runs_the_plan(solved):
+    """DUNE restarts a plan on every START (seen on a loaded machine: five restarts of one plan);
+    a vehicle whose PlanControlState already runs the plan is not sent the START again while its
+    late SUCCESS comes. (Broken once: with the resend unconditional the stand-in ran 3 STARTs.)"""
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, answer_delay_s=4.0)
+        async with Rig(a) as rig:
+            spec = imc_export.plan_specification(plan, mission, "auv-1")
+            res = await rig.link.start_plan("auv-a", spec, deadline_s=15.0)
+            assert res.ok and res.info == "plan loaded", res
+            assert a.starts_run == 1 and res.attempts == 1, (a.starts_run, res)
+    run(go())
+
+
 def test_no_answer_ends_at_the_deadline(solved):
     plan, mission = solved
 

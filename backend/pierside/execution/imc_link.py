@@ -294,8 +294,13 @@ class ImcLink:
         attempts = 0
         try:
             while True:
-                attempts += 1
-                self._send(msg, sysinfo.imc_id, sysinfo.address)
+                # a START the vehicle already runs (its PlanControlState names the plan) is not sent
+                # again: DUNE restarts a plan on every START, and a busy DUNE answers late
+                taken = arg is not None and attempts > 0 and sysinfo.plan.plan_id == plan_id and \
+                    sysinfo.plan.state in ("INITIALIZING", "EXECUTING")
+                if not taken:
+                    attempts += 1
+                    self._send(msg, sysinfo.imc_id, sysinfo.address)
                 left = end - time.monotonic()
                 if left <= 0:
                     break
