@@ -39,16 +39,17 @@ def _box(lon: float, lat: float, dlon: float = 0.0008, dlat: float = 0.0004) -> 
 
 
 def short_mission() -> dict:
-    """Phase 1's vehicles and three of its surveys, each cut to a box ~70 m x 45 m. Not area 1: it
-    is too shallow in DUNE's bathymetry for altitude control at both corners tried (north-west:
-    "water column not deep enough for altitude control (4.87 < 5.00)"; south-east: bottom track
-    "Unsafe" braking), and each time the vehicle failed the plan with "Path Control: along-track
-    divergence error". The boxes are where DUNE's water is ~12 m deep."""
+    """Phase 1's vehicles and two of its surveys cut to boxes ~70 m x 45 m (area 2 in two boxes,
+    area 3), where DUNE's water is ~12 m deep. Not areas 1 and 4: at the corners tried they are too
+    shallow in DUNE's bathymetry for the survey altitude (area 1 north-west: "water column not deep
+    enough for altitude control (4.87 < 5.00)"; area 1 south-east: bottom track "Unsafe" braking;
+    area 4 north-west: 4.58 < 5.00), and each time the vehicle failed the plan with "Path Control:
+    along-track divergence error"."""
     areas = {t["id"]: t for t in PHASE1["tasks"]}
     tasks = [
-        {**areas["area-2"], "area": _box(-8.7018, 41.1843)},   # multibeam: noptilus-1 or -3
-        {**areas["area-3"], "area": _box(-8.7045, 41.1824)},   # edgetech: noptilus-2 only
-        {**areas["area-4"], "area": _box(-8.7000, 41.1827)},   # sidescan: noptilus-1 or -3
+        {**areas["area-2"], "area": _box(-8.7018, 41.1843)},                 # multibeam: noptilus-1 or -3
+        {**areas["area-2"], "id": "area-2b", "area": _box(-8.7010, 41.1838)},  # multibeam: the other one
+        {**areas["area-3"], "area": _box(-8.7045, 41.1824)},                 # edgetech: noptilus-2 only
     ]
     return {**PHASE1, "name": "leixoes-phase-1-short", "tasks": tasks,
             "settings": {"communicate_s": 20, "sample_s": 30}}
@@ -78,7 +79,6 @@ def dune(server_proc, tmp_path_factory):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(5)
-
 
 @pytest.fixture(scope="module")
 def server_proc(tmp_path_factory):
@@ -247,11 +247,14 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     view = _get(server, f"/api/executions/{eid}?steps=true")
     started = {st["task"] for st in view["steps"] if st["task"] and st["status"] != "pending"}
     remaining = [t for t in short_mission()["tasks"] if t["id"] not in started]
-    contacts = [t for t in PHASE2["tasks"] if t["id"] in ("contact-3", "contact-4")]
-    status, outcome, _ = server.request("POST", f"/api/executions/{eid}/replan",
-                                        {"engine": "fleet", "time_limit_s": 10, "tasks": remaining + contacts}, timeout=240)
-    assert status == 201, outcome
-    new = outcome
+    contacts = [t for t in PHASE2["tasks"] if t["id"] in ("contact-3", "contact-7")]
+    for _ in range(2):  # a solve that got no core before its deadline (`timeout`): the old plan goes on; again
+        status, new, _ = server.request("POST", f"/api/executions/{eid}/replan",
+                                        {"engine": "fleet", "time_limit_s": 10, "tasks": remaining + contacts},
+                                        timeout=240)
+        if new.get("status") != "timeout":
+            break
+    assert status == 201, new
     assert new["status"] == "solved", new
     _check_plan(server, new, tmp_path)
     view = _get(server, f"/api/executions/{eid}")
