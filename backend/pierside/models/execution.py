@@ -22,7 +22,9 @@ VehicleStatus = Literal["idle", "active", "done", "battery_empty", "aborted", "f
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # Every field is present in what the server sends (defaults filled), so the console's generated
+    # types say so: in serialization mode a field with a default is required, not optional.
+    model_config = ConfigDict(extra="forbid", json_schema_serialization_defaults_required=True)
 
 
 # -- views --------------------------------------------------------------------------------------

@@ -55,7 +55,7 @@ export type ReplanRequest = Partial<S['ReplanRequest']>;
 export type ExecutionView = S['ExecutionView'];
 export type ExecutionStatus = ExecutionView['status'];
 export type ExecutionSummary = S['ExecutionSummary'];
-export type VehicleState = S['VehicleState'];
+export type VehicleState = S['VehicleView'];
 export type DiscrepancyRow = S['DiscrepancyRow'];
 export type Evaluation = S['Evaluation'];
 

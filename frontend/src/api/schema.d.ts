@@ -229,7 +229,8 @@ export interface paths {
         put?: never;
         /**
          * Start Execution
-         * @description The simulated fleet starts executing the plan, `time_scale` simulated seconds per real second.
+         * @description The fleet starts executing the plan: the simulated one, `time_scale` simulated seconds per real
+         *     second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`).
          */
         post: operations["start_execution_api_plans__plan_id__executions_post"];
         delete?: never;
@@ -245,7 +246,10 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** List Executions */
+        /**
+         * List Executions
+         * @description Every execution, newest first.
+         */
         get: operations["list_executions_api_executions_get"];
         put?: never;
         post?: never;
@@ -281,7 +285,8 @@ export interface paths {
         };
         /**
          * Execution Events
-         * @description Every event, alert and end so far, in order, each with its `seq` (pass `after` to page).
+         * @description Every stored message (events, alerts, proposals, vehicle notices, the end), in order, each with
+         *     its `seq` (pass `after` to page).
          */
         get: operations["execution_events_api_executions__execution_id__events_get"];
         put?: never;
@@ -303,7 +308,7 @@ export interface paths {
         put?: never;
         /**
          * Abort Execution
-         * @description Stop it; the fleet holds its last state.
+         * @description Stop it (or only `vehicles`); the stopped vehicles hold where they are.
          */
         post: operations["abort_execution_api_executions__execution_id__abort_post"];
         delete?: never;
@@ -323,8 +328,9 @@ export interface paths {
         put?: never;
         /**
          * Replan Execution
-         * @description Plan again from the fleet's state now; the execution switches to the new plan when solved.
-         *     The answer is the new plan document; its `mission_id` is a new mission holding that state.
+         * @description Plan again from the fleet's state now; the execution switches to the new plan when solved (real
+         *     vehicles are sent it). The answer is the new plan document; its `mission_id` is a new mission
+         *     holding that state.
          */
         post: operations["replan_execution_api_executions__execution_id__replan_post"];
         delete?: never;
@@ -373,10 +379,96 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/systems": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** IMC systems heard (real vehicles) */
+        get: operations["systems_api_systems_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
+        /** AbortRequest */
+        AbortRequest: {
+            /**
+             * Vehicles
+             * @description Stop these plan vehicles only (default: all, ending it)
+             */
+            vehicles?: string[] | null;
+        };
+        /**
+         * Alert
+         * @description A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...).
+         */
+        Alert: {
+            /** Vehicle */
+            vehicle: string;
+            /** Predicted Delay S */
+            predicted_delay_s: number;
+            /** Threshold S */
+            threshold_s: number;
+            /** Predicted End S */
+            predicted_end_s: number;
+            /** Planned End S */
+            planned_end_s: number;
+            /** Predicted Makespan S */
+            predicted_makespan_s: number;
+            /** Planned Makespan S */
+            planned_makespan_s: number;
+            /** Sim Time S */
+            sim_time_s: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Message */
+            message: string;
+        };
+        /** AlertMessage */
+        AlertMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /** Vehicle */
+            vehicle: string;
+            /** Predicted Delay S */
+            predicted_delay_s: number;
+            /** Threshold S */
+            threshold_s: number;
+            /** Predicted End S */
+            predicted_end_s: number;
+            /** Planned End S */
+            planned_end_s: number;
+            /** Predicted Makespan S */
+            predicted_makespan_s: number;
+            /** Planned Makespan S */
+            planned_makespan_s: number;
+            /** Sim Time S */
+            sim_time_s: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Message */
+            message: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "alert";
+        };
         /** CheckReport */
         CheckReport: {
             /** Valid */
@@ -471,7 +563,10 @@ export interface components {
              */
             have_wh?: number | null;
         };
-        /** DiscrepancyRow */
+        /**
+         * DiscrepancyRow
+         * @description The paper's Table I: actual minus planned duration per vehicle and action type.
+         */
         DiscrepancyRow: {
             /** Vehicle */
             vehicle: string;
@@ -489,6 +584,41 @@ export interface components {
              * @description Standard deviation of actual minus planned duration, s
              */
             std_s: number;
+        };
+        /**
+         * DoneMessage
+         * @description The execution ended; live and replayed streams end with it alike.
+         */
+        DoneMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "done";
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "running" | "done" | "aborted" | "interrupted" | "failed";
+            /** Sim Time S */
+            sim_time_s: number;
+            /** Makespan S */
+            makespan_s: number | null;
+            /** Planned Makespan S */
+            planned_makespan_s: number | null;
+            /** Discrepancy */
+            discrepancy: components["schemas"]["DiscrepancyRow"][];
+            /** Delivered Tasks */
+            delivered_tasks: string[];
+            /** Message */
+            message: string | null;
         };
         /** EngineOut */
         EngineOut: {
@@ -534,11 +664,98 @@ export interface components {
         } & {
             [key: string]: unknown;
         };
+        /**
+         * EventMessage
+         * @description A step started, ended or was abandoned; a replan switched (or not); a battery ran out.
+         */
+        EventMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "event";
+            /**
+             * Kind
+             * @enum {string}
+             */
+            kind: "start" | "end" | "abandoned" | "replanned" | "replan_failed" | "battery_empty";
+            /** Vehicle */
+            vehicle: string | null;
+            /** Action */
+            action: string | null;
+            /** Task */
+            task: string | null;
+            /** Step */
+            step: number | null;
+            /** Plan Id */
+            plan_id: string | null;
+            /** Planned Start S */
+            planned_start_s: number | null;
+            /** Planned End S */
+            planned_end_s: number | null;
+            /** Actual S */
+            actual_s: number;
+            /** Sim Time S */
+            sim_time_s: number;
+            /** Actual Start S */
+            actual_start_s: number | null;
+            /** Actual Duration S */
+            actual_duration_s: number | null;
+            /** Planned Duration S */
+            planned_duration_s: number | null;
+            /**
+             * Delta S
+             * @description Actual minus planned duration, s
+             */
+            delta_s: number | null;
+            /**
+             * Late S
+             * @description Actual minus planned end, s
+             */
+            late_s: number | null;
+            /** At S */
+            at_s: number | null;
+            /** Mission Id */
+            mission_id: string | null;
+            /** Status */
+            status: string | null;
+            /** Engine */
+            engine: string | null;
+            /** Makespan S */
+            makespan_s: number | null;
+            /** Tasks */
+            tasks: number | null;
+            /** Switched */
+            switched: boolean | null;
+            /** Message */
+            message: string | null;
+        };
         /** ExecutionRequest */
         ExecutionRequest: {
             /**
+             * Fleet
+             * @description `sim`: the simulated fleet; `imc`: real vehicles over IMC
+             * @default sim
+             * @enum {string}
+             */
+            fleet: "sim" | "imc";
+            /**
+             * Vehicles
+             * @description fleet imc: each plan vehicle -> the IMC system it is sent to (every plan vehicle with steps)
+             */
+            vehicles?: {
+                [key: string]: string;
+            };
+            /**
              * Time Scale
-             * @description Simulated seconds per real second
+             * @description sim: simulated seconds per real second; imc: the vehicles' time multiplier
              * @default 60
              */
             time_scale: number;
@@ -580,38 +797,144 @@ export interface components {
             id: string;
             /** Plan Id */
             plan_id: string;
-            /** Status */
-            status: string;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "running" | "done" | "aborted" | "interrupted" | "failed";
+            /**
+             * Fleet
+             * @default sim
+             * @enum {string}
+             */
+            fleet: "sim" | "imc";
             /** Sim Time S */
-            sim_time_s?: number | null;
+            sim_time_s: number | null;
+            /** Sea */
+            sea: string | null;
+            /** Time Scale */
+            time_scale: number | null;
+            /** Seed */
+            seed: number | null;
+            progress: components["schemas"]["Progress"] | null;
             /** Created At */
             created_at: string;
             /** Updated At */
             updated_at: string;
-        } & {
-            [key: string]: unknown;
         };
         /** ExecutionView */
         ExecutionView: {
             /** Id */
             id: string;
-            /** Plan Id */
+            /**
+             * Plan Id
+             * @description The plan executed now (the latest switched in)
+             */
             plan_id: string;
+            /** Original Plan Id */
+            original_plan_id: string;
+            /** Mission Id */
+            mission_id: string | null;
             /**
              * Status
              * @enum {string}
              */
-            status: "running" | "done" | "aborted" | "interrupted";
+            status: "running" | "done" | "aborted" | "interrupted" | "failed";
+            /**
+             * Fleet
+             * @default sim
+             * @enum {string}
+             */
+            fleet: "sim" | "imc";
+            /**
+             * Bindings
+             * @description imc: plan vehicle -> IMC system name
+             */
+            bindings: {
+                [key: string]: string;
+            };
             /** Sim Time S */
             sim_time_s: number;
             /** Vehicles */
             vehicles: {
-                [key: string]: components["schemas"]["VehicleState"];
+                [key: string]: components["schemas"]["VehicleView"];
             };
             /** Discrepancy */
             discrepancy: components["schemas"]["DiscrepancyRow"][];
-        } & {
-            [key: string]: unknown;
+            /** Time Scale */
+            time_scale: number | null;
+            /** Seed */
+            seed: number | null;
+            /** Sea */
+            sea: string | null;
+            /**
+             * Timed
+             * @default false
+             */
+            timed: boolean;
+            /**
+             * Padding S
+             * @default 0
+             */
+            padding_s: number;
+            /** Alert Delay S */
+            alert_delay_s: number | null;
+            progress: components["schemas"]["Progress"] | null;
+            /** Delivered Tasks */
+            delivered_tasks: string[];
+            /** Held Tasks */
+            held_tasks: {
+                [key: string]: string[];
+            };
+            /** Planned Makespan S */
+            planned_makespan_s: number | null;
+            /** Predicted Makespan S */
+            predicted_makespan_s: number | null;
+            /** Predicted Delay S */
+            predicted_delay_s: number | null;
+            /**
+             * Actual Makespan S
+             * @description Set once the execution is over
+             */
+            actual_makespan_s: number | null;
+            /** Plans */
+            plans: components["schemas"]["PlanSwitch"][];
+            /** Replans */
+            replans: components["schemas"]["ReplanEntry"][];
+            /**
+             * Replanning
+             * @default false
+             */
+            replanning: boolean;
+            /** Alerts */
+            alerts: components["schemas"]["Alert"][];
+            /**
+             * Lag S
+             * @description How far the fleet's clock is behind the wall clock, real s
+             * @default 0
+             */
+            lag_s: number;
+            /** Message */
+            message: string | null;
+            proposal: components["schemas"]["Proposal"] | null;
+            /** Created At */
+            created_at: string;
+            /** Updated At */
+            updated_at: string;
+            /**
+             * Steps
+             * @description Every step's record (with ?steps=true)
+             */
+            steps: components["schemas"]["StepRecordView"][] | null;
+        };
+        /** FleetAtReplan */
+        FleetAtReplan: {
+            /** Position */
+            position: number[];
+            /** Battery Wh */
+            battery_wh: number;
+            /** Available */
+            available: boolean;
         };
         /** HTTPValidationError */
         HTTPValidationError: {
@@ -634,6 +957,100 @@ export interface components {
             planner_load: {
                 [key: string]: number;
             };
+        };
+        /** ImcPlanState */
+        ImcPlanState: {
+            /**
+             * State
+             * @description The vehicle's plan supervisor (PlanControlState)
+             * @enum {string}
+             */
+            state: "BLOCKED" | "READY" | "INITIALIZING" | "EXECUTING";
+            /**
+             * Plan Id
+             * @description The plan it runs or ran last; empty when none
+             */
+            plan_id: string;
+            /**
+             * Man Id
+             * @description The maneuver it executes; Pierside's ids name the plan step
+             */
+            man_id: string;
+            /**
+             * Progress
+             * @description Percent of the plan done, when it says
+             */
+            progress: number | null;
+            /**
+             * Eta S
+             * @description Seconds to the plan's end, when it says
+             */
+            eta_s: number | null;
+            /**
+             * Last Outcome
+             * @default NONE
+             * @enum {string}
+             */
+            last_outcome: "NONE" | "SUCCESS" | "FAILURE";
+        };
+        /** ImcSystem */
+        ImcSystem: {
+            /**
+             * Name
+             * @description Announce sys_name (else the vehicle's log-book name or the IMC address table)
+             */
+            name: string;
+            /** Imc Id */
+            imc_id: number;
+            /**
+             * Address
+             * @description host:port it sends from (a configured peer)
+             */
+            address: string;
+            /**
+             * Last Heard S
+             * @description Seconds since its last datagram
+             */
+            last_heard_s: number;
+            /**
+             * Position
+             * @description [lon, lat] (EstimatedState)
+             */
+            position: number[] | null;
+            /** Depth M */
+            depth_m: number | null;
+            /**
+             * Altitude M
+             * @description Above the bottom; None without a reading
+             */
+            altitude_m: number | null;
+            /** Heading Deg */
+            heading_deg: number | null;
+            /** Speed Mps */
+            speed_mps: number | null;
+            /**
+             * Op Mode
+             * @description VehicleState op_mode
+             */
+            op_mode: ("SERVICE" | "CALIBRATION" | "ERROR" | "MANEUVER" | "EXTERNAL" | "BOOT") | null;
+            /** Last Error */
+            last_error: string | null;
+            plan: components["schemas"]["ImcPlanState"];
+            /**
+             * Entities
+             * @description Entity labels (EntityList)
+             */
+            entities: string[] | null;
+            /**
+             * Fuel Pct
+             * @description FuelLevel, when the vehicle sends it
+             */
+            fuel_pct: number | null;
+            /**
+             * Commanded
+             * @description This server sent it a plan command since it started
+             */
+            commanded: boolean;
         };
         /** Mission */
         Mission: {
@@ -866,6 +1283,28 @@ export interface components {
             /** Created At */
             created_at: string;
         };
+        /**
+         * PlanSwitch
+         * @description A plan the fleet followed, from `offset_s` of the execution's clock.
+         */
+        PlanSwitch: {
+            /** Plan Id */
+            plan_id: string;
+            /** Mission Id */
+            mission_id: string;
+            /** Offset S */
+            offset_s: number;
+            /**
+             * Timed
+             * @default false
+             */
+            timed: boolean;
+            /**
+             * Padding S
+             * @default 0
+             */
+            padding_s: number;
+        };
         /** PolygonGeometry */
         PolygonGeometry: {
             /**
@@ -878,6 +1317,72 @@ export interface components {
                 number,
                 number
             ][][];
+        };
+        /** Progress */
+        Progress: {
+            /** Steps Done */
+            steps_done: number;
+            /** Steps Total */
+            steps_total: number;
+            /** Fraction */
+            fraction: number;
+            /** Delivered Tasks */
+            delivered_tasks: string[];
+            /** Tasks Total */
+            tasks_total: number;
+        };
+        /**
+         * Proposal
+         * @description A replan planned from the fleet's state at an alert, stored but not switched to.
+         */
+        Proposal: {
+            /** At S */
+            at_s: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Mission Id */
+            mission_id: string;
+            /** Makespan S */
+            makespan_s: number;
+            /** Predicted End S */
+            predicted_end_s: number;
+            /** Current Predicted End S */
+            current_predicted_end_s: number | null;
+            /** Gain S */
+            gain_s: number | null;
+            /** Message */
+            message: string;
+        };
+        /** ProposalMessage */
+        ProposalMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /** At S */
+            at_s: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Mission Id */
+            mission_id: string;
+            /** Makespan S */
+            makespan_s: number;
+            /** Predicted End S */
+            predicted_end_s: number;
+            /** Current Predicted End S */
+            current_predicted_end_s: number | null;
+            /** Gain S */
+            gain_s: number | null;
+            /** Message */
+            message: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "proposal";
         };
         /**
          * Relaxation
@@ -909,6 +1414,32 @@ export interface components {
              */
             verified: boolean;
         };
+        /**
+         * ReplanEntry
+         * @description One replan: when, the plan it gave, and whether the execution switched to it.
+         */
+        ReplanEntry: {
+            /** At S */
+            at_s: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Mission Id */
+            mission_id: string;
+            /** Status */
+            status: string;
+            /** Engine */
+            engine: string;
+            /** Makespan S */
+            makespan_s: number | null;
+            /** Tasks */
+            tasks: number;
+            /** Switched */
+            switched: boolean;
+            /** Fleet */
+            fleet: {
+                [key: string]: components["schemas"]["FleetAtReplan"];
+            };
+        };
         /** ReplanRequest */
         ReplanRequest: {
             /**
@@ -925,7 +1456,7 @@ export interface components {
             time_limit_s: number;
             /**
              * Tasks
-             * @description When given, replaces the remaining tasks (new contacts)
+             * @description When given, replaces the remaining tasks (new contacts). Together with the data held on board they make the new mission: its rules apply (unique ids, payloads some vehicle carries); a mission they break is refused with 422 naming `tasks`
              */
             tasks?: (components["schemas"]["SurveyTask"] | components["schemas"]["SampleTask"])[] | null;
         };
@@ -1006,6 +1537,81 @@ export interface components {
                 [key: string]: string[];
             };
         };
+        /**
+         * StateMessage
+         * @description The fleet now: first on connecting, then every 2 s of execution time (at most 5 per s).
+         */
+        StateMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "state";
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "running" | "done" | "aborted" | "interrupted" | "failed";
+            /** Sim Time S */
+            sim_time_s: number;
+            /** Vehicles */
+            vehicles: {
+                [key: string]: components["schemas"]["VehicleView"];
+            };
+            progress: components["schemas"]["Progress"] | null;
+            /** Plan Id */
+            plan_id: string;
+            /** Predicted Delay S */
+            predicted_delay_s: number | null;
+            /**
+             * Replanning
+             * @default false
+             */
+            replanning: boolean;
+        };
+        /**
+         * StepRecordView
+         * @description One plan step: planned and actual times (plan_no: which plan switched in, 0 the first).
+         */
+        StepRecordView: {
+            /** Plan No */
+            plan_no: number;
+            /** Plan Id */
+            plan_id: string;
+            /** Step */
+            step: number;
+            /** Vehicle */
+            vehicle: string;
+            /** Action */
+            action: string;
+            /** Task */
+            task: string | null;
+            /** Planned Start S */
+            planned_start_s: number;
+            /** Planned Duration S */
+            planned_duration_s: number;
+            /** Actual Start S */
+            actual_start_s: number | null;
+            /** Actual End S */
+            actual_end_s: number | null;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "pending" | "running" | "done" | "abandoned" | "cancelled";
+            /**
+             * Waited S
+             * @default 0
+             */
+            waited_s: number;
+        };
         /** SurveyTask */
         SurveyTask: {
             /**
@@ -1083,8 +1689,42 @@ export interface components {
              */
             available: boolean;
         };
-        /** VehicleState */
-        VehicleState: {
+        /**
+         * VehicleMessage
+         * @description What a real vehicle's link said (fleet imc), for the operator.
+         */
+        VehicleMessage: {
+            /** Execution Id */
+            execution_id: string;
+            /**
+             * Seq
+             * @description Position in the execution's stored stream (null: not stored)
+             */
+            seq: number | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "vehicle";
+            /**
+             * Kind
+             * @enum {string}
+             */
+            kind: "dispatched" | "dispatch_failed" | "plan_completed" | "plan_failed" | "vehicle_error" | "contact_lost" | "contact_regained" | "entity_missing";
+            /** Vehicle */
+            vehicle: string;
+            /** System */
+            system: string | null;
+            /** Message */
+            message: string;
+            /** T S */
+            t_s: number;
+        };
+        /**
+         * VehicleView
+         * @description One vehicle as the executive sees it now.
+         */
+        VehicleView: {
             /**
              * Position
              * @description [lon, lat]
@@ -1098,19 +1738,132 @@ export interface components {
              * Action
              * @description move | survey | sample | communicate | wait; null when idle
              */
-            action?: string | null;
+            action: string | null;
             /** Task */
-            task?: string | null;
+            task: string | null;
             /** Heading Deg */
-            heading_deg?: number | null;
-        } & {
-            [key: string]: unknown;
+            heading_deg: number | null;
+            /**
+             * Speed Mps
+             * @description Speed over ground
+             */
+            speed_mps: number | null;
+            /**
+             * Step
+             * @description The plan step in progress
+             */
+            step: number | null;
+            /**
+             * Maneuver
+             * @description The IMC maneuver in progress (Goto, FollowPath, ...)
+             */
+            maneuver: string | null;
+            /**
+             * Phase
+             * @description dive | transit | survey | surface | gps-fix | loiter | wait ...
+             */
+            phase: string | null;
+            /** Payload On */
+            payload_on: string | null;
+            /** Status */
+            status: ("idle" | "active" | "done" | "battery_empty" | "aborted" | "failed") | null;
+            /**
+             * Holding
+             * @description Tasks whose data is on board, not delivered
+             */
+            holding: string[];
+            /**
+             * Delivered
+             * @description Tasks whose data it delivered
+             */
+            delivered: string[];
+            /** Energy Used Wh */
+            energy_used_wh: number | null;
+            /** Distance M */
+            distance_m: number | null;
+            /**
+             * System
+             * @description The IMC system this plan vehicle is bound to
+             */
+            system: string | null;
+            /**
+             * Op Mode
+             * @description VehicleState op mode (SERVICE, MANEUVER, ERROR, ...)
+             */
+            op_mode: string | null;
+            /**
+             * Plan State
+             * @description PlanControlState state (READY, EXECUTING, BLOCKED, ...)
+             */
+            plan_state: string | null;
+            /**
+             * Last Heard S
+             * @description Seconds since the system was last heard
+             */
+            last_heard_s: number | null;
+            /**
+             * Altitude M
+             * @description Height above the bottom, where measured
+             */
+            altitude_m: number | null;
         };
         /** WhoAmI */
         WhoAmI: {
             /** Role */
             role: string;
         };
+        ExecutionMessage: components["schemas"]["StateMessage"] | components["schemas"]["EventMessage"] | components["schemas"]["AlertMessage"] | components["schemas"]["ProposalMessage"] | components["schemas"]["DoneMessage"] | components["schemas"]["VehicleMessage"];
+        /** PlanningDone */
+        PlanningDone: {
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "done";
+            /** Plan Id */
+            plan_id: string;
+            /** Status */
+            status: string;
+            /**
+             * Makespan S
+             * @default null
+             */
+            makespan_s: number | null;
+        };
+        /**
+         * PlanningProgress
+         * @description An improvement: the engine's best makespan so far, `t_s` into the solve.
+         */
+        PlanningProgress: {
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "progress";
+            /** Plan Id */
+            plan_id: string;
+            /** Engine */
+            engine: string;
+            /** T S */
+            t_s: number;
+            /** Makespan S */
+            makespan_s: number;
+        };
+        /** PlanningStarted */
+        PlanningStarted: {
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "started";
+            /** Plan Id */
+            plan_id: string;
+            /** Engine */
+            engine: string;
+            /** Time Limit S */
+            time_limit_s: number;
+        };
+        PlanningMessage: components["schemas"]["PlanningStarted"] | components["schemas"]["PlanningProgress"] | components["schemas"]["PlanningDone"];
     };
     responses: never;
     parameters: never;
@@ -1728,7 +2481,7 @@ export interface operations {
             };
         };
         responses: {
-            /** @description Successful Response */
+            /** @description the execution, running */
             201: {
                 headers: {
                     [name: string]: unknown;
@@ -1751,28 +2504,26 @@ export interface operations {
                 };
                 content?: never;
             };
-            /** @description the plan is not solved, or too many executions run */
+            /** @description the plan is not solved, too many executions run, a bound system is not heard or runs another plan, or a vehicle refused the plan (its own words in `detail`; send again) */
             409: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content?: never;
             };
-            /** @description Validation Error */
+            /** @description invalid body; a plan vehicle left unbound is named in `loc` */
             422: {
                 headers: {
                     [name: string]: unknown;
                 };
-                content: {
-                    "application/json": components["schemas"]["HTTPValidationError"];
-                };
+                content?: never;
             };
         };
     };
     list_executions_api_executions_get: {
         parameters: {
             query?: {
-                status?: string | null;
+                status?: ("running" | "done" | "aborted" | "interrupted" | "failed") | null;
             };
             header?: never;
             path?: never;
@@ -1803,7 +2554,7 @@ export interface operations {
     get_execution_api_executions__execution_id__get: {
         parameters: {
             query?: {
-                /** @description Include every step's planned and actual times */
+                /** @description Include every step's record */
                 steps?: boolean;
             };
             header?: never;
@@ -1861,9 +2612,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": (components["schemas"]["StateMessage"] | components["schemas"]["EventMessage"] | components["schemas"]["AlertMessage"] | components["schemas"]["ProposalMessage"] | components["schemas"]["DoneMessage"] | components["schemas"]["VehicleMessage"])[];
                 };
             };
             /** @description no such execution */
@@ -1893,7 +2642,11 @@ export interface operations {
             };
             cookie?: never;
         };
-        requestBody?: never;
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["AbortRequest"] | null;
+            };
+        };
         responses: {
             /** @description Successful Response */
             200: {
@@ -1925,14 +2678,12 @@ export interface operations {
                 };
                 content?: never;
             };
-            /** @description Validation Error */
+            /** @description a vehicle the execution does not have */
             422: {
                 headers: {
                     [name: string]: unknown;
                 };
-                content: {
-                    "application/json": components["schemas"]["HTTPValidationError"];
-                };
+                content?: never;
             };
         };
     };
@@ -1974,21 +2725,19 @@ export interface operations {
                 };
                 content?: never;
             };
-            /** @description no longer simulated, or already replanning */
+            /** @description no longer followed, or already replanning */
             409: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content?: never;
             };
-            /** @description Validation Error */
+            /** @description invalid body, or `tasks` that make an invalid mission */
             422: {
                 headers: {
                     [name: string]: unknown;
                 };
-                content: {
-                    "application/json": components["schemas"]["HTTPValidationError"];
-                };
+                content?: never;
             };
             /** @description planner busy; see Retry-After */
             503: {
@@ -2103,6 +2852,26 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    systems_api_systems_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ImcSystem"][];
                 };
             };
         };

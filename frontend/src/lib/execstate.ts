@@ -97,6 +97,7 @@ function onStep(exec: ExecState, ev: StepEvent, thresholdS: number, effects: Eff
   // client-side drift alert (an action cut short by a replan or an abort is no drift)
   if (ev.kind === 'abandoned') return next;
   const planned = ev.kind === 'end' ? ev.planned_end_s : ev.planned_start_s;
+  if (planned === null) return next; // a step with no planned time has no drift to measure
   const drift = ev.actual_s - planned;
   if (!Number.isFinite(drift) || Math.abs(drift) <= thresholdS) return next;
   const key = `${ev.vehicle}|${ev.action}|${ev.task ?? ''}|${ev.kind}|${Math.round(planned)}`;
@@ -142,19 +143,24 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
         case 'start':
         case 'end':
         case 'abandoned':
-          next = onStep(exec, msg, thresholdS, effects);
+          next = onStep(exec, { ...msg, kind: msg.kind }, thresholdS, effects);
           break;
         case 'battery_empty':
           next = addAlert(exec, { at_s: msg.actual_s, message: `${msg.vehicle}: battery empty, it stops where it is`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
           break;
-        case 'replanned':
-          next = switchTo({ ...exec, planStart: { ...exec.planStart, [msg.plan_id]: msg.at_s } }, msg.plan_id, msg.at_s, effects);
-          effects.push({ kind: 'toast', text: `Replanned at ${Math.round(msg.at_s)} s: plan ${msg.plan_id} (new mission ${msg.mission_id}), ${msg.tasks} task(s), makespan ${Math.round(msg.makespan_s ?? 0)} s. The fleet continues on it.`, level: 'ok', ms: 7000 });
+        case 'replanned': {
+          // the server sets the new plan and its start on a replan event (models/execution.py)
+          if (msg.plan_id === null || msg.at_s === null) return { exec, effects, known: true };
+          const at = msg.at_s;
+          next = switchTo({ ...exec, planStart: { ...exec.planStart, [msg.plan_id]: at } }, msg.plan_id, at, effects);
+          effects.push({ kind: 'toast', text: `Replanned at ${Math.round(at)} s: plan ${msg.plan_id} (new mission ${msg.mission_id}), ${msg.tasks} task(s), makespan ${Math.round(msg.makespan_s ?? 0)} s. The fleet continues on it.`, level: 'ok', ms: 7000 });
           break;
+        }
         case 'replan_failed':
           effects.push({ kind: 'toast', text: `Replan gave no new plan (${msg.status}): ${msg.message}.`, level: 'warn', ms: 7000 });
           break;
         default:
+          // an event kind this console was not built for: a new server kind fails typecheck here
           return { exec, effects, known: unknownMessage(msg) };
       }
       break;

@@ -182,23 +182,27 @@ export class GanttTimeline {
   }
 
   private onEvent(exec: ExecState, ev: StepEvent): void {
-    const key = ev.step != null ? `${ev.plan_id ?? ''}|${ev.vehicle}|${ev.step}` : `${ev.vehicle}|${ev.action}|${ev.task ?? ''}`;
+    // a step event names its vehicle and action (the server sets them on start, end, abandoned)
+    const vehicle = ev.vehicle;
+    const action = ev.action ?? 'step';
+    if (vehicle === null) return;
+    const key = ev.step != null ? `${ev.plan_id ?? ''}|${vehicle}|${ev.step}` : `${vehicle}|${action}|${ev.task ?? ''}`;
     const order = (store.planMission ?? store.mission).vehicles.map((v) => v.id);
-    this.ensureGroup(ev.vehicle, order);
+    this.ensureGroup(vehicle, order);
     const plannedTxt = ev.planned_start_s != null ? `planned ${fmtClock(ev.planned_start_s)}${ev.planned_end_s != null ? `–${fmtClock(ev.planned_end_s)}` : ''}` : '';
     if (ev.kind === 'start') {
       const id = `actual:${exec.id}:${++this.actualCount}`;
       this.openActual.set(key, id);
       this.items.add({
         id,
-        group: ev.vehicle,
+        group: vehicle,
         subgroup: 'actual',
         sg: 2,
         start: toDate(ev.actual_s),
         end: toDate(Math.max(exec.simTime, ev.actual_s + 0.5)),
         content: '',
-        title: `<b>actual ${escapeHtml(ev.action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}<br>${escapeHtml(ev.vehicle)}<br>started ${fmtClock(ev.actual_s)}<br>${plannedTxt}`,
-        className: `act act-${ev.action} actual running`,
+        title: `<b>actual ${escapeHtml(action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}<br>${escapeHtml(vehicle)}<br>started ${fmtClock(ev.actual_s)}<br>${plannedTxt}`,
+        className: `act act-${action} actual running`,
         type: 'range',
         task: ev.task ?? null,
         kind: 'actual',
@@ -213,22 +217,22 @@ export class GanttTimeline {
         this.items.update({
           id,
           end: toDate(Math.max(ev.actual_s, start + 0.5)),
-          className: `act act-${ev.action} actual${ev.kind === 'abandoned' ? ' abandoned' : ''}`,
-          title: `<b>actual ${escapeHtml(ev.action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}${ev.kind === 'abandoned' ? ' (abandoned)' : ''}<br>${escapeHtml(ev.vehicle)}<br>${fmtClock(start)}–${fmtClock(ev.actual_s)} (${fmtDuration(ev.actual_s - start)})<br>${plannedTxt}${drift !== null ? `<br>drift ${drift >= 0 ? '+' : ''}${Math.round(drift)} s` : ''}`,
+          className: `act act-${action} actual${ev.kind === 'abandoned' ? ' abandoned' : ''}`,
+          title: `<b>actual ${escapeHtml(action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}${ev.kind === 'abandoned' ? ' (abandoned)' : ''}<br>${escapeHtml(vehicle)}<br>${fmtClock(start)}–${fmtClock(ev.actual_s)} (${fmtDuration(ev.actual_s - start)})<br>${plannedTxt}${drift !== null ? `<br>drift ${drift >= 0 ? '+' : ''}${Math.round(drift)} s` : ''}`,
         } as Item);
       } else {
         // an end without a start (joined late): draw it from its actual (or planned) start
         const start = ev.actual_start_s ?? ev.planned_start_s ?? ev.actual_s - 1;
         this.items.add({
           id: `actual:${exec.id}:${++this.actualCount}`,
-          group: ev.vehicle,
+          group: vehicle,
           subgroup: 'actual',
           sg: 2,
           start: toDate(start),
           end: toDate(Math.max(ev.actual_s, start + 0.5)),
           content: '',
-          title: `<b>actual ${escapeHtml(ev.action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}<br>ended ${fmtClock(ev.actual_s)}<br>${plannedTxt}`,
-          className: `act act-${ev.action} actual`,
+          title: `<b>actual ${escapeHtml(action)}</b>${ev.task ? ` ${escapeHtml(ev.task)}` : ''}<br>ended ${fmtClock(ev.actual_s)}<br>${plannedTxt}`,
+          className: `act act-${action} actual`,
           type: 'range',
           task: ev.task ?? null,
           kind: 'actual',

@@ -21,7 +21,7 @@ function planVehicles(): string[] {
 function planState(s: SystemView): string {
   const p = s.plan;
   if (!p) return '—';
-  const bits = [p.state];
+  const bits: string[] = [p.state];
   if (p.plan_id) bits.push(p.plan_id);
   if (p.man_id) bits.push(`at ${p.man_id}`);
   if (p.progress != null && p.progress >= 0) bits.push(`${fmtNum(p.progress, 0)} %`);

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from ...execution.imc_link import ImcSystemState
 from ..deps import State
@@ -17,6 +17,8 @@ PlanStateName = Literal["BLOCKED", "READY", "INITIALIZING", "EXECUTING"]
 
 
 class ImcPlanState(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)  # all sent: all required
+
     state: PlanStateName = Field(description="The vehicle's plan supervisor (PlanControlState)")
     plan_id: str = Field(max_length=256, description="The plan it runs or ran last; empty when none")
     man_id: str = Field(max_length=256, description="The maneuver it executes; Pierside's ids name the plan step")
@@ -31,6 +33,8 @@ class ImcFuel(BaseModel):
 
 
 class ImcSystem(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)  # all sent: all required
+
     name: str = Field(max_length=256, description="Announce sys_name (else the vehicle's log-book name or the "
                                                   "IMC address table)")
     imc_id: int = Field(ge=0, le=0xFFFF)
