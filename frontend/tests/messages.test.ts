@@ -1,54 +1,78 @@
 // Every message the server can send goes through the console's handlers and none is dropped as
-// unknown. The samples are keyed by message type (and event kind, vehicle notice kind): a type
-// added to the union in api/messages.ts without a sample here fails the type check.
+// unknown. The messages are the server's own: tests/fixtures/server-messages.json is captured from
+// a real server running a simulated execution (scripts/capture_console_fixtures.py; the few kinds
+// a simulated run does not produce, a battery running out and the real vehicles' notices, are built
+// there by the server's models), and tests/test_console_fixtures.py checks each against those
+// models. KINDS is keyed by the generated union's types and kinds: a new server message type fails
+// the type check here until it is listed, and this test until the fixtures hold one.
 import { describe, expect, it } from 'vitest';
-import type { ExecutionMessage, ProgressMessage, VehicleMessage, VehicleNoticeKind } from '../src/api/messages';
+import type { EventMessage, ExecutionMessage, ProgressMessage, VehicleMessage, VehicleNoticeKind } from '../src/api/messages';
 import { type ExecState, applyMessage, newExec } from '../src/lib/execstate';
 import { progressStep } from '../src/lib/progress';
+import fixtures from './fixtures/server-messages.json';
 
-type Key<M> = M extends { type: 'event'; kind: infer K extends string } ? `event:${K}` : M extends { type: infer T extends string } ? T : never;
-
-const step = { vehicle: 'auv-1', action: 'survey', task: 'area-1', step: 3, plan_id: 'p-1', planned_start_s: 100, planned_end_s: 400, sim_time_s: 130 };
-
-const notice = (kind: VehicleNoticeKind): VehicleMessage => ({ type: 'vehicle', kind, vehicle: 'auv-1', system: 'lauv-noptilus-1', message: `${kind} said the vehicle`, t_s: 1_700_000_000 });
-
-const samples: { [K in Key<ExecutionMessage>]: ExecutionMessage & (K extends `event:${infer E}` ? { type: 'event'; kind: E } : { type: K }) } = {
-  state: { type: 'state', execution_id: 'x-1', status: 'running', sim_time_s: 130, vehicles: { 'auv-1': { position: [-8.7, 41.18], depth_m: 2, battery_wh: 900, action: 'survey', task: 'area-1', heading_deg: 90 } }, plan_id: 'p-1', predicted_delay_s: 0, replanning: false },
-  'event:start': { type: 'event', kind: 'start', ...step, actual_s: 130, execution_id: 'x-1', seq: 1 },
-  'event:end': { type: 'event', kind: 'end', ...step, action: 'communicate', task: 'area-1', actual_s: 700, actual_start_s: 130, delta_s: 270, execution_id: 'x-1', seq: 2 },
-  'event:abandoned': { type: 'event', kind: 'abandoned', ...step, actual_s: 200, actual_start_s: 130, execution_id: 'x-1', seq: 3 },
-  'event:battery_empty': { type: 'event', kind: 'battery_empty', vehicle: 'auv-1', plan_id: 'p-1', actual_s: 900, sim_time_s: 900, seq: 4 },
-  'event:replanned': { type: 'event', kind: 'replanned', at_s: 500, plan_id: 'p-2', mission_id: 'm-2', status: 'solved', engine: 'lpg', makespan_s: 1200, tasks: 3, switched: true, sim_time_s: 500, actual_s: 500, message: 'switched to plan p-2', seq: 5 },
-  'event:replan_failed': { type: 'event', kind: 'replan_failed', at_s: 500, plan_id: 'p-3', mission_id: 'm-3', status: 'unsolvable', engine: 'lpg', makespan_s: null, tasks: 4, switched: false, sim_time_s: 500, actual_s: 500, message: 'no new plan (unsolvable); the old one goes on', seq: 6 },
-  alert: { type: 'alert', vehicle: 'auv-1', predicted_delay_s: 300, threshold_s: 120, predicted_end_s: 1500, planned_end_s: 1200, predicted_makespan_s: 1500, planned_makespan_s: 1200, sim_time_s: 600, plan_id: 'p-1', message: 'auv-1 is predicted 300 s late (threshold 120 s)', seq: 7 },
-  proposal: { type: 'proposal', at_s: 600, plan_id: 'p-9', mission_id: 'm-9', makespan_s: 700, predicted_end_s: 1300, current_predicted_end_s: 1500, gain_s: 200, message: 'a replan from 600 s would end at 1300 s', seq: 8 },
-  done: { type: 'done', status: 'done', sim_time_s: 1500, makespan_s: 1500, planned_makespan_s: 1200, discrepancy: [{ vehicle: 'auv-1', action: 'survey', count: 1, mean_s: 30, std_s: 0 }], delivered_tasks: ['area-1'], message: null, seq: 9 },
-  vehicle: notice('dispatched'),
+// the JSON's literal types are widened by the import; the server's models validate the file
+const captured = fixtures as unknown as {
+  planning: ProgressMessage[];
+  execution: ExecutionMessage[];
+  replay: ExecutionMessage[];
+  supplement: ExecutionMessage[];
 };
 
-const notices: Record<VehicleNoticeKind, VehicleMessage> = {
-  dispatched: notice('dispatched'),
-  dispatch_failed: notice('dispatch_failed'),
-  plan_completed: notice('plan_completed'),
-  plan_failed: notice('plan_failed'),
-  vehicle_error: notice('vehicle_error'),
-  contact_lost: notice('contact_lost'),
-  contact_regained: notice('contact_regained'),
-  entity_missing: notice('entity_missing'),
+type Key<M> = M extends { type: 'event' } ? `event:${EventMessage['kind']}` : M extends { type: infer T extends string } ? T : never;
+const KINDS: Record<Key<ExecutionMessage>, true> = {
+  state: true, 'event:start': true, 'event:end': true, 'event:abandoned': true, 'event:battery_empty': true,
+  'event:replanned': true, 'event:replan_failed': true, alert: true, proposal: true, done: true, vehicle: true,
+};
+const NOTICES: Record<VehicleNoticeKind, true> = {
+  dispatched: true, dispatch_failed: true, plan_completed: true, plan_failed: true, vehicle_error: true,
+  contact_lost: true, contact_regained: true, entity_missing: true,
 };
 
-const fresh = (): ExecState => newExec('x-1', 'p-1');
+const keyOf = (m: ExecutionMessage): string => (m.type === 'event' ? `event:${m.kind}` : m.type);
+const every = [...captured.execution, ...captured.supplement];
+function first<K extends string>(key: K): ExecutionMessage {
+  const m = every.find((x) => keyOf(x) === key);
+  if (!m) throw new Error(`no ${key} in the fixtures`);
+  return m;
+}
+const notice = (kind: VehicleNoticeKind): VehicleMessage =>
+  every.find((m): m is VehicleMessage => m.type === 'vehicle' && m.kind === kind)!;
 
-describe('execution stream messages', () => {
-  const all: [string, ExecutionMessage][] = [...Object.entries(samples), ...Object.entries(notices).map(([k, m]) => [`vehicle:${k}`, m] as [string, ExecutionMessage])];
+const planId = (captured.execution[0] as Extract<ExecutionMessage, { type: 'state' }>).plan_id;
+const fresh = (): ExecState => newExec(captured.execution[0].execution_id, planId);
 
-  it.each(all)('%s is handled and changes what the console shows', (_key, msg) => {
-    const before = fresh();
-    const r = applyMessage(before, msg, 120);
-    expect(r.known).toBe(true);
-    // handled means seen: a new state, or something for the operator
-    expect(r.exec !== before || r.effects.length > 0).toBe(true);
-    expect(before).toEqual(fresh()); // the old state is never changed in place
+describe('execution stream messages (captured from a real server)', () => {
+  it('the fixtures hold every message type and vehicle notice the server can send', () => {
+    expect(new Set(every.map(keyOf))).toEqual(new Set(Object.keys(KINDS)));
+    expect(new Set(every.filter((m) => m.type === 'vehicle').map((m) => (m as VehicleMessage).kind))).toEqual(new Set(Object.keys(NOTICES)));
+  });
+
+  it.each(every.map((m, i) => [`${i} ${keyOf(m)}${m.type === 'vehicle' ? `:${m.kind}` : ''}`, m] as [string, ExecutionMessage]))(
+    '%s is handled and changes what the console shows', (_key, msg) => {
+      const before = fresh();
+      const r = applyMessage(before, msg, 120);
+      expect(r.known).toBe(true);
+      // handled means seen: a new state, or something for the operator
+      expect(r.exec !== before || r.effects.length > 0).toBe(true);
+      expect(before).toEqual(fresh()); // the old state is never changed in place
+    });
+
+  it('follows the whole live stream in order to the end, and a replay ends the same', () => {
+    let e = fresh();
+    for (const m of captured.execution) {
+      const r = applyMessage(e, m, 120);
+      expect(r.known).toBe(true);
+      e = r.exec;
+    }
+    const done = captured.execution.at(-1)!;
+    expect(done.type).toBe('done');
+    expect(e.status).toBe('done');
+    const replanned = first('event:replanned') as EventMessage;
+    expect(e.planId).toBe(replanned.plan_id);
+    expect(e.delivered).toEqual((done as Extract<ExecutionMessage, { type: 'done' }>).delivered_tasks);
+    expect(e.discrepancy.length).toBeGreaterThan(0);
+    expect(captured.replay.at(-1)).toEqual(done);
   });
 
   it('drops a message type it does not know, and says so', () => {
@@ -58,69 +82,75 @@ describe('execution stream messages', () => {
   });
 
   it('shows the replan-failed toast the server asks for, and keeps the plan', () => {
-    const r = applyMessage(fresh(), samples['event:replan_failed'], 120);
-    expect(r.exec.planId).toBe('p-1');
-    expect(r.effects).toContainEqual({ kind: 'toast', level: 'warn', ms: 7000, text: 'Replan gave no new plan (unsolvable): no new plan (unsolvable); the old one goes on.' });
+    const failed = first('event:replan_failed') as EventMessage;
+    const r = applyMessage(fresh(), failed, 120);
+    expect(r.exec.planId).toBe(planId);
+    expect(r.effects).toContainEqual({ kind: 'toast', level: 'warn', ms: 7000, text: `Replan gave no new plan (${failed.status}): ${failed.message}.` });
   });
 
   it('switches plan on replanned, placing the new plan at at_s', () => {
-    const r = applyMessage(fresh(), samples['event:replanned'], 120);
-    expect(r.exec.planId).toBe('p-2');
-    expect(r.exec.planStart['p-2']).toBe(500);
-    expect(r.effects).toContainEqual({ kind: 'switched', planId: 'p-2' });
+    const replanned = first('event:replanned') as EventMessage;
+    const r = applyMessage(fresh(), replanned, 120);
+    expect(r.exec.planId).toBe(replanned.plan_id);
+    expect(r.exec.planStart[replanned.plan_id!]).toBe(replanned.at_s);
+    expect(r.effects).toContainEqual({ kind: 'switched', planId: replanned.plan_id });
   });
 
   it('reads state, delivered data, drift, the end', () => {
-    let e = applyMessage(fresh(), samples.state, 120).exec;
-    expect(e.simTime).toBe(130);
-    expect(e.vehicles['auv-1'].action).toBe('survey');
-    const end = applyMessage(e, samples['event:end'], 120);
+    const state = first('state') as Extract<ExecutionMessage, { type: 'state' }>;
+    let e = applyMessage(fresh(), state, 120).exec;
+    expect(e.simTime).toBe(state.sim_time_s);
+    expect(Object.keys(e.vehicles).sort()).toEqual(Object.keys(state.vehicles).sort());
+    const comm = every.find((m): m is EventMessage => m.type === 'event' && m.kind === 'end' && m.action === 'communicate')!;
+    const end = applyMessage(e, comm, 20);
     e = end.exec;
-    expect(e.delivered).toEqual(['area-1']);
-    // 700 s against a planned 400 s end: a client drift alert, raised once
+    expect(e.delivered).toEqual([comm.task]);
+    // its end against the planned end, past a 20 s threshold: a client drift alert, raised once
+    expect(Math.abs(comm.actual_s - comm.planned_end_s!)).toBeGreaterThan(20);
     expect(e.alerts.map((a) => a.source)).toEqual(['client']);
-    expect(applyMessage(e, samples['event:end'], 120).exec.alerts).toHaveLength(1);
-    const done = applyMessage(e, samples.done, 120);
+    expect(applyMessage(e, comm, 20).exec.alerts).toHaveLength(1);
+    const done = applyMessage(e, first('done'), 120);
     expect(done.exec.status).toBe('done');
-    expect(done.exec.discrepancy).toHaveLength(1);
+    expect(done.exec.discrepancy.length).toBeGreaterThan(0);
     expect(done.effects).toContainEqual({ kind: 'finished', status: 'done' });
   });
 
   it('keeps the latest proposal once', () => {
-    const r = applyMessage(fresh(), samples.proposal, 120);
-    expect(r.exec.proposal?.plan_id).toBe('p-9');
+    const proposal = first('proposal') as Extract<ExecutionMessage, { type: 'proposal' }>;
+    const r = applyMessage(fresh(), proposal, 120);
+    expect(r.exec.proposal?.plan_id).toBe(proposal.plan_id);
     expect(r.exec.proposal).not.toHaveProperty('type');
-    expect(applyMessage(r.exec, samples.proposal, 120).effects).toEqual([]);
+    expect(applyMessage(r.exec, proposal, 120).effects).toEqual([]);
   });
 
   it('turns a vehicle link failure into an alert, a dispatch answer into a notice', () => {
-    const bad = applyMessage(fresh(), notices.dispatch_failed, 120);
+    const bad = applyMessage(fresh(), notice('dispatch_failed'), 120);
     expect(bad.exec.alerts[0]).toMatchObject({ source: 'vehicle', vehicle: 'auv-1' });
     expect(bad.effects).toContainEqual(expect.objectContaining({ kind: 'toast', level: 'error' }));
-    const ok = applyMessage(fresh(), notices.dispatched, 120);
+    const ok = applyMessage(fresh(), notice('dispatched'), 120);
     expect(ok.exec.alerts).toHaveLength(0);
     expect(ok.exec.notices).toHaveLength(1);
   });
 });
 
-describe('planning progress messages', () => {
+describe('planning progress messages (captured from a real server)', () => {
+  const pick = <K extends ProgressMessage['type']>(type: K) => captured.planning.find((m): m is Extract<ProgressMessage, { type: K }> => m.type === type)!;
   const samples: { [K in ProgressMessage['type']]: Extract<ProgressMessage, { type: K }> } = {
-    started: { type: 'started', plan_id: 'p-1', engine: 'lpg', time_limit_s: 10 },
-    progress: { type: 'progress', plan_id: 'p-1', engine: 'lpg', t_s: 1.5, makespan_s: 900 },
-    done: { type: 'done', plan_id: 'p-1', status: 'solved', makespan_s: 900 },
+    started: pick('started'), progress: pick('progress'), done: pick('done'),
   };
+  const pid = samples.started.plan_id;
 
   it.each(Object.entries(samples))('%s is handled', (_k, msg) => {
-    const r = progressStep(msg, 'p-1');
+    const r = progressStep(msg, pid);
     expect(r.known).toBe(true);
-    expect(r.point !== null || r.over || r.solving === 'p-1').toBe(true);
+    expect(r.point !== null || r.over || r.solving === pid).toBe(true);
   });
 
   it('follows its own solve only', () => {
-    expect(progressStep(samples.started, null).solving).toBe('p-1');
-    expect(progressStep(samples.progress, 'p-1').point).toEqual({ engine: 'lpg', t_s: 1.5, makespan_s: 900 });
-    expect(progressStep({ ...samples.progress, plan_id: 'p-other' }, 'p-1').point).toBeNull();
-    expect(progressStep(samples.done, 'p-1').over).toBe(true);
-    expect(progressStep({ type: 'error' } as unknown as ProgressMessage, 'p-1').known).toBe(false);
+    expect(progressStep(samples.started, null).solving).toBe(pid);
+    expect(progressStep(samples.progress, pid).point).toEqual({ engine: samples.progress.engine, t_s: samples.progress.t_s, makespan_s: samples.progress.makespan_s });
+    expect(progressStep({ ...samples.progress, plan_id: 'p-other' }, pid).point).toBeNull();
+    expect(progressStep(samples.done, pid).over).toBe(true);
+    expect(progressStep({ type: 'error' } as unknown as ProgressMessage, pid).known).toBe(false);
   });
 });

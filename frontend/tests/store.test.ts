@@ -5,9 +5,12 @@ import type { ExecutionMessage } from '../src/api/messages';
 import { newExec } from '../src/lib/execstate';
 import { store } from '../src/state';
 
+// a communicate's end, as the server sends it (every field present)
 const end: ExecutionMessage = {
-  type: 'event', kind: 'end', vehicle: 'auv-1', action: 'communicate', task: 'c-1', step: 2, plan_id: 'p-1',
-  planned_start_s: 10, planned_end_s: 20, actual_s: 400, sim_time_s: 400,
+  execution_id: 'x-1', seq: 7, type: 'event', kind: 'end', vehicle: 'auv-1', action: 'communicate', task: 'c-1', step: 2,
+  plan_id: 'p-1', planned_start_s: 10, planned_end_s: 20, actual_s: 400, sim_time_s: 400, actual_start_s: 12,
+  actual_duration_s: 388, planned_duration_s: 10, delta_s: 378, late_s: 380, at_s: null, mission_id: null, status: null,
+  engine: null, makespan_s: null, tasks: null, switched: null, message: null,
 };
 
 describe('the store and the execution', () => {
