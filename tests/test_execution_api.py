@@ -166,7 +166,7 @@ def test_start_refuses_bad_requests(client, planned):
                        ).status_code == 401
     for body, field in (({"time_scale": 0}, "time_scale"), ({"time_scale": 20000}, "time_scale"),
                         ({"sea": "stormy"}, "sea"), ({"seed": "x"}, "seed"), ({"padding_s": -1}, "padding_s"),
-                        ({"alert_delay_s": 0}, "alert_delay_s"), ({"time_scale": 10, "warp": 1}, "warp")):
+                        ({"alert_delay_s": 0}, "alert_delay_s"), ({"alert_delay_s": 5e-324}, "alert_delay_s"), ({"time_scale": 10, "warp": 1}, "warp")):
         r = client.post(f"/api/plans/{pid}/executions", json=body, headers=OP)
         assert r.status_code == 422, (body, r.text)
         assert field in str(r.json()["detail"])

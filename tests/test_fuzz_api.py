@@ -52,7 +52,7 @@ EXAMPLES_PER_OPERATION = int(os.environ.get("PIERSIDE_FUZZ_EXAMPLES", "15"))
 STATEFUL_EXAMPLES = int(os.environ.get("PIERSIDE_FUZZ_STATEFUL", "5"))
 STATEFUL_RUNS = 2
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
-SQL_INT_MAX = 2**63 - 1
+
 MAX_TIME_SCALE = 10_000  # executions the fuzzing starts end in a fraction of a second
 FUZZ_SETTINGS = dict(deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
 
@@ -207,13 +207,6 @@ def steer(case, ids: dict[str, Any]) -> None:
     if case.path.endswith("/abort") and params.get("execution_id") in ids["running"]:
         # the stateful phase finds the running ones too (schemathesis infers links from the list)
         params["execution_id"] = ids["abortable"][n % len(ids["abortable"])]
-    query = case.query if isinstance(case.query, dict) else None
-    after = query.get("after") if query else None
-    if isinstance(after, int) and not isinstance(after, bool) and after > SQL_INT_MAX:
-        # TEMPORARY, until the executive's bound on `after` (api/routes/executions.py) is merged: a
-        # number past what the store takes is a 500 there today. The replay below keeps failing
-        # until then; with the bound in the schema, hypothesis stops generating such numbers here.
-        query["after"] = SQL_INT_MAX
     body = case.body if isinstance(case.body, dict) else None
     if body is not None and case.method == "POST":
         t = body.get("time_limit_s")

@@ -140,8 +140,8 @@ describe('mission documents', () => {
     const m: Mission = {
       name: 'm',
       vehicles: [
-        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'], available: true },
-        { id: 'b', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['camera'], available: false },
+        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'], available: true, altimeter: true },
+        { id: 'b', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['camera'], available: false, altimeter: false },
       ],
       tasks: [
         { id: 't1', type: 'survey', payload: 'sidescan', area: { type: 'Polygon', coordinates: [square] } },

@@ -99,6 +99,7 @@ PREDICT_REAL_S = 0.5
 FLUSH_WAIT_S = 5.0
 MAX_RUNNING = 32
 DEFAULT_ALERT_DELAY_S = 600.0
+MIN_ALERT_DELAY_S = 1.0  # a vanishing threshold would make a delay an alert level past any integer
 # a replan proposal per alert, at most this often in fleet time, planned this quickly
 PROPOSAL_EVERY_SIM_S = 600.0
 PROPOSAL_TIME_LIMIT_S = 3.0
@@ -283,8 +284,8 @@ class ExecutionManager:
                     alert_delay_s: float = DEFAULT_ALERT_DELAY_S) -> ExecutionView:
         """A new execution of the plan. KeyError, ConflictError, ValueError (options), and from the
         provider BindingError (bindings that do not fit) and DispatchError (a vehicle refused)."""
-        if alert_delay_s <= 0:
-            raise ValueError("alert_delay_s must be > 0")
+        if not alert_delay_s >= MIN_ALERT_DELAY_S:
+            raise ValueError(f"alert_delay_s must be >= {MIN_ALERT_DELAY_S:g}")
         plan, mission = await asyncio.to_thread(self.load_plan, plan_id)
         if sum(1 for r in self.runs.values() if r.status == "running") >= MAX_RUNNING:
             raise ConflictError(f"{MAX_RUNNING} executions are running already; abort one first")

@@ -248,7 +248,7 @@ export interface paths {
         };
         /**
          * List Executions
-         * @description Every execution, newest first.
+         * @description Executions, newest first (`limit` and `offset` page them).
          */
         get: operations["list_executions_api_executions_get"];
         put?: never;
@@ -479,14 +479,20 @@ export interface components {
         /** CoverageIn */
         CoverageIn: {
             area: components["schemas"]["PolygonGeometry"];
-            /** Payload */
+            /**
+             * Payload
+             * @description A name from the payload catalogue
+             */
             payload: string;
             /**
              * Speed Mps
              * @default 1
              */
             speed_mps: number;
-            /** Payloads */
+            /**
+             * Payloads
+             * @description Extends the built-in payload catalogue for this request
+             */
             payloads?: {
                 [key: string]: components["schemas"]["PayloadSpec"];
             } | null;
@@ -1171,10 +1177,27 @@ export interface components {
              * @description Seconds until the engine's first valid plan
              */
             first_plan_s?: number | null;
+            /**
+             * Bound Status
+             * @description How far the lower bound got within the time limit: complete; timeout (cut off by the deadline, lower_bound_s is what was proven by then); infeasible; error; skipped (not asked for)
+             */
+            bound_status?: ("complete" | "timeout" | "infeasible" | "error" | "skipped") | null;
+            /**
+             * Timings S
+             * @description Where the time limit went: compile_s, engine_s, bound_wait_s, decode_s, check_s, diagnosis_s
+             */
+            timings_s?: {
+                [key: string]: number;
+            };
             /** Created At */
             created_at?: string | null;
             /** @description The rule checker's verdict on this plan */
             check?: components["schemas"]["CheckReport"] | null;
+            /**
+             * Notes
+             * @description What the operator should know about how the vehicles will do this plan, in words (e.g. a vehicle without an altimeter surveying at a depth instead of an altitude)
+             */
+            notes?: string[];
             /**
              * Improvements
              * @description Anytime progress: [{t_s, makespan_s}] as better plans were found
@@ -1263,6 +1286,16 @@ export interface components {
                 number,
                 number
             ][] | null;
+            /**
+             * Popup S
+             * @description Move: seconds of its duration spent surfacing for a GPS fix at its end (the PopUp DUNE runs after a long transit), 0 for none; null in plans made before this was planned
+             */
+            popup_s?: number | null;
+            /**
+             * Loiter Join S
+             * @description Sample: seconds of its duration spent running out to the loiter circle before the task's time on it starts; null in plans made before this was planned
+             */
+            loiter_join_s?: number | null;
         };
         /** PlanSummary */
         PlanSummary: {
@@ -1312,7 +1345,10 @@ export interface components {
              * @constant
              */
             type: "Polygon";
-            /** Coordinates */
+            /**
+             * Coordinates
+             * @description Closed linear rings (first position = last): the shell, then holes
+             */
             coordinates: [
                 number,
                 number
@@ -1472,11 +1508,14 @@ export interface components {
              * @enum {string}
              */
             type: "sample";
-            /** Payload */
+            /**
+             * Payload
+             * @description A name from the payload catalogue
+             */
             payload: string;
             /**
              * Point
-             * @description WGS84 degrees, GeoJSON order [lon, lat]
+             * @description WGS84 degrees, GeoJSON order [lon, lat]; latitude within ±85
              */
             point: [
                 number,
@@ -1624,7 +1663,10 @@ export interface components {
              * @enum {string}
              */
             type: "survey";
-            /** Payload */
+            /**
+             * Payload
+             * @description A name from the payload catalogue
+             */
             payload: string;
             area: components["schemas"]["PolygonGeometry"];
         };
@@ -1688,6 +1730,19 @@ export interface components {
              * @default true
              */
             available: boolean;
+            /**
+             * Altimeter
+             * @description Whether the vehicle can hold an altitude above the bottom. Without one, payloads that work at an altitude (sidescan, multibeam, edgetech, camera) work at 3 m depth instead, and the plan's notes say so
+             * @default true
+             */
+            altimeter: boolean;
+            /**
+             * Entities
+             * @description The vehicle's own entity labels (as its IMC EntityList names them) of its payloads, {payload: label}, over the defaults (sidescan: Sidescan, multibeam: Multibeam, edgetech: Sidescan, camera: Camera, ctd: CTD); null: the vehicle has no such entity, the plan does not switch the payload
+             */
+            entities?: {
+                [key: string]: string | null;
+            } | null;
         };
         /**
          * VehicleMessage
@@ -2042,7 +2097,7 @@ export interface operations {
             };
         };
         responses: {
-            /** @description Successful Response */
+            /** @description Stored */
             201: {
                 headers: {
                     [name: string]: unknown;
@@ -2072,6 +2127,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The mission's id */
                 mission_id: string;
             };
             cookie?: never;
@@ -2110,6 +2166,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The mission's id */
                 mission_id: string;
             };
             cookie?: never;
@@ -2157,6 +2214,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The mission's id */
                 mission_id: string;
             };
             cookie?: never;
@@ -2200,6 +2258,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The mission's id */
                 mission_id: string;
             };
             cookie?: never;
@@ -2238,6 +2297,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The mission's id */
                 mission_id: string;
             };
             cookie?: never;
@@ -2248,7 +2308,7 @@ export interface operations {
             };
         };
         responses: {
-            /** @description Successful Response */
+            /** @description Planned (solved or not: see status) */
             201: {
                 headers: {
                     [name: string]: unknown;
@@ -2294,6 +2354,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The plan's id */
                 plan_id: string;
             };
             cookie?: never;
@@ -2341,6 +2402,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The plan's id */
                 plan_id: string;
             };
             cookie?: never;
@@ -2395,6 +2457,7 @@ export interface operations {
             query?: never;
             header?: never;
             path: {
+                /** @description The plan's id */
                 plan_id: string;
             };
             cookie?: never;
@@ -2524,6 +2587,8 @@ export interface operations {
         parameters: {
             query?: {
                 status?: ("running" | "done" | "aborted" | "interrupted" | "failed") | null;
+                limit?: number;
+                offset?: number;
             };
             header?: never;
             path?: never;

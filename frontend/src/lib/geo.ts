@@ -237,7 +237,7 @@ export function featuresToTasks(raw: unknown, used: Set<string>, defaultPayload:
 export const DEFAULT_SETTINGS = { communicate_s: 60, sample_s: 60 };
 
 export function defaultVehicle(id: string, at: LonLat): Vehicle {
-  return { id, depot: [at[0], at[1]], speed_mps: 1.0, battery_wh: 700, move_w: 14, payloads: ['sidescan', 'multibeam', 'camera', 'ctd'], available: true };
+  return { id, depot: [at[0], at[1]], speed_mps: 1.0, battery_wh: 700, move_w: 14, payloads: ['sidescan', 'multibeam', 'camera', 'ctd'], available: true, altimeter: true };
 }
 
 export function defaultMission(): Mission {
@@ -274,8 +274,13 @@ export function missionFromJson(raw: unknown): { mission: Mission; id: string | 
       move_w: v.move_w === undefined ? 14 : Number(v.move_w),
       payloads: Array.isArray(v.payloads) ? v.payloads.map(String) : [],
       available: v.available === undefined ? true : Boolean(v.available),
+      altimeter: v.altimeter === undefined ? true : Boolean(v.altimeter),
     };
     if (isLonLat(v.position)) out.position = [v.position[0], v.position[1]];
+    if (v.entities && typeof v.entities === 'object' && !Array.isArray(v.entities)) {
+      out.entities = Object.fromEntries(Object.entries(v.entities as Record<string, unknown>)
+        .map(([k, e]) => [k, e === null ? null : String(e)]));
+    }
     return out;
   });
   const tasks: Task[] = [];

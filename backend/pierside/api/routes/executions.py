@@ -14,7 +14,14 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from ...execution import imc_export
 from ...execution.fleet import BindingError, DispatchError, FleetOptions
 from ...execution.fleets import MAX_TIME_SCALE
-from ...execution.manager import DEFAULT_ALERT_DELAY_S, ConflictError, ExecutionManager, UnknownVehicle, topic
+from ...execution.manager import (
+    DEFAULT_ALERT_DELAY_S,
+    MIN_ALERT_DELAY_S,
+    ConflictError,
+    ExecutionManager,
+    UnknownVehicle,
+    topic,
+)
 from ...models.execution import ExecutionMessage, ExecutionStatus, ExecutionSummary, ExecutionView, FleetName
 from ...models.mission import Identifier, Mission, Task
 from ...models.plan import PlanDocument
@@ -44,7 +51,7 @@ class ExecutionRequest(BaseModel):
                               description="sim: simulated seconds per real second; imc: the vehicles' time multiplier")
     seed: int = Field(1, ge=0, le=2**31 - 1, description="The sea's and the vehicles' random seed")
     sea: Sea = Field("realistic", description="Sea state: currents, GPS fix times, turns")
-    alert_delay_s: float = Field(DEFAULT_ALERT_DELAY_S, gt=0, le=7 * 86400,
+    alert_delay_s: float = Field(DEFAULT_ALERT_DELAY_S, ge=MIN_ALERT_DELAY_S, le=7 * 86400,
                                  description="Send an `alert` when a vehicle's predicted delay passes this, s")
     timed: bool = Field(False, description="Padded, timed plan: ScheduledGoto arrivals (paper's conservative plans)")
     padding_s: float = Field(0.0, ge=0, le=3600, description="Slack per action for a timed plan, s")
