@@ -182,3 +182,9 @@ def solved():
     plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-mixed").plan
     assert plan.status == "solved", plan.message
     return plan, mission
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The end-to-end tests run last: Playwright's sync API keeps an event loop running in the main
+    thread while its browser lives, and every later `asyncio.run()` would refuse to start."""
+    items.sort(key=lambda it: "/e2e/" in str(it.path).replace("\\", "/"))

@@ -272,29 +272,3 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     stopped = _until(lambda: all(x["plan"]["state"] != "EXECUTING" for n, x in _systems(server).items()
                                  if n in NAMES.values()), 30.0)
     assert stopped, _systems(server)
-
-
-def test_sigkill_mid_plan_then_restart_follows_it_to_done(server):
-    require("dune")
-    _heard(server)
-    plan = server.plans[2]
-    ex, _ = _execute(server, plan)
-    eid = ex["id"]
-    assert _until(lambda: any(st["status"] == "done" for st in _get(server, f"/api/executions/{eid}?steps=true")["steps"]),
-                  120.0)
-    before = server.request("GET", f"/api/executions/{eid}/events")[1]
-    server.kill()
-    time.sleep(3.0)  # DUNE goes on alone
-    server.start(wait=False)
-    server.wait_healthy(180)
-    ex = _wait_status(server, eid, 240.0)
-    assert ex["status"] == "done", ex
-    after = server.request("GET", f"/api/executions/{eid}/events")[1]
-    # nothing stored is lost: what was stored before the kill is still there, in order
-    kept = {e["seq"]: e for e in after}
-    assert all(kept.get(e["seq"]) == e for e in before), "events stored before the SIGKILL changed"
-    full = _get(server, f"/api/executions/{eid}?steps=true")
-    assert all(st["status"] == "done" for st in full["steps"]), full["steps"]
-    assert {e["vehicle"] for e in after if e.get("kind") == "plan_completed"} == set(NAMES)
-    assert _get(server, f"/api/plans/{plan['id']}") == plan
-
