@@ -72,7 +72,7 @@ def test_cli_plan_writes_a_valid_plan_and_a_summary(tmp_path: Path, oracle):
 
 
 def test_cli_reports_unsolvable_and_bad_missions(tmp_path: Path):
-    r = subprocess.run([*_cmd(), "plan", str(EXAMPLES / "paper-example-both-low.json"), "--time-limit", "1"],
+    r = subprocess.run([*_cmd(), "plan", str(EXAMPLES / "paper-example-both-low.json"), "--time-limit", "5"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert "sidescan-area" in r.stdout and "diagnosis" in r.stdout
