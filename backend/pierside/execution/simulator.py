@@ -40,6 +40,7 @@ from ..core.dune_timing import loiter_join_s
 from ..core.geo import LocalFrame
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
+from . import ledger
 from . import maneuvers as mv
 from .sea import Sea
 
@@ -330,19 +331,7 @@ class FleetSimulator:
         return out
 
     def _event(self, kind: str, rec: StepRecord, t: float | None = None) -> None:
-        t = self.t if t is None else t
-        ev: dict[str, Any] = {
-            "kind": kind, "vehicle": rec.vehicle, "action": rec.action, "task": rec.task, "step": rec.step,
-            "plan_id": rec.plan_id, "planned_start_s": round(rec.planned_start_s, 3),
-            "planned_end_s": round(rec.planned_end_s, 3), "actual_s": round(t, 3), "sim_time_s": round(t, 3),
-        }
-        if kind in ("end", "abandoned") and rec.actual_start_s is not None:
-            dur = t - rec.actual_start_s
-            ev.update(actual_start_s=round(rec.actual_start_s, 3), actual_duration_s=round(dur, 3),
-                      planned_duration_s=round(rec.planned_duration_s, 3),
-                      delta_s=round(dur - rec.planned_duration_s, 3),
-                      late_s=round(t - rec.planned_end_s, 3))
-        self.events.append(ev)
+        self.events.append(ledger.step_event(kind, rec, self.t if t is None else t))
 
     def _start_maneuver(self, v: _Vehicle, t: float) -> None:
         man = v.man
