@@ -275,13 +275,15 @@ def test_sigkill_mid_solve_marks_the_plan_interrupted(servers, tmp_path):
 
 
 def test_concurrent_plan_requests_are_all_answered(servers):
-    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN).start()
+    # four slots: a queued request spends its wait out of its own limit (by design), and a CI run
+    # once left a queued LPG-TD no time for its first plan; the test is about serving all at once
+    s = servers(PIERSIDE_OPERATOR_TOKEN=TOKEN, PIERSIDE_MAX_SOLVES="4").start()
     mids = [s.request("POST", "/api/missions", {**PAPER, "name": f"c-{i}"})[1]["id"] for i in range(4)]
     results: dict[int, tuple] = {}
 
     def solve(i: int) -> None:
         engine = "lpg" if i % 2 else "fleet"
-        results[i] = s.request("POST", f"/api/missions/{mids[i]}/plans", {"engine": engine, "time_limit_s": 2},
+        results[i] = s.request("POST", f"/api/missions/{mids[i]}/plans", {"engine": engine, "time_limit_s": 8},
                                timeout=120)
 
     threads = [threading.Thread(target=solve, args=(i,)) for i in range(4)]
