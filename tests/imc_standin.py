@@ -215,9 +215,12 @@ class VehicleStandIn:
                     self._plan_reply(m, True, "plan loaded")
                 self._begin()
             elif op == "STOP":
-                if self.state == "EXECUTING":
-                    self.state, self.outcome, self.op_mode = "READY", "FAILURE", "SERVICE"
-                    self.man_id, self.speed = "", 0.0
+                if self.state != "EXECUTING":  # DUNE's words, and no plan id, as it answered at a replan
+                    m.plan_id = ""
+                    self._plan_reply(m, False, "no plan is running, request ignored")
+                    return
+                self.state, self.outcome, self.op_mode = "READY", "FAILURE", "SERVICE"
+                self.man_id, self.speed = "", 0.0
                 self._plan_reply(m, True, "plan stopped")
 
     # -- kinematics ---------------------------------------------------------------------------------

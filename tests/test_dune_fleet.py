@@ -268,7 +268,8 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     assert new["status"] == "solved", new
     _check_plan(server, new, tmp_path)
     view = _get(server, f"/api/executions/{eid}")
-    assert view["plan_id"] == new["id"] and view["status"] == "running", view
+    assert view["plan_id"] == new["id"] and view["status"] == "running", (
+        view["status"], view.get("message"), server.request("GET", f"/api/executions/{eid}/events")[1][-12:])
     busy = {NAMES[st["vehicle"]] for st in new["steps"]}
     # the new plan is what the vehicles execute now (its exported ids start with the plan's id)
     ok = _until(lambda: all(x["plan"]["state"] == "EXECUTING" and x["plan"]["plan_id"].startswith(new["id"])
@@ -282,3 +283,29 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     stopped = _until(lambda: all(x["plan"]["state"] != "EXECUTING" for n, x in _systems(server).items()
                                  if n in NAMES.values()), 30.0)
     assert stopped, _systems(server)
+
+
+@OPT_IN
+def test_sigkill_mid_plan_then_restart_follows_it_to_done(server):
+    require("dune")
+    _heard(server)
+    plan = server.plans[2]
+    ex, _ = _execute(server, plan)
+    eid = ex["id"]
+    assert _until(lambda: any(st["status"] == "done" for st in _get(server, f"/api/executions/{eid}?steps=true")["steps"]),
+                  120.0)
+    before = server.request("GET", f"/api/executions/{eid}/events")[1]
+    server.kill()
+    time.sleep(3.0)  # DUNE goes on alone
+    server.start(wait=False)
+    server.wait_healthy(180)
+    ex = _wait_status(server, eid, 240.0)
+    assert ex["status"] == "done", ex
+    after = server.request("GET", f"/api/executions/{eid}/events")[1]
+    # nothing stored is lost: what was stored before the kill is still there, in order
+    kept = {e["seq"]: e for e in after}
+    assert all(kept.get(e["seq"]) == e for e in before), "events stored before the SIGKILL changed"
+    full = _get(server, f"/api/executions/{eid}?steps=true")
+    assert all(st["status"] == "done" for st in full["steps"]), full["steps"]
+    assert {e["vehicle"] for e in after if e.get("kind") == "plan_completed"} == set(NAMES)
+    assert _get(server, f"/api/plans/{plan['id']}") == plan

@@ -188,7 +188,7 @@ def test_start_not_sent_again_once_the_vehicle_runs_the_plan(solved):
         async with Rig(a) as rig:
             spec = imc_export.plan_specification(plan, mission, "auv-1")
             res = await rig.link.start_plan("auv-a", spec, deadline_s=15.0)
-            assert res.ok and res.info == "plan loaded", res
+            assert res.ok, res  # the late "plan loaded", or the PlanControlState running it
             assert a.starts_run == 1 and res.attempts == 1, (a.starts_run, res)
     run(go())
 
@@ -220,8 +220,52 @@ def test_failure_words_surface_and_started_vehicles_are_stopped(solved):
             assert e.value.reason == "Daemon: CPU usage is too high"
             assert e.value.vehicle == "auv-2" and e.value.system == "auv-b"
             kinds = [n["kind"] for n in fleet.drain_notices()]
-            assert "dispatched" in kinds and "dispatch_failed" in kinds
-            assert [r[0] for r in a.requests] == ["START", "STOP"]  # the one already started is stopped
+            assert "dispatched" not in kinds and kinds.count("dispatch_failed") == 1
+            assert [r[0] for r in a.requests] == ["START", "STOP"]  # the one that took its part is stopped
+            assert [r[0] for r in b.requests] == ["START"]  # it said FAILURE: it runs nothing to stop
+            assert a.state != "EXECUTING"
+    run(go())
+
+
+def test_dispatch_is_all_or_nothing_when_a_vehicle_does_not_answer(solved):
+    """The STARTs go out together; a vehicle silent to its START may still take it late, so it is
+    stopped as well as the one that took (a CI run on DUNE once left a vehicle running its part
+    after the dispatch was refused). Broken once: with the silent one not stopped, b got no STOP."""
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101)
+        b = standin("auv-b", 0x0102, answer=False)
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=10, bindings=bindings()), rig.link,
+                             dispatch_deadline_s=3.0)
+            t0 = time.monotonic()
+            with pytest.raises(DispatchError) as e:
+                await fleet.dispatch()
+            # both at once: the refusal comes after one deadline, not one per vehicle in turn
+            assert time.monotonic() - t0 < 3.0 + 6.0 + 2.0
+            assert e.value.vehicle == "auv-2" and "no answer" in e.value.reason, e.value
+            assert "STOP was not acknowledged" not in e.value.reason
+            assert [r[0] for r in a.requests] == ["START", "STOP"]
+            assert b.requests[-1][0] == "STOP" and {r[0] for r in b.requests[:-1]} == {"START"}
+            assert a.state != "EXECUTING"
+    run(go())
+
+
+def test_a_start_seen_executing_has_taken_though_its_success_is_late(solved):
+    """A busy DUNE runs the plan and answers long after (or its SUCCESS is lost): its
+    PlanControlState naming the plan is the answer, within a few seconds, not the deadline."""
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, answer_delay_s=12.0)
+        async with Rig(a) as rig:
+            spec = imc_export.plan_specification(plan, mission, "auv-1")
+            t0 = time.monotonic()
+            res = await rig.link.start_plan("auv-a", spec, deadline_s=20.0)
+            assert res.ok and "PlanControlState" in res.info, res
+            assert time.monotonic() - t0 < 10.0 and a.starts_run == 1
+            a.answer_delay_s = 0.0
     run(go())
 
 
@@ -380,6 +424,86 @@ def test_snapshot_restore_goes_on_without_redispatch(solved):
         finally:
             a.close()
             b.close()
+    run(go())
+
+
+def test_restore_folds_in_what_was_stored_after_the_snapshot(solved):
+    """A SIGKILL lands between two snapshots: the step events stored after the last one happened
+    on the vehicles and the telemetry cannot say them again. The restored fleet takes them as
+    they are and does not say them again. (On DUNE the events stored before the kill changed.)"""
+    plan, mission = solved
+    opts = FleetOptions(kind="imc", time_scale=20, bindings=bindings())
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=20)
+        b = standin("auv-b", 0x0102, mult=20)
+        try:
+            async with Rig(a, b, keep_standins=True) as rig:
+                fleet = ImcFleet(plan, mission, opts, rig.link)
+                await fleet.dispatch()
+                snap = json.loads(json.dumps(fleet.snapshot()))  # the last snapshot before the kill
+                later: list[dict] = []
+
+                def step() -> None:
+                    fleet.advance(0.0, 0.0)
+                    later.extend({"type": "event", **e} for e in fleet.drain_events())
+                    later.extend({"type": "vehicle", **n} for n in fleet.drain_notices())
+
+                assert await until(lambda: any(r.status == "done" for r in fleet.records.values()), 60.0, step)
+                stored = {k: r.to_dict() for k, r in fleet.records.items() if r.status != "pending"}
+            link2 = ImcLink(("127.0.0.1", LINK_PORT), [a.address, b.address], OWN_ID)
+            await link2.start()
+            try:
+                fleet2 = ImcFleet.restore(snap, [(plan, mission)], FleetOptions(kind="imc"), link2)
+                assert fleet2.fold_in(later) is True
+                for k, d in stored.items():
+                    if d["status"] == "done":
+                        assert fleet2.records[k].to_dict() == d
+                    else:  # running at the kill: its start is kept
+                        assert fleet2.records[k].actual_start_s == d["actual_start_s"]
+                said: list[dict] = []
+
+                def step2() -> None:
+                    fleet2.advance(0.0, 0.0)
+                    said.extend(fleet2.drain_events())
+
+                assert await until(lambda: fleet2.done, 90.0, step2), fleet2.vehicle_views()
+                assert fleet2.failure is None
+                done_keys = {(d["plan_id"], d["step"]) for d in stored.values() if d["status"] == "done"}
+                assert not [e for e in said if (e["plan_id"], e["step"]) in done_keys], said
+                assert all(r.status == "done" for r in fleet2.records.values())
+            finally:
+                await link2.close()
+        finally:
+            a.close()
+            b.close()
+    run(go())
+
+
+def test_switch_after_a_vehicle_ended_its_part_unseen_does_not_fail(solved):
+    """At a replan on DUNE one vehicle had just completed its part (the executive, paused for the
+    solve, had not folded it in yet): the STOP sent to it was answered FAILURE "no plan is
+    running, request ignored", without a plan id, and that answer failed the execution. Broken
+    once: with every PlanControl FAILURE taken as the plan's, this fails with those words."""
+    plan, mission = solved
+
+    async def go():
+        a = standin("auv-a", 0x0101, mult=20)
+        b = standin("auv-b", 0x0102, mult=20)
+        async with Rig(a, b) as rig:
+            fleet = ImcFleet(plan, mission, FleetOptions(kind="imc", time_scale=20, bindings=bindings()), rig.link)
+            await fleet.dispatch()
+            # the vehicles run to the end of their parts while nothing is folded in
+            assert await until(lambda: a.state == "READY" and b.state == "READY", 90.0)
+            assert all(bd.status == "active" for bd in fleet.bound.values())
+            new = plan.model_copy(update={"id": plan.id + "-r2"})
+            await fleet.switch_plan(new, mission)
+            assert a.requests[1][0] == "STOP" and a.requests[-1][0] == "START"
+            assert await until(lambda: any(r.status == "running" for r in fleet.records.values() if r.plan_no == 1),
+                               20.0, drive(fleet))
+            assert fleet.failure is None, fleet.failure
+            assert {bd.status for bd in fleet.bound.values()} == {"active"}
+            await fleet.hold()
     run(go())
 
 

@@ -137,6 +137,12 @@ class Fleet(Protocol):
         """Everything needed to go on after a restart (`FleetProvider.restore`), JSON-able."""
         ...
 
+    def fold_in(self, messages: list[dict[str, Any]]) -> bool:
+        """After a restore: the messages stored after the snapshot it came from. True when the
+        fleet takes them as what happened (real vehicles: they are kept, nothing stored is lost);
+        False when it will say them again as it runs on (the simulator: they are dropped)."""
+        ...
+
 
 class FleetProvider(Protocol):
     """Makes fleets for the executive (the app builds it with the IMC link, when there is one)."""

@@ -191,23 +191,38 @@ class ImcFleet:
         await self._send_plan(self.plan, self.mission)
 
     async def _send_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        started: list[_Bound] = []
-        for vid in sorted(b.vehicle for b in self.bound.values() if b.plan_id):
-            b = self.bound[vid]
-            spec = imc_export.plan_specification(plan, mission, vid, timed=self.options.timed,
-                                                 padding_s=self.options.padding_s, dispatch_at=self.clock())
+        """Every busy vehicle's START at once; all or nothing: when one refuses or does not answer,
+        every other one that took its part, or may have taken it late, is stopped again."""
+        busy = [self.bound[vid] for vid in sorted(b.vehicle for b in self.bound.values() if b.plan_id)]
+        for b in busy:
             await self._check_entities(b)
-            res = await self.link.start_plan(b.system, spec, deadline_s=self.dispatch_deadline_s)
-            if not res.ok:
-                self._notice("dispatch_failed", b, res.info)
-                for other in started:
-                    await self.link.stop_plan(other.system, other.plan_id, deadline_s=STOP_DEADLINE_S)
-                    other.status = "aborted"
-                ledger.stop_steps(self.records.values(), self._t, self._events)
-                raise DispatchError(vid, res.info, b.system)
-            b.status = "active"
-            started.append(b)
-            self._notice("dispatched", b, f"{b.plan_id}: {res.info}")
+        at = self.clock()
+        specs = {b.vehicle: imc_export.plan_specification(plan, mission, b.vehicle, timed=self.options.timed,
+                                                          padding_s=self.options.padding_s, dispatch_at=at)
+                 for b in busy}
+        results = await asyncio.gather(*(self.link.start_plan(b.system, specs[b.vehicle],
+                                                              deadline_s=self.dispatch_deadline_s) for b in busy))
+        refused = [(b, res) for b, res in zip(busy, results, strict=True) if not res.ok]
+        if not refused:
+            for b, res in zip(busy, results, strict=True):
+                b.status = "active"
+                self._notice("dispatched", b, f"{b.plan_id}: {res.info}")
+            return
+        for b, res in refused:
+            self._notice("dispatch_failed", b, res.info)
+        # a vehicle that answered FAILURE has nothing to stop; one that did not answer may run it late
+        to_stop = [b for b, res in zip(busy, results, strict=True) if res.ok or not res.answered]
+        stops = await asyncio.gather(*(self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
+                                       for b in to_stop))
+        unstopped = [b.system for b, res in zip(to_stop, stops, strict=True) if not res.ok]
+        for b in to_stop:
+            b.status = "aborted"
+        ledger.stop_steps(self.records.values(), self._t, self._events)
+        b, res = refused[0]
+        why = res.info
+        if unstopped:
+            why += f"; STOP was not acknowledged by {', '.join(unstopped)}: it may still run its part"
+        raise DispatchError(b.vehicle, why, b.system)
 
     async def _check_entities(self, b: _Bound) -> None:
         labels = sorted({st.entity for m in b.mans.values() for st in (*m.start_settings, *m.end_settings)})
@@ -279,7 +294,10 @@ class ImcFleet:
                     self._fail(b, te, d["last_error"] or "op mode ERROR")
             return
         if ev.kind == "plan_control":
-            if d["plan_id"] and d["plan_id"] != b.plan_id:
+            # only a START's answers speak of the plan's outcome: the answer to our STOP of a plan
+            # that had just ended is FAILURE "no plan is running, request ignored" (seen on DUNE
+            # at a replan), with no plan id
+            if d.get("op") != "START" or (d["plan_id"] and d["plan_id"] != b.plan_id):
                 return
             if d["type"] == "FAILURE":
                 self._fail(b, te, d["info"] or "plan failed")
@@ -515,6 +533,40 @@ class ImcFleet:
                           for vid, b in self.bound.items()},
             },
         }
+
+    def fold_in(self, messages: list[dict[str, Any]]) -> bool:
+        """What was stored after the snapshot happened on the vehicles: its step events and the
+        vehicles' outcomes are folded into the records (the telemetry cannot say them again)."""
+        keys = {(r.plan_id, r.step): k for k, r in sorted(self.records.items())}  # the latest plan_no wins
+        for m in messages:
+            b = self.bound.get(m.get("vehicle") or "")
+            if b is None:
+                continue
+            if m.get("type") == "event" and m.get("kind") in ("start", "end", "abandoned"):
+                key = keys.get((m.get("plan_id"), m.get("step")))
+                rec = self.records.get(key) if key is not None else None
+                if rec is None:
+                    continue
+                t = float(m["actual_s"])
+                self._t = max(self._t, t)
+                if m["kind"] == "start":
+                    self._start(b, key, t)
+                    if key[0] == len(self.plans) - 1:
+                        b.current, b.seen_executing = key, True
+                elif m["kind"] == "end":
+                    if rec.status == "pending":
+                        self._start(b, key, float(m.get("actual_start_s", t)))
+                    self._finish(b, key, t)
+                elif rec.status in ("pending", "running"):
+                    rec.status, rec.actual_end_s = "abandoned", t
+            elif m.get("type") == "vehicle" and b.status == "active":
+                if m.get("kind") == "plan_completed":
+                    b.current, b.status = None, "done"
+                elif m.get("kind") == "plan_failed":
+                    b.current, b.status = None, "failed"
+                    self._failure = self._failure or f"{b.vehicle} ({b.system}): {m.get('message', '')}"
+        self._events.clear()  # stored already
+        return True
 
     @classmethod
     def restore(cls, snapshot: dict[str, Any], plans: list[tuple[PlanDocument, Mission]], options: FleetOptions,

@@ -51,7 +51,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import imcpy
@@ -73,6 +73,7 @@ ANNOUNCE_EVERY_S = 10.0
 HEARTBEAT_EVERY_S = 1.0
 ENTITY_QUERY_EVERY_S = 5.0
 RETRY_EVERY_S = 1.5
+TAKEN_GRACE_S = 3.0  # a START seen executing (PlanControlState) this long after the last send has taken
 EVENTS_KEPT = 20_000
 RCVBUF_BYTES = 4 * 1024 * 1024
 
@@ -268,8 +269,15 @@ class ImcLink:
                                         deadline_s)
 
     async def stop_plan(self, system_name: str, plan_id: str = "", *, deadline_s: float = 6.0) -> CommandResult:
-        return await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.STOP, plan_id, None,
-                                        deadline_s)
+        """PlanControl REQUEST STOP. A vehicle that answers FAILURE and is not running a plan (DUNE:
+        "no plan is running, request ignored", e.g. to a re-sent STOP whose first answer was lost,
+        or to a plan that had just ended) is stopped: ok."""
+        res = await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.STOP, plan_id, None,
+                                       deadline_s)
+        s = self.system_named(system_name)
+        if not res.ok and res.answered and s is not None and s.plan.state not in ("INITIALIZING", "EXECUTING"):
+            return replace(res, ok=True, info=f"not running ({res.info})")
+        return res
 
     async def _plan_command(self, system_name: str, op: Any, plan_id: str, arg: Any,
                             deadline_s: float) -> CommandResult:
@@ -292,6 +300,7 @@ class ImcLink:
         self.commanded.add(sysinfo.imc_id)
         end = time.monotonic() + deadline_s
         attempts = 0
+        sent_at = time.monotonic()
         try:
             while True:
                 # a START the vehicle already runs (its PlanControlState names the plan) is not sent
@@ -300,6 +309,7 @@ class ImcLink:
                     sysinfo.plan.state in ("INITIALIZING", "EXECUTING")
                 if not taken:
                     attempts += 1
+                    sent_at = time.monotonic()
                     self._send(msg, sysinfo.imc_id, sysinfo.address)
                 left = end - time.monotonic()
                 if left <= 0:
@@ -308,6 +318,12 @@ class ImcLink:
                     ok, info = await asyncio.wait_for(asyncio.shield(fut), min(RETRY_EVERY_S, left))
                     return CommandResult(ok, info, rid, attempts, True)
                 except TimeoutError:
+                    if taken and time.monotonic() - sent_at > TAKEN_GRACE_S:
+                        # the vehicle runs the plan (its PlanControlState says so) but its SUCCESS
+                        # was lost or is late: it has the plan, waiting out the deadline would
+                        # fail a dispatch that took (and leave the vehicle running it unowned)
+                        return CommandResult(True, f"executing {plan_id} (PlanControlState; the SUCCESS "
+                                                   "did not come)", rid, attempts, True)
                     if time.monotonic() >= end:
                         break
         finally:

@@ -95,6 +95,7 @@ STATE_SIM_S = 2.0
 STATE_REAL_S = 0.2
 PERSIST_EVENTS_S = 0.5
 PERSIST_STATE_S = 2.0
+MAX_EVENTS_FOLDED = 100_000  # far more than 2 s of messages (a snapshot every PERSIST_STATE_S)
 PREDICT_REAL_S = 0.5
 FLUSH_WAIT_S = 5.0
 MAX_RUNNING = 32
@@ -245,7 +246,12 @@ class ExecutionManager:
         options = self._options_of(st)
         fleet = self.fleets.restore(st["fleet_state"], plans, options)
         seq = int(st["seq"])
-        dropped = await asyncio.to_thread(self.store.truncate_events, rec.id, seq)
+        later = await asyncio.to_thread(self.store.list_events, rec.id, seq, MAX_EVENTS_FOLDED)
+        if fleet.fold_in(later):  # real vehicles: what was stored after the snapshot happened
+            seq = max([seq, *(int(m["seq"]) for m in later)])
+            dropped = 0
+        else:
+            dropped = await asyncio.to_thread(self.store.truncate_events, rec.id, seq)
         run = _Run(id=rec.id, plan_id=rec.plan_id, original_plan_id=st["original_plan_id"],
                    mission_id=st["mission_id"], fleet=fleet, options=options, alert_delay_s=st["alert_delay_s"],
                    created_at=rec.created_at, writer=ExecutionWriter(self.store, rec.id), seq=seq,

@@ -702,6 +702,11 @@ class FleetSimulator:
             "vehicles": {vid: _vehicle_state(v) for vid, v in self.vehicles.items()},
         }
 
+    def fold_in(self, messages: list[dict[str, Any]]) -> bool:
+        """The messages after the snapshot are dropped: the restored run says them again, the same
+        (its random streams are in the snapshot)."""
+        return False
+
     @classmethod
     def restore(cls, snap: dict[str, Any], plans: list[tuple[PlanDocument, Mission]], *, sea: Sea | str,
                 seed: int, dt: float = DEFAULT_DT_S) -> FleetSimulator:
