@@ -4,14 +4,14 @@ Three DUNE (lauv-noptilus-1..3, instances 0..2: udp 127.0.0.1:6002..6004, each a
 vehicle's depot) send their telemetry to a real Pierside server (`python -m pierside.api` as a
 subprocess, IMC on 127.0.0.1:6001, HTTP on a free port). The mission is the Leixões phase-1 fleet
 with small boxes cut from its survey areas (each vehicle one survey, ~20 minutes of plan time), so
-the file runs in a few minutes at x10; the full phase-1 plan was run by hand (docs/imc.md).
+the file runs in a few minutes at x10 (the full phase-1 areas 1 and 4 lie too shallow in DUNE's
+bathymetry for a survey at altitude: docs/imc.md).
 Every DUNE and server started here is stopped by its PID in the fixtures. Loopback only.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -196,14 +196,6 @@ def test_systems_listed_with_position_mode_and_plan_state(server):
         assert x["commanded"] is False
 
 
-# The two long runs on three DUNE are opt-in (PIERSIDE_DUNE_FLEET=1): they passed in a full run
-# here, then failed in the next CI run on this 2-core machine (a vehicle ran its plan while the
-# dispatch was answered 409; docs/imc.md), so they are not yet a check CI can rely on.
-OPT_IN = pytest.mark.skipif(os.environ.get("PIERSIDE_DUNE_FLEET") != "1",
-                            reason="opt-in: PIERSIDE_DUNE_FLEET=1 runs the three-DUNE REST runs (docs/imc.md)")
-
-
-@OPT_IN
 def test_short_phase1_runs_to_done_with_discrepancy_from_telemetry(server):
     require("dune")
     _heard(server)
@@ -243,7 +235,6 @@ def test_short_phase1_runs_to_done_with_discrepancy_from_telemetry(server):
     assert {e["vehicle"] for e in completed} == set(NAMES), completed
 
 
-@OPT_IN
 def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(server, tmp_path):
     require("dune")
     require("checker")
@@ -285,7 +276,6 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     assert stopped, _systems(server)
 
 
-@OPT_IN
 def test_sigkill_mid_plan_then_restart_follows_it_to_done(server):
     require("dune")
     _heard(server)

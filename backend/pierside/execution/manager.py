@@ -28,8 +28,8 @@ transaction with the messages up to it.
 Restart (`startup`): an execution the store says is `running` goes on from its last snapshot:
 the provider rebuilds its fleet (the simulator from its saved state, random streams included;
 real vehicles are followed again from their telemetry), the messages stored after the snapshot's
-`seq` are dropped (the resumed run says them again, the same), and its loop starts again at the
-snapshot's time. Only what cannot go on (a plan gone from the store, a snapshot that does not
+`seq` go to `Fleet.fold_in`: dropped for the simulator (the resumed run says them again, the
+same), kept and folded into the records for real vehicles (they happened); its loop starts again. Only what cannot go on (a plan gone from the store, a snapshot that does not
 fit) becomes `interrupted`. `shutdown` leaves a snapshot of every running execution for that.
 
 Replanning (`replan`): the fleet's clock is paused while the planner runs (a simulated fleet

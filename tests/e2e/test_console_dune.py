@@ -1,0 +1,208 @@
+"""The console against real vehicles: three DUNE (../shared/dune, lauv-noptilus-1..3, instances 7..9:
+udp 127.0.0.1:6009..6011, at x10) talking to a Pierside server whose IMC link is bound to
+127.0.0.1:6301. In Chromium the operator sees the three systems in the Real vehicles panel, binds
+the plan's vehicles to them, confirms a dispatch that names every vehicle and the plan, follows the
+live tracks and the execution to "plan completed" with the discrepancy table filled from DUNE's
+telemetry; in a second run replans mid-way ("Replan from here": the vehicles switch to the new
+plan), stops one vehicle, then all. The mission is the Leixões phase-1 fleet with the short survey
+boxes of tests/test_dune_fleet.py (its areas lie too shallow in DUNE's bathymetry: docs/imc.md).
+DUNE's early refusal ("Daemon: CPU usage is too high") is met as an operator would: Send again.
+Every DUNE and the server are stopped by their PID in the fixture. Loopback only."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from requirements import DUNE_DIR, require
+from test_dune_fleet import PHASE1, TRANSIENT, short_mission
+
+from e2e.conftest import DIST, ROOT, TOKEN, Console, _free_port
+
+LINK = "127.0.0.1:6301"
+MULT = 10
+FIRST = 7  # DUNE instances 7..9 (udp 6009..6011): none of the other DUNE tests use them
+VEHICLES = {FIRST + i: (f"lauv-noptilus-{i + 1}", f"noptilus-{i + 1}") for i in range(3)}
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5)
+
+
+@pytest.fixture(scope="module")
+def dune_server(tmp_path_factory) -> Iterator[str]:
+    require("dune")
+    require("console")
+    work = tmp_path_factory.mktemp("dune-console")
+    depots = {v["id"]: v["depot"] for v in PHASE1["vehicles"]}
+    procs: list[subprocess.Popen] = []
+    try:
+        port = _free_port()
+        env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(port),
+               "PIERSIDE_DATA_DIR": str(work / "data"), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
+               "PIERSIDE_FRONTEND_DIST": str(DIST), "PIERSIDE_IMC_BIND": LINK,
+               "PIERSIDE_IMC_PEERS": ",".join(f"127.0.0.1:{6002 + k}" for k in VEHICLES)}
+        env.pop("PIERSIDE_DATABASE_URL", None)
+        (work / "data").mkdir()
+        with open(work / "server.log", "wb") as log:  # the server first: its start is slow on a loaded machine
+            procs.append(subprocess.Popen([sys.executable, "-m", "pierside.api"], env=env, stdout=log,
+                                          stderr=subprocess.STDOUT, cwd=str(ROOT)))
+        base = f"http://127.0.0.1:{port}/"
+        deadline = time.monotonic() + 180
+        while True:
+            with contextlib.suppress(OSError), urllib.request.urlopen(base + "api/health", timeout=2):
+                break
+            if time.monotonic() > deadline or procs[0].poll() is not None:
+                pytest.fail(f"the server did not start: {(work / 'server.log').read_text()[-2000:]}")
+            time.sleep(0.5)
+        for k, (name, vid) in VEHICLES.items():
+            lon, lat = depots[vid]
+            with open(work / f"dune-{k}.log", "wb") as log:
+                procs.append(subprocess.Popen(
+                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", LINK,
+                     "--lat", str(lat), "--lon", str(lon), "--mult", str(MULT), "--workdir", str(work / f"run-{k}")],
+                    stdout=log, stderr=subprocess.STDOUT))
+        yield base
+    finally:
+        _stop(procs[::-1])
+
+
+@pytest.fixture
+def page_on(dune_server, browser) -> Iterator[Console]:
+    ctx = browser.new_context(viewport={"width": 1440, "height": 900})
+    page = ctx.new_page()
+    page.set_default_timeout(60_000)
+    page.set_default_navigation_timeout(180_000)  # three DUNE load the machine
+    c = Console(page, dune_server)
+    try:
+        yield c
+        assert c.outside == [], f"requests left the machine: {c.outside}"
+        assert c.errors == [], f"the page raised: {c.errors}"
+    finally:
+        ctx.close()
+
+
+def _dispatch(c: Console, plan_id: str) -> list[str]:
+    """Dispatch as the operator does: confirm, and Send again while DUNE says it is too busy."""
+    page = c.page
+    page.fill("[data-testid=fleet-time-scale]", str(MULT))
+    page.click("[data-testid=fleet-dispatch-button]")
+    refusals: list[str] = []
+    for _attempt in range(8):
+        confirm = page.wait_for_selector("[data-testid=confirm-dialog]")
+        text = confirm.inner_text()
+        assert plan_id in text, text
+        for name, vid in VEHICLES.values():
+            assert page.inner_text(f"[data-testid=fleet-confirm-{vid}]") == f"{vid} → {name}"
+        before = page.evaluate("window.pierside.executionId")
+        page.click("[data-testid=confirm-ok]")
+        page.wait_for_function(
+            "(before) => (window.pierside.executionId && window.pierside.executionId !== before)"
+            " || !document.querySelector('[data-testid=fleet-dispatch-error]').hidden",
+            arg=before, timeout=90_000)
+        if page.locator("[data-testid=fleet-dispatch-error]").is_hidden():
+            return refusals
+        said = page.inner_text("[data-testid=fleet-dispatch-error-text]")
+        assert any(w in said for w in TRANSIENT), said  # the vehicle's own words, shown as they are
+        refusals.append(said)
+        time.sleep(3)
+        page.click("[data-testid=fleet-dispatch-retry]")
+    raise AssertionError(f"DUNE kept refusing: {refusals}")
+
+
+def _systems_ready(c: Console) -> None:
+    for name, _vid in VEHICLES.values():
+        c.page.wait_for_selector(f"[data-testid=system-{name}]", timeout=120_000)
+        c.page.wait_for_selector(f"[data-testid=system-mode-{name}]:has-text('SERVICE')", timeout=120_000)
+        c.page.wait_for_selector(f"[data-testid=system-plan-{name}]:not(:has-text('EXECUTING'))", timeout=60_000)
+
+
+def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: Console, tmp_path: Path):
+    require("dune")
+    require("chromium")
+    c = page_on
+    page = c.open().login().page
+    c.import_mission(tmp_path, short_mission())
+    plan = c.plan(time_limit=20)
+    assert plan["status"] == "solved" and {s["vehicle"] for s in plan["steps"]} == {v for _, v in VEHICLES.values()}
+
+    # the panel lists the three vehicles as DUNE announces them, placed on the map
+    _systems_ready(c)
+    for name, _vid in VEHICLES.values():
+        page.wait_for_selector(f"[data-testid=system-marker-{name}]")
+    for name, vid in VEHICLES.values():
+        page.select_option(f"[data-testid=bind-{vid}]", name)
+    assert page.evaluate("window.pierside.bindings") == {vid: name for name, vid in VEHICLES.values()}
+
+    print("DUNE refusals before the dispatch was taken:", _dispatch(c, plan["id"]))
+    page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
+    for name, _vid in VEHICLES.values():
+        page.wait_for_selector(f"[data-testid=system-plan-{name}]:has-text('EXECUTING')", timeout=60_000)
+    # live tracks from DUNE's telemetry: each vehicle's marker, and trails that grow
+    for _name, vid in VEHICLES.values():
+        page.wait_for_selector(f"[data-testid=vehicle-marker-{vid}]", timeout=60_000)
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('path.vehicle-trail')].filter((p) => (p.getAttribute('d') || '')"
+        ".split('L').length > 3).length >= 3", timeout=120_000)
+    shots = os.environ.get("PIERSIDE_GUIDE_SHOTS")
+    if shots:  # the operator guide's picture of the panel (docs/img/06-vehicles.png): real vehicles running
+        panel = page.locator("[data-testid=panel-vehicles]")
+        panel.scroll_into_view_if_needed()
+        panel.screenshot(path=str(Path(shots) / "06-vehicles.png"))
+    page.wait_for_function("() => window.pierside.executionStatus === 'done'", polling=1000, timeout=400_000)
+    assert page.locator("text=plan completed").count() >= 1
+    # the discrepancy table, from DUNE's own timing: a row per vehicle and action of the plan
+    for vid, action in {(s["vehicle"], s["action"]) for s in plan["steps"]}:
+        page.wait_for_selector(f"[data-testid=discrepancy-{vid}-{action}]")
+
+    # a second run: replan mid-way from the fleet's state; the vehicles run the new plan
+    first = page.evaluate("window.pierside.executionId")
+    _systems_ready(c)
+    _dispatch(c, plan["id"])
+    second = page.evaluate("window.pierside.executionId")
+    assert second != first
+    page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
+    view = "(id) => fetch(`api/executions/${id}`).then((r) => r.json())"
+    page.wait_for_function(f"async (id) => Object.values((await ({view})(id)).vehicles)"
+                           ".some((v) => v.action === 'survey')", arg=second, polling=1000, timeout=180_000)
+    page.fill("[data-testid=replan-time-limit]", "15")
+    page.click("[data-testid=replan-button]")
+    page.wait_for_selector("[data-testid=replan-plan]", timeout=180_000)
+    new = page.evaluate(f"async (id) => (await ({view})(id)).plan_id", second)
+    assert new != plan["id"] and page.evaluate("window.pierside.executionId") == second
+    assert page.evaluate("window.pierside.plan.status") == "solved"
+    busy = {s["vehicle"] for s in page.evaluate("window.pierside.plan.steps")}
+    for name, vid in VEHICLES.values():
+        if vid in busy:
+            page.wait_for_selector(f"[data-testid=system-plan-{name}]:has-text('{new}')", timeout=60_000)
+
+    # stop one vehicle: it stops, the execution goes on; then stop all: it ends aborted
+    one_name, one = next((n, v) for n, v in VEHICLES.values() if v in busy)
+    page.wait_for_selector(f"[data-testid=fleet-stop-{one}]")
+    page.click(f"[data-testid=fleet-stop-{one}]")
+    assert one in page.inner_text("[data-testid=confirm-dialog]")
+    page.click("[data-testid=confirm-ok]")
+    page.wait_for_function(f"async (id) => ((await ({view})(id)).vehicles[{one!r}] || {{}}).status === 'aborted'",
+                           arg=second, polling=1000, timeout=60_000)
+    page.wait_for_selector(f"[data-testid=system-plan-{one_name}]:not(:has-text('EXECUTING'))", timeout=60_000)
+    if page.evaluate("window.pierside.executionStatus") == "running":
+        page.click("[data-testid=fleet-stop-all]")
+        page.click("[data-testid=confirm-ok]")
+    page.wait_for_function("() => ['aborted', 'done'].includes(window.pierside.executionStatus)", polling=1000,
+                           timeout=60_000)
+    for name, _vid in VEHICLES.values():
+        page.wait_for_selector(f"[data-testid=system-plan-{name}]:not(:has-text('EXECUTING'))", timeout=60_000)
