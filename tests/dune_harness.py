@@ -208,3 +208,33 @@ class Dune:
                 self.proc.wait(timeout=5)
         self.log.close()
         shutil.rmtree(self.workdir, ignore_errors=True)
+
+
+def start_vehicles(vehicles: list[tuple[int, str, float, float]], peer: str, mult: float,
+                   work: Path) -> list[subprocess.Popen]:
+    """One start-dune per (instance, vehicle, lon, lat), telemetry to `peer`, logs and work dirs in
+    `work`. The caller stops them with `stop_vehicles`, by their PIDs, whatever happens."""
+    procs: list[subprocess.Popen] = []
+    try:
+        for k, name, lon, lat in vehicles:
+            with open(work / f"dune-{k}.log", "wb") as log:
+                procs.append(subprocess.Popen(
+                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", peer,
+                     "--lat", str(lat), "--lon", str(lon), "--mult", f"{mult:g}", "--workdir", str(work / f"run-{k}")],
+                    stdout=log, stderr=subprocess.STDOUT))
+    except BaseException:
+        stop_vehicles(procs)
+        raise
+    return procs
+
+
+def stop_vehicles(procs: list[subprocess.Popen]) -> None:
+    """SIGTERM each (DUNE shuts down within a few seconds), SIGKILL what is still there after 15 s."""
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5)

@@ -11,6 +11,7 @@ Every DUNE and server started here is stopped by its PID in the fixtures. Loopba
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -18,7 +19,8 @@ import time
 from pathlib import Path
 
 import pytest
-from requirements import CONTRACT, DUNE_DIR, require
+from dune_harness import start_vehicles, stop_vehicles
+from requirements import CONTRACT, require
 from test_server_process import Server
 
 from conftest import load_example
@@ -27,6 +29,39 @@ MULT = 10  # at x20 on this loaded machine DUNE's Logger missed its 5 s (0.25 s 
 # ("Logger: entity state timeout"): the vehicle went to ERROR and refused or stopped plans
 # what an operator sends again after: DUNE's own refusals under load, and a DUNE too busy to answer in 15 s
 TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
+# what a DUNE starved of CPU fails a running plan with (seen in a full run with other work on
+# the machine: "Path Control: entity state timeout", "vehicle state timeout"); the execution then
+# ends `failed` in those words, as it should, and the operator runs it again
+OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported")
+RUNS = 3
+
+
+class Overloaded(Exception):
+    """DUNE failed the plan for want of CPU (OVERLOAD): the run is tried again."""
+
+
+def overload_retried(test):
+    """Run the test again (up to RUNS times) when DUNE failed its plan for want of CPU."""
+    @functools.wraps(test)
+    def run(*args, **kwargs):
+        said: list[str] = []
+        for _ in range(RUNS):
+            try:
+                return test(*args, **kwargs)
+            except Overloaded as e:
+                said.append(str(e))
+                print("DUNE failed the plan under load, running again:", e)
+        pytest.fail(f"DUNE failed the plan under load {RUNS} times: {said}")
+    return run
+
+
+def _execution(s, eid: str, steps: bool = False) -> dict:
+    """GET the execution; Overloaded when DUNE failed it for want of CPU."""
+    status, ex, _ = s.request("GET", f"/api/executions/{eid}" + ("?steps=true" if steps else ""))
+    assert status == 200, (status, ex)
+    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
+        raise Overloaded(ex["message"])
+    return ex
 IMC_BIND = "127.0.0.1:6001"
 NAMES = {"noptilus-1": "lauv-noptilus-1", "noptilus-2": "lauv-noptilus-2", "noptilus-3": "lauv-noptilus-3"}
 TOKEN = "dune-fleet-test-token-" + "d" * 20
@@ -59,27 +94,13 @@ def short_mission() -> dict:
 @pytest.fixture(scope="module")
 def dune(server_proc, tmp_path_factory):
     require("dune")
-    work = tmp_path_factory.mktemp("dune-fleet")
     depots = {v["id"]: v["depot"] for v in PHASE1["vehicles"]}
-    procs: list[subprocess.Popen] = []
+    procs = start_vehicles([(k, name, *depots[vid]) for k, (vid, name) in enumerate(NAMES.items())], IMC_BIND, MULT,
+                           tmp_path_factory.mktemp("dune-fleet"))
     try:
-        for k, (vid, name) in enumerate(NAMES.items()):
-            lon, lat = depots[vid]
-            with open(work / f"dune-{k}.log", "wb") as log:
-                procs.append(subprocess.Popen(
-                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", IMC_BIND,
-                     "--lat", str(lat), "--lon", str(lon), "--mult", str(MULT), "--workdir", str(work / f"run-{k}")],
-                    stdout=log, stderr=subprocess.STDOUT))
         yield procs
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+        stop_vehicles(procs)
 
 @pytest.fixture(scope="module")
 def server_proc(tmp_path_factory):
@@ -130,7 +151,7 @@ def _heard(s: Server) -> dict[str, dict]:
         ok = all(n in sy and sy[n]["position"] and sy[n]["op_mode"] == "SERVICE"
                  and sy[n]["plan"]["state"] != "EXECUTING" for n in NAMES.values())
         return sy if ok else None
-    sy = _until(ready, 120.0)
+    sy = _until(ready, 240.0)  # a run failed under load may leave a vehicle finishing its part
     assert sy, _get(s, "/api/systems")
     return sy
 
@@ -168,10 +189,10 @@ def _wait_status(s: Server, eid: str, timeout: float, watch=None) -> dict:
     def over():
         if watch is not None:
             watch()
-        ex = _get(s, f"/api/executions/{eid}")
+        ex = _execution(s, eid)
         return ex if ex["status"] != "running" else None
     ex = _until(over, timeout, 1.0)
-    assert ex, _get(s, f"/api/executions/{eid}")
+    assert ex, _execution(s, eid)
     return ex
 
 
@@ -196,6 +217,7 @@ def test_systems_listed_with_position_mode_and_plan_state(server):
         assert x["commanded"] is False
 
 
+@overload_retried
 def test_short_phase1_runs_to_done_with_discrepancy_from_telemetry(server):
     require("dune")
     _heard(server)
@@ -219,7 +241,7 @@ def test_short_phase1_runs_to_done_with_discrepancy_from_telemetry(server):
     sy = _systems(server)
     for name in NAMES.values():
         assert sy[name]["plan"]["last_outcome"] == "SUCCESS" and sy[name]["commanded"], sy[name]
-    full = _get(server, f"/api/executions/{ex['id']}?steps=true")
+    full = _execution(server, ex["id"], steps=True)
     assert all(st["status"] == "done" for st in full["steps"]), full["steps"]
     assert all(st["actual_start_s"] is not None and st["actual_end_s"] >= st["actual_start_s"]
                for st in full["steps"])
@@ -235,6 +257,7 @@ def test_short_phase1_runs_to_done_with_discrepancy_from_telemetry(server):
     assert {e["vehicle"] for e in completed} == set(NAMES), completed
 
 
+@overload_retried
 def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(server, tmp_path):
     require("dune")
     require("checker")
@@ -243,9 +266,9 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     ex, _ = _execute(server, plan)
     eid = ex["id"]
     # mid-way: once a survey is under way
-    assert _until(lambda: any(v.get("action") == "survey" for v in _get(server, f"/api/executions/{eid}")["vehicles"].values()),
-                  120.0), _get(server, f"/api/executions/{eid}")
-    view = _get(server, f"/api/executions/{eid}?steps=true")
+    assert _until(lambda: any(v.get("action") == "survey" for v in _execution(server, eid)["vehicles"].values()),
+                  120.0), _execution(server, eid)
+    view = _execution(server, eid, steps=True)
     started = {st["task"] for st in view["steps"] if st["task"] and st["status"] != "pending"}
     remaining = [t for t in short_mission()["tasks"] if t["id"] not in started]
     contacts = [t for t in PHASE2["tasks"] if t["id"] in ("contact-3", "contact-7")]
@@ -258,7 +281,7 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     assert status == 201, new
     assert new["status"] == "solved", new
     _check_plan(server, new, tmp_path)
-    view = _get(server, f"/api/executions/{eid}")
+    view = _execution(server, eid)
     assert view["plan_id"] == new["id"] and view["status"] == "running", (
         view["status"], view.get("message"), server.request("GET", f"/api/executions/{eid}/events")[1][-12:])
     busy = {NAMES[st["vehicle"]] for st in new["steps"]}
@@ -267,7 +290,7 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
                             for n, x in _systems(server).items() if n in busy), 60.0)
     assert ok, _systems(server)
     assert _until(lambda: any(st["status"] != "pending" and st["plan_id"] == new["id"]
-                              for st in _get(server, f"/api/executions/{eid}?steps=true")["steps"]), 60.0)
+                              for st in _execution(server, eid, steps=True)["steps"]), 60.0)
 
     status, aborted, _ = server.request("POST", f"/api/executions/{eid}/abort", {})
     assert status == 200 and aborted["status"] == "aborted", aborted
@@ -276,13 +299,14 @@ def test_replan_with_phase2_contacts_runs_on_the_vehicles_and_abort_stops_them(s
     assert stopped, _systems(server)
 
 
+@overload_retried
 def test_sigkill_mid_plan_then_restart_follows_it_to_done(server):
     require("dune")
     _heard(server)
     plan = server.plans[2]
     ex, _ = _execute(server, plan)
     eid = ex["id"]
-    assert _until(lambda: any(st["status"] == "done" for st in _get(server, f"/api/executions/{eid}?steps=true")["steps"]),
+    assert _until(lambda: any(st["status"] == "done" for st in _execution(server, eid, steps=True)["steps"]),
                   120.0)
     before = server.request("GET", f"/api/executions/{eid}/events")[1]
     server.kill()
@@ -295,7 +319,7 @@ def test_sigkill_mid_plan_then_restart_follows_it_to_done(server):
     # nothing stored is lost: what was stored before the kill is still there, in order
     kept = {e["seq"]: e for e in after}
     assert all(kept.get(e["seq"]) == e for e in before), "events stored before the SIGKILL changed"
-    full = _get(server, f"/api/executions/{eid}?steps=true")
+    full = _execution(server, eid, steps=True)
     assert all(st["status"] == "done" for st in full["steps"]), full["steps"]
     assert {e["vehicle"] for e in after if e.get("kind") == "plan_completed"} == set(NAMES)
     assert _get(server, f"/api/plans/{plan['id']}") == plan

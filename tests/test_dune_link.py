@@ -9,11 +9,11 @@ DUNE started here is stopped by its PID in the fixture.
 from __future__ import annotations
 
 import asyncio
-import subprocess
 import time
 
 import pytest
-from requirements import DUNE_DIR, require
+from dune_harness import start_vehicles, stop_vehicles
+from requirements import require
 
 from pierside.core.planner import plan_mission
 from pierside.execution.fleet import DispatchError, FleetOptions
@@ -30,25 +30,12 @@ MULT = 10
 @pytest.fixture(scope="module")
 def dune(tmp_path_factory):
     require("dune")
-    work = tmp_path_factory.mktemp("dune")
-    procs: list[subprocess.Popen] = []
+    procs = start_vehicles([(k, name, lon, lat) for k, (name, _vid, (lon, lat)) in VEHICLES.items()],
+                           f"{LINK[0]}:{LINK[1]}", MULT, tmp_path_factory.mktemp("dune"))
     try:
-        for k, (name, _vid, (lon, lat)) in VEHICLES.items():
-            with open(work / f"dune-{k}.log", "wb") as log:
-                procs.append(subprocess.Popen(
-                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", f"{LINK[0]}:{LINK[1]}",
-                     "--lat", str(lat), "--lon", str(lon), "--mult", str(MULT), "--workdir", str(work / f"run-{k}")],
-                    stdout=log, stderr=subprocess.STDOUT))
         yield procs
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
+        stop_vehicles(procs)
 
 
 def mission() -> Mission:

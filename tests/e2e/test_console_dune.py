@@ -21,8 +21,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from requirements import DUNE_DIR, require
-from test_dune_fleet import PHASE1, TRANSIENT, short_mission
+from dune_harness import start_vehicles, stop_vehicles
+from requirements import require
+from test_dune_fleet import OVERLOAD, PHASE1, TRANSIENT, Overloaded, overload_retried, short_mission
 
 from e2e.conftest import DIST, ROOT, TOKEN, Console, _free_port
 
@@ -30,17 +31,6 @@ LINK = "127.0.0.1:6301"
 MULT = 10
 FIRST = 7  # DUNE instances 7..9 (udp 6009..6011): none of the other DUNE tests use them
 VEHICLES = {FIRST + i: (f"lauv-noptilus-{i + 1}", f"noptilus-{i + 1}") for i in range(3)}
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    for p in procs:
-        p.terminate()
-    for p in procs:
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
 
 
 @pytest.fixture(scope="module")
@@ -69,16 +59,10 @@ def dune_server(tmp_path_factory) -> Iterator[str]:
             if time.monotonic() > deadline or procs[0].poll() is not None:
                 pytest.fail(f"the server did not start: {(work / 'server.log').read_text()[-2000:]}")
             time.sleep(0.5)
-        for k, (name, vid) in VEHICLES.items():
-            lon, lat = depots[vid]
-            with open(work / f"dune-{k}.log", "wb") as log:
-                procs.append(subprocess.Popen(
-                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", LINK,
-                     "--lat", str(lat), "--lon", str(lon), "--mult", str(MULT), "--workdir", str(work / f"run-{k}")],
-                    stdout=log, stderr=subprocess.STDOUT))
+        procs += start_vehicles([(k, name, *depots[vid]) for k, (name, vid) in VEHICLES.items()], LINK, MULT, work)
         yield base
     finally:
-        _stop(procs[::-1])
+        stop_vehicles(procs[::-1])
 
 
 @pytest.fixture
@@ -131,11 +115,26 @@ def _systems_ready(c: Console) -> None:
         c.page.wait_for_selector(f"[data-testid=system-plan-{name}]:not(:has-text('EXECUTING'))", timeout=60_000)
 
 
+def _wait_end(c: Console) -> None:
+    """Until the execution ends; it must be `done`. Overloaded when DUNE failed it for want of CPU
+    (its words are the execution's message): the test runs again, as the operator would."""
+    c.page.wait_for_function("() => ['done', 'failed', 'aborted'].includes(window.pierside.executionStatus)",
+                             polling=1000, timeout=400_000)
+    eid = c.page.evaluate("window.pierside.executionId")
+    ex = c.page.evaluate("(id) => fetch(`api/executions/${id}`).then((r) => r.json())", eid)
+    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
+        raise Overloaded(ex["message"])
+    assert ex["status"] == "done", (ex["status"], ex.get("message"))
+
+
+@overload_retried
 def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: Console, tmp_path: Path):
     require("dune")
     require("chromium")
     c = page_on
-    page = c.open().login().page
+    page = c.open().page
+    if page.is_visible("[data-testid=login-token]"):  # a run again (overload_retried) is logged in already
+        c.login()
     c.import_mission(tmp_path, short_mission())
     plan = c.plan(time_limit=20)
     assert plan["status"] == "solved" and {s["vehicle"] for s in plan["steps"]} == {v for _, v in VEHICLES.values()}
@@ -159,11 +158,13 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
         "() => [...document.querySelectorAll('path.vehicle-trail')].filter((p) => (p.getAttribute('d') || '')"
         ".split('L').length > 3).length >= 3", timeout=120_000)
     shots = os.environ.get("PIERSIDE_GUIDE_SHOTS")
-    if shots:  # the operator guide's picture of the panel (docs/img/06-vehicles.png): real vehicles running
+    if shots:  # the operator guide's pictures (docs/img/07-*.png): three DUNE running the plan
+        page.wait_for_timeout(1500)
+        page.screenshot(path=str(Path(shots) / "07-dune-running.png"))
         panel = page.locator("[data-testid=panel-vehicles]")
         panel.scroll_into_view_if_needed()
-        panel.screenshot(path=str(Path(shots) / "06-vehicles.png"))
-    page.wait_for_function("() => window.pierside.executionStatus === 'done'", polling=1000, timeout=400_000)
+        panel.screenshot(path=str(Path(shots) / "07-vehicles-dune.png"))
+    _wait_end(c)
     assert page.locator("text=plan completed").count() >= 1
     # the discrepancy table, from DUNE's own timing: a row per vehicle and action of the plan
     for vid, action in {(s["vehicle"], s["action"]) for s in plan["steps"]}:

@@ -89,4 +89,4 @@ def test_walk_through_the_leixoes_trial(console, tmp_path):
     for v in {s["vehicle"] for s in page.evaluate("window.pierside.plan.steps")}:
         page.wait_for_selector(f"[data-testid=bind-{v}]")
     page.wait_for_timeout(300)
-    panel.screenshot(path=str(shots / "06-vehicles.png"))
+    panel.screenshot(path=str(shots / "06-vehicles-no-link.png"))
