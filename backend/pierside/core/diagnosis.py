@@ -54,8 +54,10 @@ def pre_diagnose(inst: Instance) -> Diagnosis | None:
                                             message=f"Do {tid} with {alt} instead of {task.payload}"))
             relax.append(Relaxation(kind="drop_task", task=tid, message=f"Drop task {tid}"))
             continue
-        costs = {v: inst.round_trip(v, tid)[1] for v in capable}
-        if all(costs[v] > inst.vehicles[v].battery_wh for v in capable):
+        # the first vehicle that can afford the round trip settles it (500 tasks x 20 vehicles:
+        # 10,000 round trips in Python took ~0.2 s of the time limit; most tasks need one)
+        if not any(inst.round_trip(v, tid)[1] <= inst.vehicles[v].battery_wh for v in capable):
+            costs = {v: inst.round_trip(v, tid)[1] for v in capable}
             bad.append(tid)
             v = min(capable, key=lambda c: costs[c] - inst.vehicles[c].battery_wh)
             need, have = costs[v], inst.vehicles[v].battery_wh

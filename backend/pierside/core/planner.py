@@ -32,6 +32,7 @@ DIAGNOSIS_MIN_S = 0.3  # below this there is no time to plan relaxed missions: s
 DIAGNOSIS_SHARE = 0.3  # of the time limit, kept for a diagnosis from engines that cannot prove unsolvability
 BOUND_SHARE = 0.5  # of the engine's budget, for the lower bound (beside the search, its own thread)
 BOUND_MAX_S = 10.0
+BOUND_HOLD_SHARE = 0.25  # of the engine's budget, at most, the bound waits for the first plan
 
 
 @dataclass
@@ -128,18 +129,35 @@ def _plan(
         return finish("error", name, f"unknown engine {name!r}")
     lap("compile_s")
     n_tasks = len(inst.tasks)
-    limit = engine_budget_s(due, n_tasks)
-    if diagnose and not eng.proves_unsolvable:
-        # if this engine finds nothing, the answer is a diagnosis: it needs time of its own
-        limit = max(MIN_ENGINE_S, limit * (1.0 - DIAGNOSIS_SHARE))
+
+    def engine_limit() -> float:
+        limit = engine_budget_s(due, n_tasks)
+        if diagnose and not eng.proves_unsolvable:
+            # if this engine finds nothing, the answer is a diagnosis: it needs time of its own
+            limit = max(MIN_ENGINE_S, limit * (1.0 - DIAGNOSIS_SHARE))
+        return limit
+
+    limit = engine_limit()
     # the engine's own search ends by `limit`; the bound runs beside it (CP-SAT frees the GIL)
     # and is stopped, marked "timeout", when it is not done by the time the answer is due
-    job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit)) if with_bound else None
+    # held until the engine's first plan (its first progress report) or BOUND_HOLD_SHARE of its
+    # budget: building the relaxation holds the GIL and would slow the first plan down
+    job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit) if with_bound else None
     lap("bound_start_s")
+    limit = engine_limit()  # starting the bound took time (it builds the fleet model: ~0.2 s at 500 tasks)
+
+    def progress(imp: Improvement) -> None:
+        if job is not None:
+            job.release()
+        if on_progress is not None:
+            on_progress(imp)
+
     try:
-        result = eng.solve(inst, limit, on_progress)
+        result = eng.solve(inst, limit, progress)
     except Exception as e:  # an engine bug must not escape the core
         result = EngineResult("error", message=f"engine {name} failed: {type(e).__name__}: {e}")
+    if job is not None:
+        job.release()
     lap("engine_s")
     pddl = dict(result.pddl)
     if "plan" in pddl:
@@ -180,13 +198,13 @@ def _plan(
     return finish(result.status, name, result.message, diagnosis=diag, **common)
 
 
-def _start_bound(inst: Instance, budget_s: float) -> BoundJob | None:
+def _start_bound(inst: Instance, budget_s: float, hold_s: float) -> BoundJob | None:
     try:
         from .engines.fleet.bound import start_shared_job
         from .engines.fleet.model import FleetModel
     except ImportError:
         return None
-    return start_shared_job(inst, FleetModel.from_instance(inst), budget_s)
+    return start_shared_job(inst, FleetModel.from_instance(inst), budget_s, hold_s)
 
 
 def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, due: Deadline) -> Diagnosis:

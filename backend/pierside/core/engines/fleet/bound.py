@@ -366,7 +366,9 @@ def assignment_bound(
     tr: dict[int, Any] = {}
     used: dict[int, Any] = {}
     for v in range(V):
-        ts = [t for t in range(T) if (v, t) in x]
+        if stop is not None and stop.is_set():  # building this model is GIL-bound Python: leave at once
+            return 0.0, "stopped"
+        ts = [int(t) for t in np.flatnonzero(ok[v])]
         if not ts:
             continue
         y = cm.new_bool_var(f"y{v}")
@@ -490,15 +492,34 @@ class BoundJob:
         self.info: dict[str, Any] = {}
         self.done = threading.Event()
         self._stop = threading.Event()
+        self._go = threading.Event()
+        self._hold_s = 0.0
         self._thread = threading.Thread(target=self._work, name="lower-bound", daemon=True)
 
-    def start(self) -> BoundJob:
+    def start(self, hold_s: float = 0.0) -> BoundJob:
+        """Start; with `hold_s` > 0 the work waits that long at most for `release()`.
+
+        Building the relaxation is Python that holds the GIL (~0.5 s at 500 tasks x 20
+        vehicles): run beside the first construction it slows the first plan down, so the
+        planner holds it until the engine's first plan.
+        """
+        self._hold_s = max(0.0, float(hold_s))
+        if self._hold_s == 0.0:
+            self._go.set()
         self._thread.start()
         return self
 
+    def release(self) -> None:
+        self._go.set()
+
     def _work(self) -> None:
         try:
-            lb, info = compute_bound(self.model, self.budget_s, self._stop, on_bound=self._raise)
+            t = time.monotonic()
+            self._go.wait(self._hold_s)
+            if self._stop.is_set():
+                return
+            budget = max(0.05, self.budget_s - (time.monotonic() - t))
+            lb, info = compute_bound(self.model, budget, self._stop, on_bound=self._raise)
             self.info = info
             self._raise(lb)
             if info.get("status") == "INFEASIBLE" or not math.isfinite(lb):
@@ -540,15 +561,19 @@ _JOBS: dict[int, tuple[weakref.ref, BoundJob]] = {}
 _JOBS_LOCK = threading.Lock()
 
 
-def start_shared_job(inst: Any, model: FleetModel, budget_s: float) -> BoundJob:
-    """Start the bound for `inst` and remember it, so an engine planning `inst` finds it."""
+def start_shared_job(inst: Any, model: FleetModel, budget_s: float, hold_s: float = 0.0) -> BoundJob:
+    """Start the bound for `inst` and remember it, so an engine planning `inst` finds it.
+
+    The engine also reads the job's `model` rather than building its own (the distance matrix
+    alone takes ~0.2 s at 500 tasks). `hold_s`: see `BoundJob.start`.
+    """
     job = BoundJob(model, budget_s)
     with _JOBS_LOCK:
         for k in [k for k, (ref, _) in _JOBS.items() if ref() is None]:
             del _JOBS[k]
         with contextlib.suppress(TypeError):
             _JOBS[id(inst)] = (weakref.ref(inst), job)
-    return job.start()
+    return job.start(hold_s)
 
 
 def shared_job(inst: Any) -> BoundJob | None:

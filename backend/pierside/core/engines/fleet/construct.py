@@ -21,6 +21,7 @@ the task whose best and second-best vehicles differ most (tasks with one option 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,21 +186,35 @@ def insert_tasks(
     for v in range(V):
         if ok[v, todo].any():
             bd[:, v], bp[:, v], bn[:, v] = best_insertions(m, v, sol.routes[v], todo, rng, blink)
-    alive = np.ones(K, dtype=bool)
     speed, wpm, bat = m.speed, m.wh_per_m, m.battery_wh - ENERGY_TOL_WH
     ts = m.task_s[:, todo].T + m.comm_s  # (K, V)
     tw = m.task_wh[:, todo].T
     okk = ok[:, todo].T
+    # Only the route that took a task changes at a step, so the (K, V) arrays of new times and
+    # feasibility are kept and updated one column at a time (the same arithmetic as a full
+    # recompute, so the same choices); rows of inserted tasks are dropped now and then. This
+    # loop is the search's recreate step as well as the first plan: most of the engine's time.
+    rows = np.arange(K)  # row -> index into todo
+    dist = np.asarray(sol.dist, dtype=float)
+    svc_s = np.asarray(sol.svc_s, dtype=float)
+    svc_wh = np.asarray(sol.svc_wh, dtype=float)
+    cur_t = np.array(sol.times(), dtype=float)
+    new_t = (dist[None, :] + bd) / speed[None, :] + svc_s[None, :] + ts
+    new_e = (dist[None, :] + bd) * wpm[None, :] + svc_wh[None, :] + tw
+    feas = okk & (new_e <= bat[None, :]) & np.isfinite(bd)
+    alive = np.ones(K, dtype=bool)
+    n_alive = K
     order_i = 0
     for step in range(K):
         if stop_at is not None and step % 8 == 7 and time.perf_counter() > stop_at:
             break
-        dist = np.asarray(sol.dist)
-        cur_t = np.array(sol.times())
+        if n_alive <= len(rows) // 2 and len(rows) > 16:  # drop the inserted rows
+            keep = np.flatnonzero(alive)
+            rows, bd, bp, bn, ts, tw, okk = rows[keep], bd[keep], bp[keep], bn[keep], ts[keep], tw[keep], okk[keep]
+            new_t, new_e, feas, alive = new_t[keep], new_e[keep], feas[keep], alive[keep]
+            order_i = 0  # in order mode every row before order_i was done: none is left
+        R = len(rows)
         M = cur_t.max() if V else 0.0
-        new_t = (dist[None, :] + bd) / speed[None, :] + np.asarray(sol.svc_s)[None, :] + ts
-        new_e = (dist[None, :] + bd) * wpm[None, :] + np.asarray(sol.svc_wh)[None, :] + tw
-        feas = okk & (new_e <= bat[None, :]) & alive[:, None] & np.isfinite(bd)
         score = np.where(feas, np.maximum(new_t - M, 0.0) + alpha * (new_t - cur_t[None, :]), INF)
         if mode == "regret":
             if V > 1:
@@ -207,31 +222,41 @@ def insert_tasks(
                 b1, b2 = two[:, 0], two[:, 1]
             else:
                 b1 = score[:, 0]
-                b2 = np.full(K, INF)
+                b2 = np.full(R, INF)
             fin1 = np.isfinite(b1)
             if not fin1.any():
                 break
             # one option left: most urgent; among those, the costliest first
-            with np.errstate(invalid="ignore"):
-                reg = np.where(np.isfinite(b2), b2 - b1, 1e12 + b1)
+            fin2 = np.isfinite(b2)
+            reg = np.where(fin2, np.where(fin2, b2, 0.0) - np.where(fin1, b1, 0.0), 1e12 + b1)
             reg = np.where(fin1, reg, -INF)
             k = int(reg.argmax())
         else:
-            while order_i < K and not alive[order_i]:
+            # rows stay in the given order (compaction keeps it): the next alive one
+            while order_i < R and not alive[order_i]:
                 order_i += 1
-            if order_i >= K:
+            if order_i >= R:
                 break
             k = order_i
             order_i += 1
             if not np.isfinite(score[k]).any():
                 alive[k] = False
+                feas[k] = False
+                n_alive -= 1
                 continue
         v = int(score[k].argmin())
         sol.insert(v, int(bp[k, v]), int(bn[k, v]), float(bd[k, v]))
         alive[k] = False
+        feas[k] = False
+        n_alive -= 1
+        dist[v], svc_s[v], svc_wh[v] = sol.dist[v], sol.svc_s[v], sol.svc_wh[v]
+        cur_t[v] = sol.time(v)
         rest = np.flatnonzero(alive)
         if rest.size:
-            bd[rest, v], bp[rest, v], bn[rest, v] = best_insertions(m, v, sol.routes[v], todo[rest], rng, blink)
+            bd[rest, v], bp[rest, v], bn[rest, v] = best_insertions(m, v, sol.routes[v], todo[rows[rest]], rng, blink)
+            new_t[:, v] = (dist[v] + bd[:, v]) / speed[v] + svc_s[v] + ts[:, v]
+            new_e[:, v] = (dist[v] + bd[:, v]) * wpm[v] + svc_wh[v] + tw[:, v]
+            feas[:, v] = okk[:, v] & (new_e[:, v] <= bat[v]) & np.isfinite(bd[:, v]) & alive
 
 
 # -- route polishing (2-opt with orientation flips, or-opt) -------------------------------------
@@ -375,12 +400,13 @@ def polish(sol: Solution, vehicles: list[int] | None = None) -> None:
 
 # -- the first plan ----------------------------------------------------------------------------
 def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15,
-              stop_at: float | None = None) -> Solution:
+              stop_at: float | None = None, on_best: Callable[[Solution], None] | None = None) -> Solution:
     """A first solution: regret-2 insertion, polished; a few variants if the budget allows.
 
     Returns the best by (missing tasks, makespan, total time). Deterministic for a seed; the
     budget only limits how many variants are tried after the first. `stop_at` (perf_counter)
-    is a hard deadline: a first variant not finished by then comes back incomplete.
+    is a hard deadline: a first variant not finished by then comes back incomplete. `on_best`
+    hears each new best at once (the first plan is not held back by the variants).
     """
     t0 = time.perf_counter()
     usable = model.allowed()
@@ -409,6 +435,8 @@ def construct(model: FleetModel, *, seed: int = 0, time_budget_s: float = 0.15,
             insert_tasks(sol, sorted(sol.unassigned), mode="regret", usable=usable, rng=rng, stop_at=stop_at)
         if best is None or sol.key(penalty) < best.key(penalty):
             best = sol
+            if on_best is not None:
+                on_best(sol)
     assert best is not None
     return best
 

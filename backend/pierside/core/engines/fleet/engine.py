@@ -57,7 +57,10 @@ class FleetEngine:
     def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
         t0 = time.perf_counter()
         try:
-            model = FleetModel.from_instance(inst)
+            # the planner's bound job for this instance already built the model (the distance
+            # matrix alone is ~0.2 s at 500 tasks): read the same one
+            job = shared_job(inst)
+            model = job.model if job is not None else FleetModel.from_instance(inst)
         except Exception as e:  # noqa: BLE001
             return EngineResult("error", message=f"fleet engine cannot read the mission: {type(e).__name__}: {e}")
         try:
@@ -144,8 +147,13 @@ def run(
         return exact.get("status") == "OPTIMAL"
 
     try:
-        sol = construct(model, seed=seed, time_budget_s=min(0.15, 0.2 * limit), stop_at=t0 + limit - MARGIN_S)
-        report(time.perf_counter() - t0, sol)
+        def built(s: Solution) -> None:
+            # a later variant can be better by the search's key and not by the makespan
+            if not out["improvements"] or s.makespan < out["improvements"][-1].makespan_s:
+                report(time.perf_counter() - t0, s)
+
+        sol = construct(model, seed=seed, time_budget_s=min(0.15, 0.2 * limit), stop_at=t0 + limit - MARGIN_S,
+                        on_best=built)
         best = sol
         if time.perf_counter() < t0 + limit - MARGIN_S:
             search = Search(model, seed=seed)

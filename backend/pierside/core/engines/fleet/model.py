@@ -22,6 +22,7 @@ engine can also run behind unified-planning's `OneshotPlanner`.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -399,8 +400,15 @@ class FleetModel:
         )
 
 
+PAIRS_PER_THREAD = 50_000  # below this many pairs a second thread costs more than it saves
+
+
 def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
-    """All-pairs geodesic distances (WGS84), one vectorised pyproj call."""
+    """All-pairs geodesic distances (WGS84), vectorised pyproj calls.
+
+    pyproj's `Geod.inv` releases the GIL, so a large matrix (264k pairs, ~0.15 s at 500 tasks)
+    is split between two threads and takes about half the time on two cores.
+    """
     from ...geo import GEOD
 
     n = len(lonlats)
@@ -410,8 +418,21 @@ def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
     lat = np.array([p[1] for p in lonlats], dtype=float)
     i, j = np.triu_indices(n, 1)
     out = np.zeros((n, n))
-    if i.size:
-        _, _, d = GEOD.inv(lon[i], lat[i], lon[j], lat[j])
-        out[i, j] = d
-        out[j, i] = d
+    if not i.size:
+        return out
+    d = np.empty(i.size)
+
+    def part(a: int, b: int) -> None:
+        d[a:b] = GEOD.inv(lon[i[a:b]], lat[i[a:b]], lon[j[a:b]], lat[j[a:b]])[2]
+
+    if i.size < 2 * PAIRS_PER_THREAD:
+        part(0, i.size)
+    else:
+        half = i.size // 2
+        other = threading.Thread(target=part, args=(half, i.size), name="distance-matrix", daemon=True)
+        other.start()
+        part(0, half)
+        other.join()
+    out[i, j] = d
+    out[j, i] = d
     return out
