@@ -44,7 +44,7 @@ from pierside.models.mission import Mission  # noqa: E402
 
 ENGINES = ("lpg", "fleet", "ortools", "pyvrp")
 # scale: (tasks, vehicles, seed) -> time limits to run the fleet engine with, each in a fresh process
-SCALE = {"t500v20": ((500, 20, 1), (1.0, 10.0)), "t1000v30": ((1000, 30, 1), (30.0,))}
+SCALE = {"t500v20": ((500, 20, 1), (1.0, 10.0)), "t1000v30": ((1000, 30, 1), (10.0, 30.0))}
 
 
 def contract_checker() -> Any:
@@ -177,9 +177,11 @@ def scale_one(n_tasks: int, n_vehicles: int, seed: int, limit: float) -> dict[st
 def scale_rows() -> list[str]:
     import subprocess as sp
 
-    lines = ["| mission | time limit (s) | status | first plan (s) | makespan (s) | lower bound (s) | bound | "
-             "valid | wall (s) | peak memory (MB) | compile / engine / check (s) |",
-             "|---|---:|---|---:|---:|---:|---|---|---:|---:|---|"]
+    # "first plan" is the engine's own clock (first_plan_s); "after the request" adds what came
+    # before the engine started (compile, pre-diagnosis, starting the bound: the fleet model)
+    lines = ["| mission | time limit (s) | status | first plan (s) | first plan after the request (s) | makespan (s) "
+             "| lower bound (s) | bound | valid | wall (s) | peak memory (MB) | compile / engine / check (s) |",
+             "|---|---:|---|---:|---:|---:|---:|---|---|---:|---:|---|"]
     for name, ((n, v, seed), limits) in SCALE.items():
         for limit in limits:
             code = (f"import json, sys; sys.path.insert(0, {str(HERE)!r}); import run; "
@@ -188,10 +190,12 @@ def scale_rows() -> list[str]:
             try:
                 r = json.loads(res.stdout.strip().splitlines()[-1])
             except (IndexError, json.JSONDecodeError):
-                lines.append(f"| {name} | {limit:g} | crashed: {res.stderr.strip()[-120:]} | | | | | | | | |")
+                lines.append(f"| {name} | {limit:g} | crashed: {res.stderr.strip()[-120:]} | | | | | | | | | |")
                 continue
             tm = r.get("timings") or {}
-            lines.append(f"| {name} | {limit:g} | {r['status']} | {fmt(r['first'], '.2f')} | {fmt(r['makespan'])} | "
+            before = tm.get("compile_s", 0.0) + tm.get("bound_start_s", 0.0)
+            lines.append(f"| {name} | {limit:g} | {r['status']} | {fmt(r['first'], '.2f')} | "
+                         f"{fmt(None if r['first'] is None else before + r['first'], '.2f')} | {fmt(r['makespan'])} | "
                          f"{fmt(r['bound'])} | {r['bound_status']} | {r['valid']} | {r['wall']:.1f} | "
                          f"{r['max_rss_mb']:.0f} | {tm.get('compile_s', 0):.1f} / {tm.get('engine_s', 0):.1f} / "
                          f"{tm.get('check_s', 0):.1f} |")

@@ -55,6 +55,7 @@ and the bounds below only under-estimate travel_v.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
 import threading
@@ -506,6 +507,7 @@ class BoundJob:
         self._hold_s = max(0.0, float(hold_s))
         if self._hold_s == 0.0:
             self._go.set()
+        _LIVE.add(self)
         self._thread.start()
         return self
 
@@ -555,6 +557,24 @@ class BoundJob:
 
     def wait(self, timeout_s: float) -> bool:
         return self.done.wait(max(0.0, timeout_s))
+
+
+_LIVE: weakref.WeakSet[BoundJob] = weakref.WeakSet()  # started jobs (a running thread keeps its job)
+
+
+@atexit.register
+def _stop_at_exit() -> None:
+    """Stop every job and let its thread leave CP-SAT before the interpreter goes.
+
+    The planner answers without waiting for a stopped bound (its deadline comes first); a
+    process that exits right after (the CLI, a benchmark's fresh process) would otherwise
+    abort inside CP-SAT ("terminate called without an active exception": seen at 1,000 tasks).
+    """
+    jobs = list(_LIVE)
+    for job in jobs:
+        job.stop()
+    for job in jobs:
+        job.done.wait(1.0)
 
 
 _JOBS: dict[int, tuple[weakref.ref, BoundJob]] = {}
