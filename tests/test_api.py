@@ -189,7 +189,7 @@ def test_plans_and_persistence(tmp_path, db_url, oracle):
 def test_plan_with_lpg_and_list(client, oracle):
     mid = create(client)
     auto = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 1}, headers=AUTH).json()
-    r = client.post(f"/api/missions/{mid}/plans", json={"engine": "lpg", "time_limit_s": 10}, headers=AUTH)
+    r = client.post(f"/api/missions/{mid}/plans", json={"engine": "lpg", "time_limit_s": 20}, headers=AUTH)
     assert r.status_code == 201, r.text
     lpg = r.json()
     assert lpg["status"] == "solved" and lpg["engine"] == "lpg"

@@ -209,6 +209,10 @@ def steer(case, ids: dict[str, Any]) -> None:
         # a replan to `tasks: []` or one near contact ends a run in seconds (seen in a full run:
         # a "running" one came back done), so abort and replan go to the abortable ones
         params["execution_id"] = ids["abortable"][n % len(ids["abortable"])]
+    query = case.query if isinstance(case.query, dict) else None
+    r = query.get("runs") if query is not None else None
+    if isinstance(r, int) and not isinstance(r, bool) and 5 < r <= 500:
+        query["runs"] = 5  # GET .../evaluate: hundreds of simulated runs took over a minute under load
     body = case.body if isinstance(case.body, dict) else None
     if body is not None and case.method == "POST":
         t = body.get("time_limit_s")

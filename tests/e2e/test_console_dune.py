@@ -186,13 +186,17 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
     new = page.evaluate(f"async (id) => (await ({view})(id)).plan_id", second)
     assert new != plan["id"] and page.evaluate("window.pierside.executionId") == second
     assert page.evaluate("window.pierside.plan.status") == "solved"
-    busy = {s["vehicle"] for s in page.evaluate("window.pierside.plan.steps")}
+    new_steps = page.evaluate("window.pierside.plan.steps")
+    busy = {s["vehicle"] for s in new_steps}
     for name, vid in VEHICLES.values():
         if vid in busy:
             page.wait_for_selector(f"[data-testid=system-plan-{name}]:has-text('{new}')", timeout=60_000)
 
     # stop one vehicle: it stops, the execution goes on; then stop all: it ends aborted
-    one_name, one = next((n, v) for n, v in VEHICLES.values() if v in busy)
+    # the vehicle with the longest part of the new plan (a short part may be over at x10 already)
+    ends = {v: max(st["start_s"] + st["duration_s"] for st in new_steps if st["vehicle"] == v) for v in busy}
+    one = max(ends, key=ends.get)
+    one_name = next(n for n, v in VEHICLES.values() if v == one)
     page.wait_for_selector(f"[data-testid=fleet-stop-{one}]")
     page.click(f"[data-testid=fleet-stop-{one}]")
     assert one in page.inner_text("[data-testid=confirm-dialog]")
