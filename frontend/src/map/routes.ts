@@ -78,6 +78,10 @@ export class RouteLayer {
     else this.primary.clearLayers();
     if (store.comparePlan && store.comparePlan.id !== store.plan?.id) this.drawPlan(this.compare, store.comparePlan, true);
     else this.compare.clearLayers();
+    // a mark for the e2e tests and bench/console_draw.py: which plan the routes show, and how many shapes
+    const el = this.map.getContainer();
+    el.dataset.routesPlan = store.plan?.status === 'solved' ? store.plan.id : '';
+    el.dataset.routeShapes = String(this.primary.getLayers().length);
   }
 
   setVisible(v: boolean): void {
