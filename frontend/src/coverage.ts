@@ -24,12 +24,19 @@ export function estimateSpeed(m: Mission, payload: string): number {
   return Math.min(...speeds);
 }
 
+// Estimates out at once: a mission of hundreds of survey areas would otherwise queue hundreds of
+// requests in the browser's six connections, and the operator's own requests (a plan to show)
+// behind them.
+const MAX_IN_FLIGHT = 2;
+
 class CoverageService {
   readonly events = new Emitter<{ update: string }>();
   readonly entries = new Map<string, CoverageEntry>();
   private timers = new Map<string, number>();
   private aborts = new Map<string, AbortController>();
   private unavailable = false;
+  private queue = new Map<string, () => Promise<void>>();
+  private inFlight = 0;
 
   refresh(): void {
     const m = store.mission;
@@ -38,6 +45,7 @@ class CoverageService {
     for (const id of [...this.entries.keys()]) {
       if (!live.has(id)) {
         this.entries.delete(id);
+        this.queue.delete(id);
         this.aborts.get(id)?.abort();
         this.events.emit('update', id);
       }
@@ -59,9 +67,28 @@ class CoverageService {
         t.id,
         window.setTimeout(() => {
           this.timers.delete(t.id);
-          void this.fetch(t, entry, custom);
+          // by its turn the task may have changed again or gone: then nothing to ask
+          this.enqueue(t.id, async () => (this.entries.get(t.id) === entry ? this.fetch(t, entry, custom) : undefined));
         }, 250),
       );
+    }
+  }
+
+  /** Runs `job` (the latest one for task `id`) when fewer than MAX_IN_FLIGHT estimates are out. */
+  private enqueue(id: string, job: () => Promise<void>): void {
+    this.queue.set(id, job); // a task edited again while queued keeps its place with the new request
+    this.pump();
+  }
+
+  private pump(): void {
+    while (this.inFlight < MAX_IN_FLIGHT && this.queue.size) {
+      const [id, job] = this.queue.entries().next().value as [string, () => Promise<void>];
+      this.queue.delete(id);
+      this.inFlight++;
+      void job().finally(() => {
+        this.inFlight--;
+        this.pump();
+      });
     }
   }
 

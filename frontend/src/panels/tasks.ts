@@ -58,12 +58,18 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
   const hint = h('p', { class: 'muted small' }, 'Draw with the toolbar: D area, R rectangle, C contact. Click a task to select it; Delete removes it.');
   host.append(section('tasks', 'Tasks', summary, warning, list, h('label', { class: 'toggle' }, covToggle, 'show coverage lines'), hint));
 
+  // each task's figures element, for the coverage answers (hundreds of them on a large mission)
+  const figureEls = new Map<string, HTMLElement>();
+  // the diagnosis drawn last: a new plan re-renders the list only when it changes the flags
+  let shownBad = '';
   const render = () => {
     const m = store.mission;
     const cat = store.fullCatalogue();
     const carried = fleetPayloads(m);
     const bad = infeasibleReasons();
+    shownBad = JSON.stringify([...bad]);
     clear(list);
+    figureEls.clear();
     const areas = m.tasks.filter((t) => t.type === 'survey').length;
     summary.textContent = m.tasks.length ? `${m.tasks.length} task(s): ${areas} survey area(s), ${m.tasks.length - areas} contact(s).` : 'No tasks yet: draw a survey area or a contact on the map.';
     const uncovered = m.tasks.filter((t) => !carried.has(t.payload));
@@ -145,13 +151,15 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
         extra = h('label', { class: 'inline' }, 'hold, s', dur);
       }
 
+      const figureEl = figures(t);
+      figureEls.set(id, figureEl);
       const row = h(
         'li',
         { class: `task-row${store.selected === id ? ' selected' : ''}${reasons ? ' infeasible' : ''}`, 'data-testid': `task-${id}`, 'data-task-id': id },
         h('div', { class: 'task-head' }, h('span', { class: 'task-kind', style: `color:${payloadColor(t.payload)}`, title: t.type }, t.type === 'survey' ? '▰' : '●'), idInput, zoom, del),
         h('div', { class: 'task-payload' }, select, extra),
         flags,
-        figures(t),
+        figureEl,
       );
       row.addEventListener('click', () => store.select(id));
       list.append(row);
@@ -163,7 +171,9 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
     coverage.refresh();
     render();
   });
-  store.events.on('plan', render);
+  store.events.on('plan', () => {
+    if (JSON.stringify([...infeasibleReasons()]) !== shownBad) render();
+  });
   store.events.on('role', render);
   store.events.on('catalogue', render);
   store.events.on('selection', (id) => {
@@ -172,7 +182,7 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
   });
   coverage.events.on('update', (id) => {
     const t = store.mission.tasks.find((x) => x.id === id);
-    const el = list.querySelector(`[data-testid="task-figures-${CSS.escape(id)}"]`) as HTMLElement | null;
+    const el = figureEls.get(id);
     if (t && el) fillFigures(el, t);
   });
   coverage.refresh();

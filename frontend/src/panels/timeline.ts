@@ -123,6 +123,11 @@ export class GanttTimeline {
     const cmp = store.comparePlan;
     const order = (store.planMission ?? store.mission).vehicles.map((v) => v.id);
     const keepActual = this.items.get({ filter: (i: Item) => i.kind === 'actual' });
+    // vis-timeline draws a bar added inside the window at once, each with a forced layout (seconds
+    // for a plan of thousands of steps); bars that come into view when the window moves are drawn in
+    // one batch. So the window is parked before the plan's start while the bars go in, then fitted.
+    const window = this.timeline.getWindow();
+    this.timeline.setWindow(toDate(-3600), toDate(-3590), { animation: false });
     this.items.clear();
     this.groups.clear();
     const all: Item[] = [];
@@ -136,6 +141,7 @@ export class GanttTimeline {
     this.empty.textContent = !plan ? 'No plan yet: the Gantt chart of the plan appears here.' : `No timeline: the plan is ${plan.status}.`;
     this.host.dataset.planId = plan?.id ?? '';
     if (all.length) this.fit();
+    else this.timeline.setWindow(window.start, window.end, { animation: false });
     if (this.hasNow && store.exec) this.timeline.setCustomTime(toDate(store.exec.simTime), 'now');
   }
 
