@@ -278,6 +278,12 @@ export class DrawingLayer {
       const flagged = uncovered.has(t.id);
       const color = bad ? '#d50000' : payloadColor(t.payload);
       if (layer instanceof L.Polygon) {
+        // setStyle rewrites the SVG path's attributes: on a mission of hundreds of areas a selection
+        // restyled them all; only the ones whose look changes are touched now
+        const p = layer as L.Polygon & { _styleKey?: string };
+        const key = `${color}|${selected}|${bad}|${flagged}`;
+        if (p._styleKey === key && layer.getElement()?.getAttribute('data-testid')) continue;
+        p._styleKey = key;
         layer.setStyle({
           color,
           weight: selected ? 6 : bad ? 5 : 4,

@@ -18,12 +18,19 @@ function tip(s: PlanStep, label: string): string {
   return `<b>${escapeHtml(s.vehicle)}</b> ${escapeHtml(s.action)}${s.task ? ` <b>${escapeHtml(s.task)}</b>` : ''}${label}<br>start ${fmtClock(s.start_s)} · ${fmtDuration(s.duration_s)} · ${fmtEnergy(s.energy_wh)}`;
 }
 
+// Above this many steps a plan's routes go on a canvas: one SVG element per step (thousands on a
+// plan of 500+ tasks) made showing the plan and every pan or zoom slow. Smaller plans keep SVG
+// paths, with their classes (route-move, route-survey, route-compare) for styling and the tests.
+export const CANVAS_STEPS = 400;
+
 export class RouteLayer {
   private primary = L.layerGroup();
   private compare = L.layerGroup();
+  private canvas: Record<'routes' | 'routesTop', L.Canvas>;
   visible = true;
 
   constructor(private readonly map: L.Map) {
+    this.canvas = { routes: L.canvas({ pane: 'routes', padding: 0.3 }), routesTop: L.canvas({ pane: 'routesTop', padding: 0.3 }) };
     this.primary.addTo(map);
     this.compare.addTo(map);
     store.events.on('plan', () => this.draw());
@@ -36,6 +43,7 @@ export class RouteLayer {
     const order = (store.planMission ?? store.mission).vehicles.map((v) => v.id);
     const pane = faint ? 'routes' : 'routesTop';
     const label = faint ? ` <i>(compared: ${escapeHtml(plan.engine)})</i>` : '';
+    const renderer = plan.steps.length > CANVAS_STEPS ? { renderer: this.canvas[pane] } : {};
     for (const s of plan.steps) {
       const color = vehicleColor(s.vehicle, order);
       const pts = stepPath(plan, s).map((p) => [p[1], p[0]] as L.LatLngTuple);
@@ -45,6 +53,7 @@ export class RouteLayer {
         const survey = s.action === 'survey';
         layer = L.polyline(pts, {
           pane,
+          ...renderer,
           color,
           weight: faint ? 2.5 : survey ? 4 : 3.5,
           opacity: faint ? 0.5 : 0.95,
@@ -55,6 +64,7 @@ export class RouteLayer {
       } else {
         layer = L.circleMarker(pts[0], {
           pane,
+          ...renderer,
           radius: s.action === 'sample' ? (faint ? 7 : 10) : faint ? 5 : 7,
           color,
           weight: faint ? 2 : 3,
@@ -64,7 +74,7 @@ export class RouteLayer {
           className: `route route-${s.action}`,
         });
       }
-      layer.bindTooltip(tip(s, label), { sticky: true, className: 'route-tooltip' });
+      layer.bindTooltip(() => tip(s, label), { sticky: true, className: 'route-tooltip' }); // built when shown
       if (s.task) {
         const task = s.task;
         layer.on('click', () => store.select(task));
@@ -82,6 +92,7 @@ export class RouteLayer {
     const el = this.map.getContainer();
     el.dataset.routesPlan = store.plan?.status === 'solved' ? store.plan.id : '';
     el.dataset.routeShapes = String(this.primary.getLayers().length);
+    el.dataset.routeRenderer = (store.plan?.steps.length ?? 0) > CANVAS_STEPS ? 'canvas' : 'svg';
   }
 
   setVisible(v: boolean): void {
