@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 FRONTEND_SRC := $(shell find frontend/src frontend/public -type f 2>/dev/null) frontend/index.html frontend/package.json frontend/vite.config.ts frontend/tsconfig.json
 
-.PHONY: setup run test test-fast lint bench bench-quick bench-sim frontend clean api-types
+.PHONY: setup run test test-fast lint bench bench-quick bench-sim bench-console frontend clean api-types
 
 setup: $(VENV)/.installed frontend/dist/index.html
 
@@ -43,8 +43,9 @@ test-fast: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 
-bench: $(VENV)/.installed
+bench: $(VENV)/.installed frontend/dist/index.html
 	$(PY) bench/run.py --out docs/benchmarks.md
+	$(PY) bench/console_draw.py --into docs/benchmarks.md
 	$(PY) bench/walltime.py --out docs/benchmarks-walltime.md
 	$(PY) bench/simulator_speed.py
 
@@ -55,6 +56,10 @@ bench-quick: $(VENV)/.installed
 # the simulator's speed target alone (ten vehicles, per-step time), a few seconds
 bench-sim: $(VENV)/.installed
 	$(PY) bench/simulator_speed.py --strict
+
+# the console drawing 500- and 1,000-task plans in Chromium (/usr/bin/chromium): its section of docs/benchmarks.md
+bench-console: $(VENV)/.installed frontend/dist/index.html
+	$(PY) bench/console_draw.py --into docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist

@@ -118,18 +118,18 @@ def free_port() -> int:
 class Server:
     """The real server with the built console, on 127.0.0.1; stopped by its id."""
 
-    def __init__(self, data: Path) -> None:
+    def __init__(self, data: Path, dist: Path) -> None:
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}/"
         env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(self.port),
                "PIERSIDE_DATA_DIR": str(data), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
-               "PIERSIDE_FRONTEND_DIST": str(DIST)}
+               "PIERSIDE_FRONTEND_DIST": str(dist)}
         env.pop("PIERSIDE_DATABASE_URL", None)
         self.log = open(data / "server.log", "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], cwd=ROOT, env=env, stdout=self.log,
                                      stderr=subprocess.STDOUT, start_new_session=True)
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 60:
+        while time.monotonic() - t0 < 180:
             if self.proc.poll() is not None:
                 raise SystemExit(f"the server exited with {self.proc.returncode}: see {data / 'server.log'}")
             with contextlib.suppress(OSError), urllib.request.urlopen(self.base + "api/health", timeout=2) as r:
@@ -137,7 +137,7 @@ class Server:
                     return
             time.sleep(0.2)
         self.stop()
-        raise SystemExit("the server did not come up within 60 s")
+        raise SystemExit("the server did not come up within 180 s")
 
     def call(self, method: str, path: str, body: Any = None, timeout: float = 300) -> Any:
         data = json.dumps(body).encode() if body is not None else None
@@ -163,11 +163,19 @@ def prepare(server: Server, name: str) -> dict[str, Any]:
     (n, v, seed), limit = MISSIONS[name]
     mission = bench_missions.generate(n, v, seed, name=f"bench-{name}")
     mid = server.call("POST", "api/missions", mission)["id"]
-    t = time.perf_counter()
-    plan = server.call("POST", f"api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": limit})
-    wall = time.perf_counter() - t
-    if plan.get("status") != "solved":
-        raise SystemExit(f"{name}: the fleet engine answered {plan.get('status')}: {plan.get('message')}")
+    for _ in range(3):
+        # on a loaded machine the engine may find no plan in the limit: then it gets more time (the
+        # plan is only the input here; bench/run.py measures the planning)
+        t = time.perf_counter()
+        plan = server.call("POST", f"api/missions/{mid}/plans", {"engine": "fleet", "time_limit_s": limit})
+        wall = time.perf_counter() - t
+        if plan.get("status") == "solved":
+            break
+        print(f"{name}: the fleet engine answered {plan.get('status')} in {limit:g} s: {plan.get('message')}",
+              file=sys.stderr)
+        limit *= 2
+    else:
+        raise SystemExit(f"{name}: no plan")
     samples = sum(1 for t in mission["tasks"] if t["type"] == "sample")
     return {"name": name, "mission": mid, "plan": plan["id"], "tasks": n, "vehicles": v, "samples": samples,
             "steps": len(plan["steps"]), "limit": limit, "plan_wall_s": wall, "makespan": plan["makespan_s"]}
@@ -306,9 +314,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", help="write the markdown table here")
     ap.add_argument("--into", help="(re)write the section '" + SECTION + "' of this markdown file")
+    ap.add_argument("--dist", type=Path, default=DIST, help="the built console to serve (default frontend/dist)")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a draw takes 1 s or more")
     args = ap.parse_args(argv)
-    if not (DIST / "index.html").exists():
+    if not (args.dist / "index.html").exists():
         raise SystemExit("frontend/dist is missing: make frontend")
     names = [n.strip() for n in args.missions.split(",") if n.strip()]
     load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
@@ -316,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
 
     results: list[tuple[dict[str, Any], list[dict[str, float]]]] = []
     with tempfile.TemporaryDirectory(prefix="pierside-console-bench-") as tmp:
-        server = Server(Path(tmp))
+        server = Server(Path(tmp), args.dist)
         try:
             prepared = []
             for name in names:
