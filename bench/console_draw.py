@@ -295,6 +295,27 @@ def preface(rounds: int, load: str) -> list[str]:
     ]
 
 
+# kept by hand: what the figures meant when the console was first measured (issue 12)
+FINDINGS = [
+    "What made it slow, found with Chromium CPU profiles and traces over CDP (issue 12). Before the changes "
+    "(commit 36471c8, the same benchmark, 2 rounds, load average 4-17), t500v20 took 1.25-1.32 s to open "
+    "and 3.9-7.8 s to show its plan. Most of that was not drawing: loading a mission asked the server for "
+    "every survey area's coverage estimate at once (207 requests on t500v20, ~400 on t1000v30), and the "
+    "plan's own GET waited behind them in the browser's six connections. Estimates now go two at a time. "
+    "Then the drawing: vis-timeline draws a bar added inside its window at once, with a forced layout per "
+    "bar, so the timeline now adds the bars with its window parked before the plan and then fits it (one "
+    "batched draw); the task list re-rendered all its rows on every new plan and looked rows up by selector "
+    "for each coverage answer (now only when the plan's diagnosis changes a flag, and by id); a selection "
+    "restyled every task area (now only those whose look changes); rows out of view skip layout "
+    "(`content-visibility`); a plan of more than 400 steps draws its routes on a canvas instead of one SVG "
+    "path per step (`CANVAS_STEPS` in frontend/src/map/routes.ts; smaller plans keep their SVG classes).",
+    "What is left: vis-timeline still measures every bar in view (a t1000v30 plan has ~3,000), and the map "
+    "and task list hold an element per task; on this shared 2-core machine the 1,000-task figures are "
+    "around the target, not clearly under it. Next steps if it matters: fewer bars (moves folded into the "
+    "task bar at full zoom), the task list virtualised, task areas on a canvas.",
+]
+
+
 def write_section(path: Path, body: list[str]) -> None:
     """Replaces (or appends) this benchmark's section of a markdown file."""
     text = path.read_text() if path.exists() else ""
@@ -361,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
                     browser.close()
         finally:
             server.stop()
-    body = [*preface(args.rounds, load), "", *table(results)]
+    body = [*preface(args.rounds, load), "", *table(results), *[x for f in FINDINGS for x in ("", f)]]
     text = "\n".join(body) + "\n"
     print()
     print(text)
