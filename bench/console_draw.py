@@ -310,8 +310,8 @@ FINDINGS = [
     "(`content-visibility`); a plan of more than 400 steps draws its routes on a canvas instead of one SVG "
     "path per step (`CANVAS_STEPS` in frontend/src/map/routes.ts; smaller plans keep their SVG classes).",
     "What is left: vis-timeline still measures every bar in view (a t1000v30 plan has ~3,000), and the map "
-    "and task list hold an element per task; on this shared 2-core machine the 1,000-task figures are "
-    "around the target, not clearly under it. Next steps if it matters: fewer bars (moves folded into the "
+    "and task list hold an element per task: when measured, t500v20 met the target and t1000v30 missed it "
+    "(1.5-2.0 s to open the mission or show the plan). Next steps if it matters: fewer bars (moves folded into the "
     "task bar at full zoom), the task list virtualised, task areas on a canvas.",
 ]
 
