@@ -4,7 +4,7 @@ udp 127.0.0.1:6009..6011, at x10) talking to a Pierside server whose IMC link is
 the plan's vehicles to them, confirms a dispatch that names every vehicle and the plan, follows the
 live tracks and the execution to "plan completed" with the discrepancy table filled from DUNE's
 telemetry; in a second run replans mid-way ("Replan from here": the vehicles switch to the new
-plan), stops one vehicle, then all. The mission is the Leixões phase-1 fleet with the short survey
+plan); in a third stops one vehicle while the others go on, then all. The mission is the Leixões phase-1 fleet with the short survey
 boxes of tests/test_dune_fleet.py (its areas lie too shallow in DUNE's bathymetry: docs/imc.md).
 DUNE's early refusal ("Daemon: CPU usage is too high") is met as an operator would: Send again.
 Every DUNE and the server are stopped by their PID in the fixture. Loopback only."""
@@ -165,7 +165,9 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
         panel.scroll_into_view_if_needed()
         panel.screenshot(path=str(Path(shots) / "07-vehicles-dune.png"))
     _wait_end(c)
-    assert page.locator("text=plan completed").count() >= 1
+    # what each vehicle said, kept in the panel: its plan completed
+    for _name, vid in VEHICLES.values():
+        page.wait_for_selector(f"[data-testid=vehicle-notice-plan_completed-{vid}]:has-text('plan completed')")
     # the discrepancy table, from DUNE's own timing: a row per vehicle and action of the plan
     for vid, action in {(s["vehicle"], s["action"]) for s in plan["steps"]}:
         page.wait_for_selector(f"[data-testid=discrepancy-{vid}-{action}]")
@@ -192,22 +194,34 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
         if vid in busy:
             page.wait_for_selector(f"[data-testid=system-plan-{name}]:has-text('{new}')", timeout=60_000)
 
-    # stop one vehicle: it stops, the execution goes on; then stop all: it ends aborted
-    # the vehicle with the longest part of the new plan (a short part may be over at x10 already)
-    ends = {v: max(st["start_s"] + st["duration_s"] for st in new_steps if st["vehicle"] == v) for v in busy}
+    # the new plan runs to its end (or is stopped, if the vehicles are still out after 5 minutes)
+    try:
+        page.wait_for_function("() => window.pierside.executionStatus !== 'running'", polling=1000, timeout=300_000)
+    except Exception:  # noqa: BLE001 - still running: stop all, as the operator would
+        page.click("[data-testid=fleet-stop-all]")
+        page.click("[data-testid=confirm-ok]")
+
+    # a third run: stop the vehicle with the longest part while it runs; the others go on; then all
+    _systems_ready(c)
+    _dispatch(c, plan["id"])
+    third = page.evaluate("window.pierside.executionId")
+    assert third != second
+    page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
+    ends = {v: max(st["start_s"] + st["duration_s"] for st in plan["steps"] if st["vehicle"] == v)
+            for _n, v in VEHICLES.values()}
     one = max(ends, key=ends.get)
     one_name = next(n for n, v in VEHICLES.values() if v == one)
+    page.wait_for_selector(f"[data-testid=system-plan-{one_name}]:has-text('EXECUTING')", timeout=60_000)
     page.wait_for_selector(f"[data-testid=fleet-stop-{one}]")
     page.click(f"[data-testid=fleet-stop-{one}]")
     assert one in page.inner_text("[data-testid=confirm-dialog]")
     page.click("[data-testid=confirm-ok]")
     page.wait_for_function(f"async (id) => ((await ({view})(id)).vehicles[{one!r}] || {{}}).status === 'aborted'",
-                           arg=second, polling=1000, timeout=60_000)
+                           arg=third, polling=1000, timeout=60_000)
     page.wait_for_selector(f"[data-testid=system-plan-{one_name}]:not(:has-text('EXECUTING'))", timeout=60_000)
-    if page.evaluate("window.pierside.executionStatus") == "running":
-        page.click("[data-testid=fleet-stop-all]")
-        page.click("[data-testid=confirm-ok]")
-    page.wait_for_function("() => ['aborted', 'done'].includes(window.pierside.executionStatus)", polling=1000,
-                           timeout=60_000)
+    assert page.evaluate("window.pierside.executionStatus") == "running"  # the others go on
+    page.click("[data-testid=fleet-stop-all]")
+    page.click("[data-testid=confirm-ok]")
+    page.wait_for_function("() => window.pierside.executionStatus === 'aborted'", polling=1000, timeout=60_000)
     for name, _vid in VEHICLES.values():
         page.wait_for_selector(f"[data-testid=system-plan-{name}]:not(:has-text('EXECUTING'))", timeout=60_000)

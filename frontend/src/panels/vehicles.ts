@@ -37,6 +37,9 @@ export function initVehiclesPanel(host: HTMLElement): void {
   const retryBtn = h('button', { class: 'btn btn-small op', type: 'button', 'data-testid': 'fleet-dispatch-retry' }, 'Send again');
   const errBox = h('div', { class: 'fleet-error', 'data-testid': 'fleet-dispatch-error', role: 'alert', hidden: true }, h('b', {}, 'The server refused the dispatch:'), errText, retryBtn);
   const stopBox = h('div', { class: 'btn-row', 'data-testid': 'fleet-stop' });
+  // what the vehicles' links said in the execution watched (dispatched, plan completed, failed,
+  // contact lost ...): kept here, newest first, where a toast would be gone
+  const saidBox = h('ul', { class: 'vehicle-notices small', 'data-testid': 'vehicle-notices' });
 
   host.append(
     section(
@@ -49,8 +52,21 @@ export function initVehiclesPanel(host: HTMLElement): void {
       sendBtn,
       errBox,
       stopBox,
+      saidBox,
     ),
   );
+
+  let saidKey = '';
+  const renderSaid = () => {
+    const notices = store.exec?.notices ?? [];
+    const key = `${store.exec?.id ?? ''}:${notices.length}:${notices[0]?.seq ?? ''}`;
+    if (key === saidKey) return;
+    saidKey = key;
+    clear(saidBox);
+    for (const n of notices.slice(0, 12)) {
+      saidBox.append(h('li', { 'data-testid': `vehicle-notice-${n.kind}-${n.vehicle}`, class: `notice-${n.kind}` }, `${n.vehicle} (${n.system}): ${n.message}`));
+    }
+  };
 
   const renderList = () => {
     clear(list);
@@ -73,21 +89,22 @@ export function initVehiclesPanel(host: HTMLElement): void {
       h(
         'table',
         { class: 'grid', 'data-testid': 'systems-table' },
-        h('thead', {}, h('tr', {}, h('th', {}, 'system'), h('th', {}, 'address'), h('th', {}, 'heard'), h('th', {}, 'mode'), h('th', {}, 'plan'))),
+        h('thead', {}, h('tr', {}, h('th', {}, 'system'), h('th', {}, 'heard'), h('th', {}, 'mode'))),
         h(
           'tbody',
           {},
-          systems.map((s) =>
+          // two rows a system: name, address, heard, mode; then its plan state across the panel
+          // (in one row of five columns the narrow sidebar cut the mode and plan off)
+          systems.flatMap((s) => [
             h(
               'tr',
               { 'data-testid': `system-${s.name}`, 'data-op-mode': s.op_mode ?? '', title: s.last_error ? `last error: ${s.last_error}` : '' },
-              h('td', {}, s.name),
-              h('td', { class: 'mono' }, s.address),
+              h('td', {}, h('strong', {}, s.name), h('br'), h('span', { class: 'mono small', 'data-testid': `system-address-${s.name}` }, s.address)),
               h('td', { class: 'num', 'data-testid': `system-heard-${s.name}` }, heardAgo(s.last_heard_s)),
               h('td', { 'data-testid': `system-mode-${s.name}` }, `${s.op_mode ?? '—'}${s.last_error ? ' ⚠' : ''}`),
-              h('td', { 'data-testid': `system-plan-${s.name}` }, planState(s)),
             ),
-          ),
+            h('tr', { class: 'system-plan-row' }, h('td', { colspan: 3, class: 'small', 'data-testid': `system-plan-${s.name}` }, planState(s))),
+          ]),
         ),
       ),
     );
@@ -192,9 +209,13 @@ export function initVehiclesPanel(host: HTMLElement): void {
   });
   store.events.on('exec', () => {
     renderStop();
+    renderSaid();
     sync();
   });
-  store.events.on('execTick', renderStop);
+  store.events.on('execTick', () => {
+    renderStop();
+    renderSaid();
+  });
   store.events.on('role', () => {
     renderStop();
     sync();

@@ -57,10 +57,10 @@ class FleetEngine:
     def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
         t0 = time.perf_counter()
         try:
-            # the planner's bound job for this instance already built the model (the distance
-            # matrix alone is ~0.2 s at 500 tasks): read the same one
-            job = shared_job(inst)
-            model = job.model if job is not None else FleetModel.from_instance(inst)
+            # its own model, not the bound job's: sharing it saved ~0.17 s at 500 tasks, but a run
+            # under heavy load returned a plan that broke the rules (a race with the bound's thread
+            # is the suspect, not proven), so the engine builds its own again
+            model = FleetModel.from_instance(inst)
         except Exception as e:  # noqa: BLE001
             return EngineResult("error", message=f"fleet engine cannot read the mission: {type(e).__name__}: {e}")
         try:
