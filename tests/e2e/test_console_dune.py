@@ -90,8 +90,10 @@ def _dispatch(c: Console, plan_id: str) -> list[str]:
         confirm = page.wait_for_selector("[data-testid=confirm-dialog]")
         text = confirm.inner_text()
         assert plan_id in text, text
+        busy = {st["vehicle"] for st in page.evaluate("window.pierside.plan.steps")}
         for name, vid in VEHICLES.values():
-            assert page.inner_text(f"[data-testid=fleet-confirm-{vid}]") == f"{vid} → {name}"
+            if vid in busy:  # every vehicle of the plan, with the system it goes to
+                assert page.inner_text(f"[data-testid=fleet-confirm-{vid}]") == f"{vid} → {name}"
         before = page.evaluate("window.pierside.executionId")
         page.click("[data-testid=confirm-ok]")
         page.wait_for_function(
@@ -203,12 +205,13 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
 
     # a third run: stop the vehicle with the longest part while it runs; the others go on; then all
     _systems_ready(c)
-    _dispatch(c, plan["id"])
+    shown = page.evaluate("window.pierside.plan")  # the console now shows the replanned plan: it is sent
+    _dispatch(c, shown["id"])
     third = page.evaluate("window.pierside.executionId")
     assert third != second
     page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
-    ends = {v: max(st["start_s"] + st["duration_s"] for st in plan["steps"] if st["vehicle"] == v)
-            for _n, v in VEHICLES.values()}
+    ends = {v: max(st["start_s"] + st["duration_s"] for st in shown["steps"] if st["vehicle"] == v)
+            for v in {st["vehicle"] for st in shown["steps"]}}
     one = max(ends, key=ends.get)
     one_name = next(n for n, v in VEHICLES.values() if v == one)
     page.wait_for_selector(f"[data-testid=system-plan-{one_name}]:has-text('EXECUTING')", timeout=60_000)
