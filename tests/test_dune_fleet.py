@@ -32,7 +32,8 @@ TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from la
 # what a DUNE starved of CPU fails a running plan with (seen in a full run with other work on
 # the machine: "Path Control: entity state timeout", "vehicle state timeout"); the execution then
 # ends `failed` in those words, as it should, and the operator runs it again
-OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported")
+OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported",
+            "along-track divergence")  # the last: a CI run, the boxes' deep water, a starved control loop
 RUNS = 3
 
 
