@@ -36,11 +36,6 @@ def model_of(mission: dict[str, Any]) -> tuple[Any, FleetModel]:
     return inst, FleetModel.from_instance(inst)
 
 
-def dune_allowances_s(doc: dict[str, Any]) -> float:
-    """What the decoder added to the model's durations for DUNE (core/dune_timing.py), in all."""
-    return sum((s.get("popup_s") or 0.0) + (s.get("loiter_join_s") or 0.0) for s in doc["steps"])
-
-
 def plan_doc(inst: Any, steps: list[RawStep]) -> dict[str, Any]:
     """A plan document built by hand from RawSteps (decoded and re-timed like the planner does)."""
     ps = build_steps(inst, steps)
@@ -75,14 +70,16 @@ def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, 
     assert best.makespan <= first.makespan + 1e-9
     doc = plan_doc(inst, routes_to_steps(m, best.routes))
     assert oracle(mission, doc) == []
-    # waits at shared places only ever add time; the schedule agrees with the decoder
+    # the schedule (waits at shared places, DUNE's PopUps and loiter run-outs) agrees with the decoder
     sched_end = max((a.end for a in schedule(m, best.routes)), default=0.0)
-    assert doc["makespan_s"] >= best.makespan - 1e-6
-    # the decoder adds what DUNE takes beyond the model (planned PopUps, loiter run-outs): never more
-    allow = dune_allowances_s(doc)
-    assert sched_end - 1e-3 <= doc["makespan_s"] <= sched_end + allow + 1e-3
-    if allow == 0.0:
-        assert abs(doc["makespan_s"] - sched_end) < 1e-3
+    assert abs(doc["makespan_s"] - sched_end) < 1e-3
+    # the model is never optimistic: each vehicle alone takes no longer, and uses no more energy,
+    # than the model says (PopUps are charged at the fleet's fastest speed: more for slower ones)
+    for v, route in enumerate(best.routes):
+        alone = schedule(m, [r if u == v else [] for u, r in enumerate(best.routes)])
+        assert max((a.end for a in alone), default=0.0) <= m.route_time(v, route) + 1e-6
+        used = sum(st["energy_wh"] for st in doc["steps"] if st["vehicle"] == m.vehicle_ids[v])
+        assert used <= m.route_energy(v, route) + 1e-6
     lb = lower_bound(m, 0.5)
     assert lb <= best.makespan + 1e-6
     assert trivial_bound(m) <= lb + 1e-9
@@ -270,9 +267,9 @@ def test_up_oneshot_planner_solves_an_encoded_problem() -> None:
     assert {s.task for s in steps if s.action == "communicate"} == set(inst.tasks)
     doc = plan_doc(inst, steps)
     assert oracle(mission, doc) == []
-    # the planner's own times already obey the rules (waits included)
+    # the planner's own times already obey the rules (waits, PopUps and loiter run-outs included)
     ends = max(float(s + d) for s, _, d in plan.timed_actions)
-    assert ends + dune_allowances_s(doc) >= doc["makespan_s"] - 1e-3
+    assert ends >= doc["makespan_s"] - 1e-3
 
 
 def test_up_planner_reports_unsolvable() -> None:

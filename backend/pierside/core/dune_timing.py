@@ -21,6 +21,7 @@ POPUP_SURFACE_S = 15.0  # PopUp.duration: at the surface, keeping station
 POPUP_S = 49.0  # the whole PopUp on DUNE: ascent from 3 m, POPUP_SURFACE_S, descent (measured)
 LOITER_RADIUS_M = 15.0
 LOITER_JOIN_EXTRA_M = 2.0  # the turn onto the circle, beyond the radius (measured)
+LOITER_JOIN_M = LOITER_RADIUS_M + LOITER_JOIN_EXTRA_M  # run out to the circle and join it
 
 
 def needs_popup(path_length_m: float, next_action: str | None, after_m: float = POPUP_AFTER_M) -> bool:
@@ -30,4 +31,4 @@ def needs_popup(path_length_m: float, next_action: str | None, after_m: float = 
 
 def loiter_join_s(speed_mps: float) -> float:
     """Seconds from a sample's start until DUNE's Loiter is on its circle and counts time."""
-    return (LOITER_RADIUS_M + LOITER_JOIN_EXTRA_M) / speed_mps
+    return LOITER_JOIN_M / speed_mps

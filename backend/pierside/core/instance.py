@@ -16,6 +16,8 @@ from .coverage import CoveragePlan, plan_coverage
 from .geo import LocalFrame, LonLat, distance_m
 
 SAME_PLACE_M = 1.0  # the contract's checker treats locations closer than this as one place
+# the payload a held task's data stands for (only its holder carries it): see compile_mission
+HELD_PAYLOAD_PREFIX = "held-"
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,7 @@ def compile_mission(mission: Mission) -> Instance:
     book = _LocationBook()
     # data already on board (replanning): a payload of its own that only the holder carries
     # keeps every engine, the PDDL encoding and the diagnosis honest without special cases
-    held_payload = {t.id: f"held-{t.id}" for t in mission.tasks if isinstance(t, SampleTask) and t.held_by}
+    held_payload = {t.id: f"{HELD_PAYLOAD_PREFIX}{t.id}" for t in mission.tasks if isinstance(t, SampleTask) and t.held_by}
     extra_payloads: dict[str, set[str]] = {}
     for t in mission.tasks:
         if t.id in held_payload:

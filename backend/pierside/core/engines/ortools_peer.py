@@ -98,7 +98,7 @@ class OrToolsEngine:
         nin, nout = np.array(node_in), np.array(node_out)
         tasks = np.array(node_task)
         is_task = tasks >= 0
-        leg = m.dist[nout[:, None], nin[None, :]]  # metres from node i's exit to node j's entry
+        leg = m.cost[nout[:, None], nin[None, :]]  # metres from node i's exit to node j's entry
         svc_s = np.zeros((V, N))
         svc_wh = np.zeros((V, N))
         svc_s[:, is_task] = m.task_s[:, tasks[is_task]] + m.comm_s

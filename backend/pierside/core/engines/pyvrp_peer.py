@@ -95,7 +95,7 @@ class PyVrpEngine:
         N = len(node_in)
         nin, nout, tasks = np.array(node_in), np.array(node_out), np.array(node_task)
         is_task = tasks >= 0
-        leg = m.dist[nout[:, None], nin[None, :]]
+        leg = m.cost[nout[:, None], nin[None, :]]
         big = int(np.ceil(float(m.battery_wh.max()) * ENERGY_SCALE)) * 4 + 1
         durations, energies = [], []
         for v in range(V):

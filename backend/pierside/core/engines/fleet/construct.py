@@ -127,7 +127,7 @@ def route_positions(model: FleetModel, v: int, route: list[int]) -> tuple[np.nda
     r = np.asarray(route, dtype=np.int64)
     prev = np.concatenate(([s], model.node_out[r]))
     nxt = np.concatenate((model.node_in[r], [d]))
-    return prev, nxt, model.dist[prev, nxt]
+    return prev, nxt, model.cost[prev, nxt]
 
 
 def best_insertions(
@@ -141,7 +141,7 @@ def best_insertions(
     """For each task: (extra metres, position, node) of its cheapest insertion into v's route."""
     prev, nxt, base = route_positions(model, v, route)
     nodes = np.stack((2 * tasks, 2 * tasks + 1), axis=1).reshape(-1)  # (2K,)
-    dm = model.dist
+    dm = model.cost
     delta = dm[prev[:, None], model.node_in[nodes][None, :]] + dm[model.node_out[nodes][None, :], nxt[:, None]]
     delta -= base[:, None]
     if blink > 0.0 and rng is not None and delta.shape[0] > 1:
@@ -264,8 +264,9 @@ def polish_route(model: FleetModel, v: int, route: list[int], max_passes: int = 
     """Shorten one route (start and depot fixed): 2-opt and or-opt until no move helps.
 
     Reversing a stretch of a route flies each task in it the other way round (node ^ 1): for a
-    survey that flips its orientation, for a sample nothing changes. Distances are symmetric, so
-    only the two boundary edges change.
+    survey that flips its orientation, for a sample nothing changes. Costs between task places
+    are symmetric (only arcs into a depot differ, and those are boundary edges), so only the two
+    boundary edges change.
     """
     r = list(route)
     n = len(r)
@@ -338,7 +339,7 @@ def polish_route_np(model: FleetModel, v: int, route: list[int], max_moves: int 
     n = len(r)
     if n == 0:
         return [], 0.0
-    D = model.dist
+    D = model.cost
     s, dpt = int(model.start[v]), int(model.depot[v])
     eps = 1e-9
     for _ in range(max_moves):

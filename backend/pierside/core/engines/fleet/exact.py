@@ -34,7 +34,7 @@ def exact_makespan(model: FleetModel, time_limit_s: float = 60.0, workers: int =
 
     V, T = model.n_vehicles, model.n_tasks
     ok = model.usable()
-    D = model.dist
+    D = model.cost
     cm = cp_model.CpModel()
     horizon = 0
     visit: dict[tuple[int, int], Any] = {}  # (v, node) -> literal

@@ -13,7 +13,19 @@ Everything the search needs, as arrays indexed by small integers:
 
 Because a vehicle's speed is constant, both its travel time and its propulsion energy are its
 travel distance times a constant, so routes are scored in metres and converted per vehicle:
-`time = dist / speed + sum(task_s + communicate_s)`, `energy = dist * wh_per_m + sum(task_wh)`.
+`time = cost / speed + sum(task_s + communicate_s)`, `energy = cost * wh_per_m + sum(task_wh)`.
+
+What DUNE does beyond distance / speed (`core/dune_timing.py`, added by the decoder to every
+engine's plan) is in the model too, so a plan the engines call feasible stays so once decoded:
+
+- a sample's loiter run-out and join, (radius + 2 m) / speed, is part of its `task_s` (and its
+  payload energy, `task_wh`), held samples excepted (the data is on board: no loiter);
+- a move longer than `popup_after_m` that leads to a task ends with a PopUp (`popup_s` at the
+  vehicle's propulsion power). `cost` is `dist` plus that allowance in metres on such arcs, at
+  the fleet's fastest speed: one matrix serves every vehicle, exact for the fastest and a little
+  more than the PopUp for slower ones (never less: plans keep their batteries). The move home
+  ends with the communicates, so arcs into a depot carry none. `dist` stays the plain metres
+  (move durations, the lower bound).
 
 `from_instance` reads a compiled `Instance`; `from_up_problem` rebuilds the same model from the
 unified-planning problem `pierside.core.pddl_problem.encode` produces (its initial state), so the
@@ -22,16 +34,21 @@ engine can also run behind unified-planning's `OneshotPlanner`.
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ... import dune_timing
+from ...instance import HELD_PAYLOAD_PREFIX
+
 if TYPE_CHECKING:  # pragma: no cover
     from ...instance import Instance
 
 ENERGY_TOL_WH = 1e-6  # keep this much in hand: the checker fails a battery below -1e-6 Wh
+POPUP_MARGIN_M = 1.0
 
 
 @dataclass
@@ -54,13 +71,18 @@ class FleetModel:
     task_locs: list[tuple[int, ...]]  # sample: (point,); survey: (entry, exit)
     comm_s: float
     blocked: frozenset[int] = frozenset()  # locations a parked (unavailable) vehicle occupies
+    join_m: np.ndarray | None = None  # (T,) a sample's loiter run-out in metres (None: none)
+    popup_s: float = 0.0  # a PopUp's seconds after a long move into a task
+    popup_after_m: float = math.inf  # moves longer than this into a task end with a PopUp
     # derived in __post_init__
     capable: np.ndarray = field(init=False, repr=False)  # (V, T) bool
     task_s: np.ndarray = field(init=False, repr=False)  # (V, T) seconds doing the task
     task_wh: np.ndarray = field(init=False, repr=False)  # (V, T) energy doing the task
     node_in: np.ndarray = field(init=False, repr=False)  # (2T,) location entered
     node_out: np.ndarray = field(init=False, repr=False)  # (2T,) location left
-    D: list[list[float]] = field(init=False, repr=False)  # dist as nested lists (fast scalar reads)
+    popup: np.ndarray = field(init=False, repr=False)  # (L, L) bool: a move a -> b ends with a PopUp
+    cost: np.ndarray = field(init=False, repr=False)  # (L, L) metres charged for a move (asymmetric)
+    D: list[list[float]] = field(init=False, repr=False)  # cost as nested lists (fast scalar reads)
 
     def __post_init__(self) -> None:
         V, T = len(self.vehicle_ids), len(self.task_ids)
@@ -78,13 +100,15 @@ class FleetModel:
         self.capable = np.array(
             [[self.task_payload[t] in self.payloads[v] for t in range(T)] for v in range(V)], dtype=bool
         ).reshape(V, T)
+        self.join_m = np.zeros(T) if self.join_m is None else np.asarray(self.join_m, dtype=float).reshape(T)
         sv = self.speed[:, None]
         surv = self.is_survey[None, :]
         dur_survey = self.length_m[None, :] / sv
-        self.task_s = np.where(surv, dur_survey, self.sample_s[None, :] + 0 * sv)
+        dur_sample = self.sample_s[None, :] + self.join_m[None, :] / np.where(sv > 0, sv, np.inf)
+        self.task_s = np.where(surv, dur_survey, dur_sample)
         wh_survey = self.wh_per_m[:, None] * self.length_m[None, :] + self.power_w[None, :] * dur_survey / 3600.0
-        wh_sample = self.power_w * self.sample_s / 3600.0
-        self.task_wh = np.where(surv, wh_survey, wh_sample[None, :] + 0 * sv)
+        wh_sample = self.power_w[None, :] * dur_sample / 3600.0
+        self.task_wh = np.where(surv, wh_survey, wh_sample)
         node_in = np.empty(2 * T, dtype=np.int64)
         node_out = np.empty(2 * T, dtype=np.int64)
         for t, locs in enumerate(self.task_locs):
@@ -92,7 +116,18 @@ class FleetModel:
             node_in[2 * t], node_out[2 * t] = a, b
             node_in[2 * t + 1], node_out[2 * t + 1] = b, a
         self.node_in, self.node_out = node_in, node_out
-        self.D = self.dist.tolist()
+        # a PopUp on every long move into a place a task is at; a depot no task is at is only
+        # ever reached by the move home (POPUP_MARGIN_M: the decoder measures the same geodesic
+        # in its own way, so a move within a metre of the threshold counts as long)
+        task_places = np.zeros(L, dtype=bool)
+        for locs in self.task_locs:
+            task_places[list(locs)] = True
+        into = task_places | ~np.isin(np.arange(L), self.depot)
+        self.popup = (self.dist > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
+        np.fill_diagonal(self.popup, False)
+        fastest = float(self.speed.max()) if V else 0.0
+        self.cost = self.dist + self.popup * (self.popup_s * fastest)
+        self.D = self.cost.tolist()
 
     # -- sizes ---------------------------------------------------------------------------------
     @property
@@ -168,7 +203,7 @@ class FleetModel:
 
     def round_trips(self) -> tuple[np.ndarray, np.ndarray]:
         """(V, T) arrays of round-trip seconds and Wh (inf where the vehicle is not capable)."""
-        d0 = self.dist[self.start[:, None], self.node_in[None, :]] + self.dist[
+        d0 = self.cost[self.start[:, None], self.node_in[None, :]] + self.cost[
             self.node_out[None, :], self.depot[:, None]
         ]  # (V, 2T)
         d = np.minimum(d0[:, 0::2], d0[:, 1::2])
@@ -244,7 +279,7 @@ class FleetModel:
             return diffs
         for name in (
             "speed", "battery_wh", "wh_per_m", "start", "depot", "dist", "is_survey", "power_w",
-            "length_m", "sample_s", "capable", "task_s", "task_wh",
+            "length_m", "sample_s", "capable", "task_s", "task_wh", "join_m", "cost",
         ):
             a, b = getattr(self, name), getattr(other, name)
             if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=atol):
@@ -283,6 +318,9 @@ class FleetModel:
             task_locs=[tuple(index[x] for x in t.locs) for t in tasks],
             comm_s=float(inst.communicate_s),
             blocked=frozenset(parked - {index[v.start] for v in vs}),
+            join_m=np.array([_join_m(t.is_survey, t.payload) for t in tasks], dtype=float),
+            popup_s=dune_timing.POPUP_S,
+            popup_after_m=dune_timing.POPUP_AFTER_M,
         )
 
     @classmethod
@@ -397,7 +435,15 @@ class FleetModel:
             task_locs=task_locs,
             comm_s=comm,
             blocked=frozenset(occupied - {int(s) for s in start}),
+            join_m=np.array([_join_m(bool(survey[t]), payload_of[t]) for t in range(T)], dtype=float),
+            popup_s=dune_timing.POPUP_S,
+            popup_after_m=dune_timing.POPUP_AFTER_M,
         )
+
+
+def _join_m(is_survey: bool, payload: str) -> float:
+    """A task's loiter run-out: samples loiter, but not for data already on board (held)."""
+    return 0.0 if is_survey or payload.startswith(HELD_PAYLOAD_PREFIX) else dune_timing.LOITER_JOIN_M
 
 
 PAIRS_PER_THREAD = 50_000  # below this many pairs a second thread costs more than it saves

@@ -8,6 +8,11 @@ from ..base import RawStep
 from .model import FleetModel
 
 
+def move_s(model: FleetModel, a: int, b: int, speed: float) -> float:
+    """A move's seconds as the decoder times it: transit, and the PopUp at its end if any."""
+    return float(model.dist[a, b]) / speed + model.popup_s * bool(model.popup[a, b])
+
+
 def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]:
     """Per vehicle, in order: moves, surveys / samples, the move home, then one communicate per task.
 
@@ -24,7 +29,7 @@ def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]
         here, t = int(model.start[v]), 0.0
 
         def move(a: int, b: int, t: float, vid: str = vid, sp: float = sp) -> float:
-            d = float(model.dist[a, b]) / sp
+            d = move_s(model, a, b, sp)
             out.append(RawStep(vid, "move", None, names[a], names[b], t, d))
             return t + d
 
@@ -80,6 +85,7 @@ def schedule(model: FleetModel, routes: list[list[int]], gap: float = 0.0) -> li
     next move). Raises ScheduleError when a vehicle must arrive where another stays for good.
     """
     acts: list[list[Timed]] = []
+
     for v, route in enumerate(routes):
         seq: list[Timed] = []
         if route:
@@ -89,13 +95,13 @@ def schedule(model: FleetModel, routes: list[list[int]], gap: float = 0.0) -> li
                 task = node >> 1
                 a, b = int(model.node_in[node]), int(model.node_out[node])
                 if here != a:
-                    seq.append(Timed(v, "move", -1, here, a, float(model.dist[here, a]) / sp))
+                    seq.append(Timed(v, "move", -1, here, a, move_s(model, here, a, sp)))
                 kind = "survey" if model.is_survey[task] else "sample"
                 seq.append(Timed(v, kind, task, a, b, float(model.task_s[v, task])))
                 here = b
             depot = int(model.depot[v])
             if here != depot:
-                seq.append(Timed(v, "move", -1, here, depot, float(model.dist[here, depot]) / sp))
+                seq.append(Timed(v, "move", -1, here, depot, move_s(model, here, depot, sp)))
             seq.extend(Timed(v, "communicate", n >> 1, depot, depot, model.comm_s) for n in route)
         t = 0.0
         for st in seq:
