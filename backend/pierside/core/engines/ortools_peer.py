@@ -26,8 +26,9 @@ import numpy as np
 
 from ..instance import Instance
 from .base import EngineResult, Improvement, ProgressFn
-from .fleet.model import ENERGY_TOL_WH, FleetModel
+from .fleet.model import ENERGY_TOL_WH
 from .fleet.steps import routes_to_steps
+from .peer_nodes import model_or_answer, peer_nodes
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -64,41 +65,22 @@ class OrToolsEngine:
     def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-        m = FleetModel.from_instance(inst)
-        V, T = m.n_vehicles, m.n_tasks
-        if T == 0:
-            return EngineResult("solved", [], first_plan_s=time.perf_counter() - t0)
-        bad = m.diagnose()
-        if bad:
-            return EngineResult("unsolvable", message="; ".join(why for _, why in bad))
+        m, answer = model_or_answer(inst, time.perf_counter() - t0)
+        if answer is not None:
+            return answer
+        V = m.n_vehicles
         ok = m.usable()
-
-        # nodes: V starts, V ends, then task nodes (sample: 1, survey: 2 orientations)
-        node_in = [int(m.start[v]) for v in range(V)] + [int(m.depot[v]) for v in range(V)]
-        node_out = list(node_in)
-        node_task = [-1] * (2 * V)
-        node_code: list[int] = [-1] * (2 * V)  # the fleet model's node id (2t + orientation)
-        groups: list[list[int]] = []
-        for t in range(T):
-            group = []
-            for o in (0, 1) if m.is_survey[t] else (0,):
-                n = 2 * t + o
-                group.append(len(node_in))
-                node_in.append(int(m.node_in[n]))
-                node_out.append(int(m.node_out[n]))
-                node_task.append(t)
-                node_code.append(n)
-            groups.append(group)
-        N = len(node_in)
+        nodes = peer_nodes(m)
+        node_task, node_code, groups = nodes.task, nodes.code, nodes.groups
+        N = nodes.n
         if V * N * N > MAX_MATRIX_ENTRIES:
             return EngineResult(
                 "error",
                 message=f"mission too large for the OR-Tools peer ({V} vehicles x {N} nodes); use the fleet engine",
             )
-        nin, nout = np.array(node_in), np.array(node_out)
-        tasks = np.array(node_task)
+        tasks = node_task
         is_task = tasks >= 0
-        leg = m.cost[nout[:, None], nin[None, :]]  # metres from node i's exit to node j's entry
+        leg = nodes.leg(m)
         svc_s = np.zeros((V, N))
         svc_wh = np.zeros((V, N))
         svc_s[:, is_task] = m.task_s[:, tasks[is_task]] + m.comm_s
@@ -190,7 +172,7 @@ class OrToolsEngine:
                 i = sol.Value(routing.NextVar(i))
             routes.append(r)
         done = {n >> 1 for r in routes for n in r}
-        missing = [m.task_ids[t] for t in range(T) if t not in done]
+        missing = [m.task_ids[t] for t in range(m.n_tasks) if t not in done]
         if missing:
             return EngineResult(
                 "unsolvable",

@@ -27,8 +27,9 @@ import numpy as np
 from ..instance import Instance
 from .base import EngineResult, Improvement, ProgressFn
 from .fleet.bound import trivial_bound
-from .fleet.model import ENERGY_TOL_WH, FleetModel
+from .fleet.model import ENERGY_TOL_WH
 from .fleet.steps import routes_to_steps
+from .peer_nodes import model_or_answer, peer_nodes
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -67,35 +68,17 @@ class PyVrpEngine:
         import pyvrp
         from pyvrp.stop import MaxRuntime
 
-        m = FleetModel.from_instance(inst)
-        V, T = m.n_vehicles, m.n_tasks
-        if T == 0:
-            return EngineResult("solved", [], first_plan_s=time.perf_counter() - t0)
-        bad = m.diagnose()
-        if bad:
-            return EngineResult("unsolvable", message="; ".join(why for _, why in bad))
+        m, answer = model_or_answer(inst, time.perf_counter() - t0)
+        if answer is not None:
+            return answer
+        V = m.n_vehicles
         ok = m.usable()
-
-        # locations: V starts, V ends, then one per client node
-        node_in = [int(m.start[v]) for v in range(V)] + [int(m.depot[v]) for v in range(V)]
-        node_out = list(node_in)
-        node_task = [-1] * (2 * V)
-        node_code = [-1] * (2 * V)
-        groups: list[list[int]] = []
-        for t in range(T):
-            group = []
-            for o in (0, 1) if m.is_survey[t] else (0,):
-                n = 2 * t + o
-                group.append(len(node_in))
-                node_in.append(int(m.node_in[n]))
-                node_out.append(int(m.node_out[n]))
-                node_task.append(t)
-                node_code.append(n)
-            groups.append(group)
-        N = len(node_in)
-        nin, nout, tasks = np.array(node_in), np.array(node_out), np.array(node_task)
+        nodes = peer_nodes(m)
+        node_task, node_code, groups = nodes.task, nodes.code, nodes.groups
+        N = nodes.n
+        tasks = node_task
         is_task = tasks >= 0
-        leg = m.cost[nout[:, None], nin[None, :]]
+        leg = nodes.leg(m)
         big = int(np.ceil(float(m.battery_wh.max()) * ENERGY_SCALE)) * 4 + 1
         durations, energies = [], []
         for v in range(V):

@@ -1,0 +1,64 @@
+"""What the routing peers (OR-Tools, PyVRP) build alike from the fleet engine's model.
+
+Both see a mission as nodes: the V vehicles' starts, then their V ends, then one node per way a
+task can be flown (a sample: one; a survey: two orientations, of which exactly one is visited).
+Both leave a mission early the same way: nothing to do, or a task no vehicle can do at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..instance import Instance
+from .base import EngineResult
+from .fleet.model import FleetModel
+
+
+@dataclass
+class PeerNodes:
+    node_in: np.ndarray  # (N,) the model's location a node is entered at
+    node_out: np.ndarray  # (N,) ... and left from
+    task: np.ndarray  # (N,) the model's task, -1 for starts and ends
+    code: list[int]  # (N,) the fleet model's node id (2t + orientation), -1 for starts and ends
+    groups: list[list[int]]  # per task: its nodes (one of them is visited)
+
+    @property
+    def n(self) -> int:
+        return len(self.node_in)
+
+    def leg(self, m: FleetModel) -> np.ndarray:
+        """(N, N) metres charged from node i's exit to node j's entry (the model's `cost`)."""
+        return m.cost[self.node_out[:, None], self.node_in[None, :]]
+
+
+def peer_nodes(m: FleetModel) -> PeerNodes:
+    V = m.n_vehicles
+    ends = [int(m.start[v]) for v in range(V)] + [int(m.depot[v]) for v in range(V)]
+    node_in, node_out = list(ends), list(ends)
+    task, code = [-1] * (2 * V), [-1] * (2 * V)
+    groups: list[list[int]] = []
+    for t in range(m.n_tasks):
+        group = []
+        for o in (0, 1) if m.is_survey[t] else (0,):
+            n = 2 * t + o
+            group.append(len(node_in))
+            node_in.append(int(m.node_in[n]))
+            node_out.append(int(m.node_out[n]))
+            task.append(t)
+            code.append(n)
+        groups.append(group)
+    return PeerNodes(np.array(node_in), np.array(node_out), np.array(task), code, groups)
+
+
+def model_or_answer(inst: Instance, elapsed_s: float) -> tuple[FleetModel, EngineResult | None]:
+    """The mission's model, and the answer when there is nothing to route (no task, or a task
+    no single vehicle can do: its diagnosis)."""
+    m = FleetModel.from_instance(inst)
+    if m.n_tasks == 0:
+        return m, EngineResult("solved", [], first_plan_s=elapsed_s)
+    bad = m.diagnose()
+    if bad:
+        return m, EngineResult("unsolvable", message="; ".join(why for _, why in bad))
+    return m, None
