@@ -3,9 +3,9 @@
 A fleet keeps one `simulator.StepRecord` per plan step (keyed (plan number, step index)) and a
 list of the plans switched in (`plans`, each with its `offset_s`). From those alone come the
 progress, the makespans and the prediction the executive shows and alerts on; the functions here
-are that arithmetic, so both fleets answer the same way. `FleetSimulator` has the same logic
-inline today (its methods can call these with its own records, plans, time and vehicle states;
-this module imports nothing of the simulator at run time, so the simulator may import it).
+are that arithmetic, so both fleets answer the same way: `FleetSimulator`'s methods call these
+with its own records, plans, time and vehicle states (this module imports nothing of the
+simulator at run time, so the simulator may import it).
 """
 
 from __future__ import annotations

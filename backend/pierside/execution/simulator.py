@@ -633,58 +633,21 @@ class FleetSimulator:
     def discrepancy(self) -> list[dict[str, Any]]:
         return discrepancy_table(r for r in self.records.values())
 
+    # the ledger's arithmetic, over the simulator's own records, plans, clock and vehicle states
     def progress(self) -> dict[str, Any]:
-        cur = [r for r in self.records.values() if r.plan_no == len(self.plans) - 1]
-        done = sum(1 for r in cur if r.status == "done")
-        return {"steps_done": done, "steps_total": len(cur),
-                "fraction": round(done / len(cur), 4) if cur else 1.0,
-                "delivered_tasks": sorted(self.delivered()),
-                "tasks_total": len(self.mission.tasks)}
+        return ledger.progress(self.records, self.plans, self.delivered(), len(self.mission.tasks))
 
     def planned_makespan(self) -> float:
-        cur = [r for r in self.records.values() if r.plan_no == len(self.plans) - 1]
-        offset = self.plans[-1]["offset_s"] if self.plans else 0.0
-        return max((r.planned_end_s for r in cur), default=offset)
+        return ledger.planned_makespan(self.records, self.plans)
 
     def actual_makespan(self) -> float:
-        return max((r.actual_end_s for r in self.records.values() if r.actual_end_s is not None), default=0.0)
+        return ledger.actual_makespan(self.records)
 
     def predict(self, factors: dict[str, float] | None = None) -> dict[str, Any]:
         """Predicted end of every vehicle's part, scaling the remaining planned durations by
         `factors` (per action type; default 1). In a timed plan a step also waits for its start."""
-        f = factors or {}
-        no = len(self.plans) - 1
-        per: dict[str, dict[str, float]] = {}
-        for vid, v in self.vehicles.items():
-            recs = sorted((r for r in self.records.values() if r.plan_no == no and r.vehicle == vid),
-                          key=lambda r: (r.planned_start_s, r.step))
-            planned_end = max((r.planned_end_s for r in recs), default=self.t)
-            t = self.t
-            end = None
-            for r in recs:
-                k = f.get(r.action, 1.0)
-                if r.status == "done":
-                    end = r.actual_end_s
-                    continue
-                if r.status in ("abandoned", "cancelled"):
-                    continue
-                if v.status != "active":
-                    break
-                if r.status == "running":
-                    elapsed = t - (r.actual_start_s or t)
-                    t += max(r.planned_duration_s * k - elapsed, 0.0)
-                else:
-                    if self.timed:
-                        t = max(t, r.planned_start_s)
-                    t += r.planned_duration_s * k
-                end = t
-            end = self.t if end is None else end
-            per[vid] = {"predicted_end_s": round(end, 3), "planned_end_s": round(planned_end, 3),
-                        "predicted_delay_s": round(end - planned_end, 3)}
-        pm = max((p["predicted_end_s"] for p in per.values()), default=self.t)
-        planned = self.planned_makespan()
-        return {"vehicles": per, "predicted_makespan_s": round(pm, 3), "planned_makespan_s": round(planned, 3),
-                "predicted_delay_s": round(pm - planned, 3)}
+        return ledger.predict(self.records, self.plans, self.t, self.vehicles,
+                              lambda vid: self.vehicles[vid].status == "active", timed=self.timed, factors=factors)
 
     # -- restart ------------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
