@@ -42,6 +42,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "backend"))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from local import free_port, pct  # noqa: E402
+
 from pierside.execution.imc_link import ImcLink  # noqa: E402
 
 DUNE_DIR = Path(os.environ.get("PIERSIDE_DUNE_DIR", ROOT.parent / "shared" / "dune"))
@@ -72,17 +74,6 @@ def mission() -> dict:
                           "point": [lon + 0.0015 * (j + 1), lat - 0.0006 * (j % 2)]})
     return {"name": "imc-load", "vehicles": vehicles, "tasks": tasks,
             "settings": {"communicate_s": 30, "sample_s": 60}}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pct(xs: list[float], p: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, max(0, round(p / 100 * (len(xs) - 1))))] if xs else float("nan")
 
 
 async def measure(duration: float, warmup: float, mult: float) -> dict[str, object]:

@@ -20,71 +20,20 @@ import argparse
 import asyncio
 import contextlib
 import json
-import os
 import signal
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 
 import httpx
 import websockets
+from local import LocalServer, pct
 
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "load-test-operator-" + "x" * 16
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 HARD_STOP_S = 600  # whatever the arguments, nothing runs longer than this
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pct(xs: list[float], p: float) -> float:
-    if not xs:
-        return float("nan")
-    xs = sorted(xs)
-    k = min(len(xs) - 1, max(0, round(p / 100 * (len(xs) - 1))))
-    return xs[k]
-
-
-class Server:
-    def __init__(self, data: Path, max_solves: int, max_queue: int) -> None:
-        self.port = free_port()
-        self.base = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(self.port),
-               "PIERSIDE_DATA_DIR": str(data), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
-               "PIERSIDE_MAX_SOLVES": str(max_solves), "PIERSIDE_MAX_QUEUE": str(max_queue)}
-        env.pop("PIERSIDE_DATABASE_URL", None)
-        self.log = open(data.parent / "server.log", "wb")  # noqa: SIM115
-        self.proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], cwd=ROOT, env=env, stdout=self.log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 60:
-            if self.proc.poll() is not None:
-                raise SystemExit(f"the server exited with {self.proc.returncode}")
-            with contextlib.suppress(OSError), urllib.request.urlopen(self.base + "/api/health", timeout=2) as r:
-                if r.status == 200:
-                    return
-            time.sleep(0.2)
-        raise SystemExit("the server did not come up within 60 s")
-
-    def stop(self) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.proc.pid, signal.SIGTERM)
-        try:
-            self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(15)
-        self.log.close()
 
 
 class RawHttp:
@@ -184,7 +133,7 @@ async def planner(client: httpx.AsyncClient, mission_id: str, until: float, time
             errors.append(f"plan: {r.status_code} {r.text[:80]}")
 
 
-async def run(args: argparse.Namespace, server: Server) -> dict:
+async def run(args: argparse.Namespace, server: LocalServer) -> dict:
     mission = json.loads((ROOT / "domains" / "examples" / "paper-example.json").read_text())
     limits = httpx.Limits(max_connections=args.planners + 8, max_keepalive_connections=args.planners + 8)
     async with httpx.AsyncClient(base_url=server.base, limits=limits, timeout=60) as client:
@@ -275,7 +224,9 @@ def main() -> None:
     args.missions = max(2, args.missions)
     signal.alarm(HARD_STOP_S)  # the last resort: SIGALRM ends this process
     with tempfile.TemporaryDirectory(prefix="pierside-load-") as tmp:
-        server = Server(Path(tmp) / "data", args.max_solves, args.max_queue)
+        data = Path(tmp) / "data"
+        server = LocalServer(data, TOKEN, Path(tmp) / "server.log",
+                             {"PIERSIDE_MAX_SOLVES": str(args.max_solves), "PIERSIDE_MAX_QUEUE": str(args.max_queue)})
         try:
             res = asyncio.run(run(args, server))
         finally:

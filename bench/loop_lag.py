@@ -23,7 +23,6 @@ import asyncio
 import contextlib
 import dataclasses
 import json
-import socket
 import sys
 import tempfile
 import time
@@ -32,23 +31,13 @@ from pathlib import Path
 import httpx
 import uvicorn
 import websockets
+from local import free_port, pct
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 TOKEN = "loop-lag-operator-" + "x" * 16
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SAMPLE_S = 0.010
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pct(xs: list[float], p: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, max(0, round(p / 100 * (len(xs) - 1))))] if xs else float("nan")
 
 
 async def sample_lag(until: float, out: list[float]) -> None:
