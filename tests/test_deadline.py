@@ -9,6 +9,8 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from conftest import load_example
 from pierside.core import planner
 from pierside.core.deadline import (
@@ -23,8 +25,8 @@ from pierside.core.engines import registry
 from pierside.core.engines.base import EngineResult
 from pierside.core.engines.fleet import bound as fleet_bound
 from pierside.core.engines.fleet.engine import FleetEngine
-from pierside.core.engines.fleet.model import FleetModel
-from pierside.core.instance import compile_mission
+from pierside.core.engines.fleet.model import FleetModel, ModelTimeout
+from pierside.core.instance import CompileTimeout, compile_mission
 from pierside.models.mission import Mission
 
 
@@ -50,15 +52,18 @@ class _Recorder:
     name = "recorder"
     description = "test"
 
-    def __init__(self, proves: bool) -> None:
+    def __init__(self, proves: bool, busy_until: Deadline | None = None) -> None:
         self.proves_unsolvable = proves
         self.limits: list[float] = []
+        self.busy_until = busy_until  # searches (in vain) until then, whatever its limit
 
     def probe(self) -> tuple[bool, str]:
         return True, "test"
 
     def solve(self, inst, time_limit_s, on_progress=None) -> EngineResult:  # noqa: ANN001
         self.limits.append(time_limit_s)
+        while self.busy_until is not None and not self.busy_until.expired():
+            time.sleep(0.01)
         return EngineResult("timeout", message="nothing found")
 
 
@@ -85,13 +90,13 @@ def test_engines_that_cannot_prove_leave_time_for_the_diagnosis(monkeypatch) -> 
 
 
 def test_a_diagnosis_without_time_left_says_so(monkeypatch) -> None:
-    rec = _Recorder(proves=True)
+    due = Deadline.after(1.0)
+    rec = _Recorder(proves=True, busy_until=due)
     monkeypatch.setattr(registry, "get", lambda name: rec)
     monkeypatch.setattr(registry, "auto_engine", lambda: "recorder")
     mission = Mission.model_validate(load_example("paper-example.json"))
-    # a deadline already past: the engine still runs (and fails), the diagnosis is not attempted
-    out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, bound=False,
-                               deadline=Deadline(time.monotonic() - 1.0))
+    # the engine uses the whole deadline (and fails): the diagnosis is not attempted
+    out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, bound=False, deadline=due)
     assert out.plan.status == "timeout"
     assert out.plan.diagnosis is not None and "not diagnosed" in out.plan.diagnosis.summary
     assert len(rec.limits) == 1  # no relaxed mission was planned
@@ -142,3 +147,52 @@ def test_fleet_engine_reads_the_planners_bound_job(monkeypatch) -> None:
     # the engine alone still computes its own
     FleetEngine().solve(compile_mission(mission), 0.5)
     assert len(calls) == 2
+
+
+def test_a_model_not_built_by_its_deadline_is_abandoned() -> None:
+    inst = compile_mission(Mission.model_validate(load_example("paper-example.json")))
+    with pytest.raises(ModelTimeout):
+        FleetModel.from_instance(inst, stop_at=time.perf_counter() - 1.0)
+    # a deadline still ahead changes nothing
+    assert FleetModel.from_instance(inst, stop_at=time.perf_counter() + 600).differences(
+        FleetModel.from_instance(inst)) == []
+
+
+def test_a_mission_not_compiled_by_its_deadline_is_abandoned() -> None:
+    mission = Mission.model_validate(load_example("paper-example.json"))
+    assert any(t.type == "survey" for t in mission.tasks)
+    with pytest.raises(CompileTimeout):
+        compile_mission(mission, stop_at=time.perf_counter() - 1.0)
+
+
+def test_no_time_left_answers_timeout_without_planning(monkeypatch) -> None:
+    rec = _Recorder(proves=True)
+    monkeypatch.setattr(registry, "get", lambda name: rec)
+    mission = Mission.model_validate(load_example("paper-example.json"))
+    # compiling, then building the model (for the bound and the engine) stop at the deadline
+    compile_at = planner.compile_mission
+    for stage in ("compile", "model"):
+        if stage == "model":  # the deadline passes just after compiling
+            monkeypatch.setattr(planner, "compile_mission", lambda m, stop_at=None: compile_at(m))
+        out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, diagnose=True,
+                                   deadline=Deadline(time.monotonic() - 1.0))
+        assert out.plan.status == "timeout"
+        assert out.plan.message is not None and out.plan.message.startswith("no time left to plan"), stage
+        assert ("compiling the mission took" in out.plan.message) == (stage == "model")
+        assert rec.limits == []  # the engine was not started
+        assert not out.plan.steps
+
+
+def test_fleet_engine_plans_on_the_bound_jobs_model(monkeypatch) -> None:
+    built: list[int] = []
+    real = FleetModel.from_instance.__func__
+
+    def counting(cls, inst, stop_at=None):  # noqa: ANN001
+        built.append(1)
+        return real(cls, inst, stop_at)
+
+    monkeypatch.setattr(FleetModel, "from_instance", classmethod(counting))
+    mission = Mission.model_validate(load_example("paper-example.json"))
+    out = planner.plan_mission(mission, engine="fleet", time_limit_s=2.0, diagnose=False)
+    assert out.plan.status == "solved" and out.plan.check is not None and out.plan.check.valid
+    assert len(built) == 1  # built once, for the bound job, and read by the engine

@@ -8,6 +8,7 @@ energy is computed in one place. Names of locations are the ones the plan docume
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -154,8 +155,16 @@ class _LocationBook:
         return name
 
 
-def compile_mission(mission: Mission) -> Instance:
-    """Turn a validated mission into an Instance. Raises ValueError for geometry it cannot cover."""
+class CompileTimeout(TimeoutError):
+    """The mission was not compiled by its deadline."""
+
+
+def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
+    """Turn a validated mission into an Instance. Raises ValueError for geometry it cannot cover.
+
+    `stop_at` (time.perf_counter()): the surveys' coverage paths, nearly all of the time this
+    takes (~1 ms each, several on a loaded machine), are abandoned then with `CompileTimeout`.
+    """
     frame = LocalFrame.around(v.depot for v in mission.vehicles)
     catalogue = mission.catalogue()
     book = _LocationBook()
@@ -187,6 +196,8 @@ def compile_mission(mission: Mission) -> Instance:
     tasks: dict[str, TaskInfo] = {}
     for t in mission.tasks:
         spec = catalogue[t.payload]
+        if stop_at is not None and isinstance(t, SurveyTask) and time.perf_counter() > stop_at:
+            raise CompileTimeout(f"compiling the mission's {len(mission.tasks)} tasks was not done in time")
         if isinstance(t, SampleTask):
             loc = book.add(f"{t.id}-point", t.point)
             tasks[t.id] = TaskInfo(

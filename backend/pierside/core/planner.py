@@ -111,7 +111,10 @@ def _plan(
     if name is None:
         return finish("error", engine, "no planning engine can run on this server")
     try:
-        inst = compile_mission(mission)
+        inst = compile_mission(mission, stop_at=time.perf_counter() + due.left() - finish_reserve_s(len(mission.tasks)))
+    except TimeoutError as e:  # the limit is kept: nothing planned
+        lap("compile_s")
+        return finish("timeout", name, f"no time left to plan: {e}")
     except ValueError as e:
         return finish("error", name, f"cannot compile the mission: {e}")
     locations = {n: loc.lonlat for n, loc in inst.locations.items()}
@@ -142,7 +145,16 @@ def _plan(
     # and is stopped, marked "timeout", when it is not done by the time the answer is due
     # held until the engine's first plan (its first progress report) or BOUND_HOLD_SHARE of its
     # budget: building the relaxation holds the GIL and would slow the first plan down
-    job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit) if with_bound else None
+    try:
+        # the bound job builds the fleet model (the engine reads it too), by when the engine
+        # should stop: with nothing left of the deadline there is no point in starting
+        stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
+        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit, stop_at)
+               if with_bound else None)
+    except TimeoutError as e:  # the model was not built in time: the limit is kept, nothing planned
+        lap("bound_start_s")
+        return finish("timeout", name, f"no time left to plan: {e} (compiling the mission took "
+                      f"{timings['compile_s']:g} s of the time limit)", locations=locations)
     lap("bound_start_s")
     limit = engine_limit()  # starting the bound took time (it builds the fleet model: ~0.2 s at 500 tasks)
 
@@ -198,13 +210,15 @@ def _plan(
     return finish(result.status, name, result.message, diagnosis=diag, **common)
 
 
-def _start_bound(inst: Instance, budget_s: float, hold_s: float) -> BoundJob | None:
+def _start_bound(inst: Instance, budget_s: float, hold_s: float, stop_at: float) -> BoundJob | None:
+    """The shared bound job for `inst` (None without OR-Tools). Raises TimeoutError when its
+    model is not built by `stop_at` (time.perf_counter())."""
     try:
         from .engines.fleet.bound import start_shared_job
         from .engines.fleet.model import FleetModel
     except ImportError:
         return None
-    return start_shared_job(inst, FleetModel.from_instance(inst), budget_s, hold_s)
+    return start_shared_job(inst, FleetModel.from_instance(inst, stop_at), budget_s, hold_s)
 
 
 def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, due: Deadline) -> Diagnosis:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -292,7 +293,10 @@ class FleetModel:
 
     # -- builders --------------------------------------------------------------------------------
     @classmethod
-    def from_instance(cls, inst: Instance) -> FleetModel:
+    def from_instance(cls, inst: Instance, stop_at: float | None = None) -> FleetModel:
+        """The model of a compiled mission. `stop_at` (time.perf_counter()): the distance matrix,
+        most of the time this takes (0.2 s at 500 tasks, 0.5-1 s at 1,000 on a loaded machine), is
+        abandoned then, with `ModelTimeout`, so a short time limit is kept."""
         loc_names = list(inst.locations)
         index = {name: i for i, name in enumerate(loc_names)}
         vids = list(inst.active_vehicles)
@@ -308,7 +312,7 @@ class FleetModel:
             depot=np.array([index[v.depot] for v in vs], dtype=np.int64),
             payloads=[frozenset(v.payloads) for v in vs],
             loc_names=loc_names,
-            dist=_distance_matrix([inst.locations[n].lonlat for n in loc_names]),
+            dist=_distance_matrix([inst.locations[n].lonlat for n in loc_names], stop_at),
             task_ids=[t.id for t in tasks],
             is_survey=np.array([t.is_survey for t in tasks], dtype=bool),
             task_payload=[t.payload for t in tasks],
@@ -447,13 +451,20 @@ def _join_m(is_survey: bool, payload: str) -> float:
 
 
 PAIRS_PER_THREAD = 50_000  # below this many pairs a second thread costs more than it saves
+PAIRS_PER_CHUNK = 40_000  # with a deadline, it is looked at after each this many pairs (~30 ms)
 
 
-def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
+class ModelTimeout(TimeoutError):
+    """The model was not built by its deadline."""
+
+
+def _distance_matrix(lonlats: list[tuple[float, float]], stop_at: float | None = None) -> np.ndarray:
     """All-pairs geodesic distances (WGS84), vectorised pyproj calls.
 
     pyproj's `Geod.inv` releases the GIL, so a large matrix (264k pairs, ~0.15 s at 500 tasks)
-    is split between two threads and takes about half the time on two cores.
+    is split between two threads and takes about half the time on two cores. With `stop_at`
+    (time.perf_counter()) each thread works in chunks and gives up once it has passed:
+    `ModelTimeout`.
     """
     from ...geo import GEOD
 
@@ -468,8 +479,16 @@ def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
         return out
     d = np.empty(i.size)
 
+    late = threading.Event()
+
     def part(a: int, b: int) -> None:
-        d[a:b] = GEOD.inv(lon[i[a:b]], lat[i[a:b]], lon[j[a:b]], lat[j[a:b]])[2]
+        step = max(1, b - a) if stop_at is None else PAIRS_PER_CHUNK
+        for c in range(a, b, step):
+            if stop_at is not None and (late.is_set() or time.perf_counter() > stop_at):
+                late.set()
+                return
+            e = min(b, c + step)
+            d[c:e] = GEOD.inv(lon[i[c:e]], lat[i[c:e]], lon[j[c:e]], lat[j[c:e]])[2]
 
     if i.size < 2 * PAIRS_PER_THREAD:
         part(0, i.size)
@@ -479,6 +498,8 @@ def _distance_matrix(lonlats: list[tuple[float, float]]) -> np.ndarray:
         other.start()
         part(0, half)
         other.join()
+    if late.is_set():
+        raise ModelTimeout(f"the distance matrix of {n} places was not done in time")
     out[i, j] = d
     out[j, i] = d
     return out
