@@ -80,6 +80,16 @@ class CoveragePlan:
 # ----------------------------------------------------------------------------- public API
 
 
+
+# a ring's vertices shifted by one (np.roll, without its generality: it costs ~20 us a call, and
+# compiling a 500-survey mission makes ~1,500 of them)
+def _prev(a: np.ndarray) -> np.ndarray:
+    return np.concatenate((a[-1:], a[:-1]))
+
+
+def _next(a: np.ndarray) -> np.ndarray:
+    return np.concatenate((a[1:], a[:1]))
+
 def coverage_fraction(path: Sequence[Sequence[float]], poly: Polygon, swath_m: float) -> float:
     """Fraction of ``poly``'s area inside ``path`` buffered by swath/2 with flat caps."""
     pts = _dedupe(np.asarray(path, dtype=float).reshape(-1, 2))
@@ -201,7 +211,7 @@ def _min_width_axes(poly: Polygon) -> tuple[np.ndarray, np.ndarray, float]:
     u is signed so the heading atan2(ux, uy) falls in [0, 180).
     """
     pts = np.asarray(poly.convex_hull.exterior.coords)[:-1]
-    edges = np.roll(pts, -1, axis=0) - pts
+    edges = _next(pts) - pts
     lens = np.hypot(edges[:, 0], edges[:, 1])
     dirs = edges[lens > 0] / lens[lens > 0, None]
     normals = np.column_stack([-dirs[:, 1], dirs[:, 0]])
@@ -366,7 +376,7 @@ def _event_levels(rot: Polygon, tol: float) -> np.ndarray:
     levels = []
     for ring in [rot.exterior, *rot.interiors]:
         b = np.asarray(ring.coords)[:-1, 1]
-        prev, nxt = np.roll(b, 1), np.roll(b, -1)
+        prev, nxt = _prev(b), _next(b)
         through = ((prev < b) & (b < nxt)) | ((prev > b) & (b > nxt))
         levels.append(b[~through])
     lv = np.unique(np.concatenate(levels))
@@ -672,7 +682,7 @@ def _reflex_vertices(rot: Polygon) -> np.ndarray:
     out = []
     for ring in [g.exterior, *g.interiors]:
         c = np.asarray(ring.coords)[:-1]
-        d0, d1 = c - np.roll(c, 1, axis=0), np.roll(c, -1, axis=0) - c
+        d0, d1 = c - _prev(c), _next(c) - c
         cross = d0[:, 0] * d1[:, 1] - d0[:, 1] * d1[:, 0]
         out.append(c[cross < -1e-12 * np.hypot(*d0.T) * np.hypot(*d1.T)])
     return np.concatenate(out)
