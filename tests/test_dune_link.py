@@ -9,11 +9,11 @@ DUNE started here is stopped by its PID in the fixture.
 from __future__ import annotations
 
 import asyncio
-import time
 
 import pytest
 from dune_harness import start_vehicles, stop_vehicles
 from requirements import require
+from waiting import until
 
 from pierside.core.planner import plan_mission
 from pierside.execution.fleet import DispatchError, FleetOptions
@@ -48,17 +48,6 @@ def mission() -> Mission:
                                    "settings": {"communicate_s": 20, "sample_s": 30}})
 
 
-async def _until(cond, timeout, step=None) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if step is not None:
-            step()
-        if cond():
-            return True
-        await asyncio.sleep(0.1)
-    return cond()
-
-
 async def _dispatch(fleet: ImcFleet) -> list[str]:
     """Dispatch as an operator would: a refusal right after DUNE's start ("CPU usage is too high") is sent again."""
     refusals = []
@@ -84,13 +73,13 @@ def test_dune_runs_exported_plans_to_completion_and_stops(dune):
         link = ImcLink(LINK, [("127.0.0.1", 6002 + k) for k in VEHICLES], 0x4F50)
         await link.start()
         try:
-            assert await _until(lambda: all(link.system_named(n) for n in names.values()), 30.0), link.stats
+            assert await until(lambda: all(link.system_named(n) for n in names.values()), 30.0), link.stats
             systems = {vid: link.system_named(n) for vid, n in names.items()}
             assert systems["noptilus-1"].imc_id == 0x001A and systems["noptilus-2"].imc_id == 0x001B
             assert systems["noptilus-1"].address == "127.0.0.1:6005"
             for s in systems.values():
-                assert await _until(lambda s=s: s.position is not None and s.op_mode == "SERVICE", 30.0), s
-                assert await _until(lambda s=s: s.entities is not None, 15.0)
+                assert await until(lambda s=s: s.position is not None and s.op_mode == "SERVICE", 30.0), s
+                assert await until(lambda s=s: s.entities is not None, 15.0)
                 assert "Daemon" in s.entities
             assert systems["noptilus-2"].position == pytest.approx(VEHICLES[4][2], abs=0.002)
             assert link.stats["skipped"] > 10 * link.stats["decoded"]  # DUNE's flood, dropped on the header
@@ -108,7 +97,7 @@ def test_dune_runs_exported_plans_to_completion_and_stops(dune):
                     if e["kind"] == "start":
                         seen_steps.add(e["step"])
 
-            assert await _until(lambda: fleet.done, 180.0, step), (fleet.vehicle_views(), fleet.failure)
+            assert await until(lambda: fleet.done, 180.0, step), (fleet.vehicle_views(), fleet.failure)
             assert fleet.failure is None, fleet.failure
             assert seen_steps == set(range(len(plan.steps)))  # every step's maneuver reported by DUNE
             recs = list(fleet.records.values())
@@ -122,18 +111,18 @@ def test_dune_runs_exported_plans_to_completion_and_stops(dune):
             assert fleet.delivered() == {"ctd-noptilus-1", "ctd-noptilus-2"}
             assert sum(1 for n in fleet.drain_notices() if n["kind"] == "plan_completed") == 2
             # PlanControl "plan completed" may come a moment before the PlanControlState that says so
-            assert await _until(lambda: all(s.plan.last_outcome == "SUCCESS" and s.plan.state != "EXECUTING"
+            assert await until(lambda: all(s.plan.last_outcome == "SUCCESS" and s.plan.state != "EXECUTING"
                                             for s in systems.values()), 10.0), [s.plan for s in systems.values()]
 
             # again, and STOP both once they run
             plan2 = plan.model_copy(update={"id": plan.id + "-2"})
             fleet2 = ImcFleet(plan2, m, opts, link)
             await _dispatch(fleet2)
-            assert await _until(lambda: all(s.plan.state == "EXECUTING" and s.plan.plan_id.startswith(plan2.id)
+            assert await until(lambda: all(s.plan.state == "EXECUTING" and s.plan.plan_id.startswith(plan2.id)
                                             for s in systems.values()), 20.0, lambda: fleet2.advance(0, 0))
             await fleet2.hold()
             assert fleet2.done
-            assert await _until(lambda: all(s.plan.state != "EXECUTING" for s in systems.values()), 20.0)
+            assert await until(lambda: all(s.plan.state != "EXECUTING" for s in systems.values()), 20.0)
             assert any(r.status in ("abandoned", "cancelled") for r in fleet2.records.values())
         finally:
             await link.close()

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable, Iterator
 
 import pytest
 from imc_standin import VehicleStandIn
+from waiting import until
 
 from pierside.core.planner import plan_mission
 from pierside.execution import imc_export
@@ -44,17 +46,6 @@ def solved() -> tuple[PlanDocument, Mission]:
 
 def run(coro):
     return asyncio.run(coro)
-
-
-async def until(cond: Callable[[], bool], timeout: float = 20.0, step: Callable[[], None] | None = None) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if step is not None:
-            step()
-        if cond():
-            return True
-        await asyncio.sleep(0.05)
-    return cond()
 
 
 class Rig:
@@ -386,14 +377,35 @@ def test_contact_lost_and_regained_then_abort_stops(solved):
     run(go())
 
 
+@contextlib.contextmanager
+def kept_standins(mult: float) -> Iterator[tuple[VehicleStandIn, VehicleStandIn]]:
+    """Two stand-ins that outlive a link (the vehicles run on while the server restarts)."""
+    a = standin("auv-a", 0x0101, mult=mult)
+    b = standin("auv-b", 0x0102, mult=mult)
+    try:
+        yield a, b
+    finally:
+        a.close()
+        b.close()
+
+
+@contextlib.asynccontextmanager
+async def second_link(a: VehicleStandIn, b: VehicleStandIn) -> AsyncIterator[ImcLink]:
+    """A new link on the same port, as the restarted server has; closed at the end."""
+    link2 = ImcLink(("127.0.0.1", LINK_PORT), [a.address, b.address], OWN_ID)
+    await link2.start()
+    try:
+        yield link2
+    finally:
+        await link2.close()
+
+
 def test_snapshot_restore_goes_on_without_redispatch(solved):
     plan, mission = solved
     opts = FleetOptions(kind="imc", time_scale=20, bindings=bindings())
 
     async def go():
-        a = standin("auv-a", 0x0101, mult=20)
-        b = standin("auv-b", 0x0102, mult=20)
-        try:
+        with kept_standins(20) as (a, b):
             async with Rig(a, b, keep_standins=True) as rig:
                 fleet = ImcFleet(plan, mission, opts, rig.link)
                 await fleet.dispatch()
@@ -403,9 +415,7 @@ def test_snapshot_restore_goes_on_without_redispatch(solved):
                 done_before = {k: r.to_dict() for k, r in fleet.records.items() if r.status == "done"}
             # the server is down a moment (the stand-ins run on), then a new link on the same port
             await asyncio.sleep(1.0)
-            link2 = ImcLink(("127.0.0.1", LINK_PORT), [a.address, b.address], OWN_ID)
-            await link2.start()
-            try:
+            async with second_link(a, b) as link2:
                 starts = len(a.requests) + len(b.requests)
                 # the executive may hand only the kind: bindings and time scale come from the snapshot
                 fleet2 = ImcFleet.restore(snap, [(plan, mission)], FleetOptions(kind="imc"), link2)
@@ -419,11 +429,6 @@ def test_snapshot_restore_goes_on_without_redispatch(solved):
                 assert all(r.status == "done" for r in fleet2.records.values())
                 assert fleet2.delivered() == {"ctd-1", "ctd-2"}
                 assert fleet2.t >= snap["sim_time_s"]
-            finally:
-                await link2.close()
-        finally:
-            a.close()
-            b.close()
     run(go())
 
 
@@ -435,9 +440,7 @@ def test_restore_folds_in_what_was_stored_after_the_snapshot(solved):
     opts = FleetOptions(kind="imc", time_scale=20, bindings=bindings())
 
     async def go():
-        a = standin("auv-a", 0x0101, mult=20)
-        b = standin("auv-b", 0x0102, mult=20)
-        try:
+        with kept_standins(20) as (a, b):
             async with Rig(a, b, keep_standins=True) as rig:
                 fleet = ImcFleet(plan, mission, opts, rig.link)
                 await fleet.dispatch()
@@ -451,9 +454,7 @@ def test_restore_folds_in_what_was_stored_after_the_snapshot(solved):
 
                 assert await until(lambda: any(r.status == "done" for r in fleet.records.values()), 60.0, step)
                 stored = {k: r.to_dict() for k, r in fleet.records.items() if r.status != "pending"}
-            link2 = ImcLink(("127.0.0.1", LINK_PORT), [a.address, b.address], OWN_ID)
-            await link2.start()
-            try:
+            async with second_link(a, b) as link2:
                 fleet2 = ImcFleet.restore(snap, [(plan, mission)], FleetOptions(kind="imc"), link2)
                 assert fleet2.fold_in(later) is True
                 for k, d in stored.items():
@@ -472,11 +473,6 @@ def test_restore_folds_in_what_was_stored_after_the_snapshot(solved):
                 done_keys = {(d["plan_id"], d["step"]) for d in stored.values() if d["status"] == "done"}
                 assert not [e for e in said if (e["plan_id"], e["step"]) in done_keys], said
                 assert all(r.status == "done" for r in fleet2.records.values())
-            finally:
-                await link2.close()
-        finally:
-            a.close()
-            b.close()
     run(go())
 
 

@@ -38,46 +38,55 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="session")
-def server(tmp_path_factory) -> Iterator[str]:
-    require("console")
+@contextlib.contextmanager
+def start_server(work: Path, env: dict[str, str] | None = None, timeout_s: float = 60.0) -> Iterator[str]:
+    """The real server (`python -m pierside.api`, SQLite in work/data, the built console) on
+    127.0.0.1 and a free port, answering /api/health; its base URL; stopped by its id at the end.
+    `env` adds settings (an IMC link, its peers)."""
     port = _free_port()
-    data = tmp_path_factory.mktemp("e2e-data")
-    env = {
+    data = work / "data"
+    data.mkdir(parents=True, exist_ok=True)
+    full = {
         **os.environ,
         "PIERSIDE_HOST": "127.0.0.1",
         "PIERSIDE_PORT": str(port),
         "PIERSIDE_DATA_DIR": str(data),
         "PIERSIDE_OPERATOR_TOKEN": TOKEN,
         "PIERSIDE_FRONTEND_DIST": str(DIST),
+        **(env or {}),
     }
-    env.pop("PIERSIDE_DATABASE_URL", None)
-    log = open(data / "server.log", "w")  # noqa: SIM115 - closed below
-    proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], env=env, stdout=log, stderr=subprocess.STDOUT,
-                            cwd=str(ROOT))
-    base = f"http://127.0.0.1:{port}/"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            break
-        with contextlib.suppress(OSError), urllib.request.urlopen(base + "api/health", timeout=2) as r:
-            if r.status == 200:
-                break
-        time.sleep(0.3)
-    else:
-        proc.terminate()
-        pytest.fail(f"the server did not answer on {base}: {(data / 'server.log').read_text()[-2000:]}")
-    if proc.poll() is not None:
-        pytest.fail(f"the server exited: {(data / 'server.log').read_text()[-2000:]}")
-    try:
-        yield base
-    finally:
-        proc.terminate()
+    full.pop("PIERSIDE_DATABASE_URL", None)
+    log_path = work / "server.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], env=full, stdout=log,
+                                stderr=subprocess.STDOUT, cwd=str(ROOT))
+        base = f"http://127.0.0.1:{port}/"
         try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+            deadline = time.monotonic() + timeout_s
+            while True:
+                if proc.poll() is not None:
+                    pytest.fail(f"the server exited: {log_path.read_text()[-2000:]}")
+                with contextlib.suppress(OSError), urllib.request.urlopen(base + "api/health", timeout=2) as r:
+                    if r.status == 200:
+                        break
+                if time.monotonic() > deadline:
+                    pytest.fail(f"the server did not answer on {base}: {log_path.read_text()[-2000:]}")
+                time.sleep(0.3)
+            yield base
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=15)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory) -> Iterator[str]:
+    require("console")
+    with start_server(tmp_path_factory.mktemp("e2e")) as base:
+        yield base
 
 
 @pytest.fixture(scope="session")
@@ -171,15 +180,26 @@ class Console:
         return self.page.evaluate("window.pierside.plan")
 
 
-@pytest.fixture
-def console(server, browser) -> Iterator[Console]:
+@contextlib.contextmanager
+def console_page(browser, base: str, timeout_ms: float = 20_000,
+                 navigation_timeout_ms: float | None = None) -> Iterator[Console]:
+    """A fresh browser context on the console at `base`; at the end no request may have left
+    the machine and the page may have raised nothing."""
     ctx = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
     page = ctx.new_page()
-    page.set_default_timeout(20_000)
-    c = Console(page, server)
+    page.set_default_timeout(timeout_ms)
+    if navigation_timeout_ms is not None:
+        page.set_default_navigation_timeout(navigation_timeout_ms)
+    c = Console(page, base)
     try:
         yield c
         assert c.outside == [], f"requests left the machine: {c.outside}"
         assert c.errors == [], f"the page raised: {c.errors}"
     finally:
         ctx.close()
+
+
+@pytest.fixture
+def console(server, browser) -> Iterator[Console]:
+    with console_page(browser, server) as c:
+        yield c

@@ -11,12 +11,9 @@ Every DUNE and the server are stopped by their PID in the fixture. Loopback only
 
 from __future__ import annotations
 
-import contextlib
 import os
 import subprocess
-import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,7 +22,7 @@ from dune_harness import start_vehicles, stop_vehicles
 from requirements import require
 from test_dune_fleet import OVERLOAD, PHASE1, TRANSIENT, Overloaded, overload_retried, short_mission
 
-from e2e.conftest import DIST, ROOT, TOKEN, Console, _free_port
+from e2e.conftest import Console, console_page, start_server
 
 LINK = "127.0.0.1:6301"
 MULT = 10
@@ -39,45 +36,23 @@ def dune_server(tmp_path_factory) -> Iterator[str]:
     require("console")
     work = tmp_path_factory.mktemp("dune-console")
     depots = {v["id"]: v["depot"] for v in PHASE1["vehicles"]}
-    procs: list[subprocess.Popen] = []
-    try:
-        port = _free_port()
-        env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(port),
-               "PIERSIDE_DATA_DIR": str(work / "data"), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
-               "PIERSIDE_FRONTEND_DIST": str(DIST), "PIERSIDE_IMC_BIND": LINK,
-               "PIERSIDE_IMC_PEERS": ",".join(f"127.0.0.1:{6002 + k}" for k in VEHICLES)}
-        env.pop("PIERSIDE_DATABASE_URL", None)
-        (work / "data").mkdir()
-        with open(work / "server.log", "wb") as log:  # the server first: its start is slow on a loaded machine
-            procs.append(subprocess.Popen([sys.executable, "-m", "pierside.api"], env=env, stdout=log,
-                                          stderr=subprocess.STDOUT, cwd=str(ROOT)))
-        base = f"http://127.0.0.1:{port}/"
-        deadline = time.monotonic() + 180
-        while True:
-            with contextlib.suppress(OSError), urllib.request.urlopen(base + "api/health", timeout=2):
-                break
-            if time.monotonic() > deadline or procs[0].poll() is not None:
-                pytest.fail(f"the server did not start: {(work / 'server.log').read_text()[-2000:]}")
-            time.sleep(0.5)
-        procs += start_vehicles([(k, name, *depots[vid]) for k, (name, vid) in VEHICLES.items()], LINK, MULT, work)
-        yield base
-    finally:
-        stop_vehicles(procs[::-1])
+    env = {"PIERSIDE_IMC_BIND": LINK, "PIERSIDE_IMC_PEERS": ",".join(f"127.0.0.1:{6002 + k}" for k in VEHICLES)}
+    # the server first (its start is slow on a loaded machine), then the vehicles
+    with start_server(work, env, timeout_s=180) as base:
+        procs: list[subprocess.Popen] = []
+        try:
+            procs += start_vehicles([(k, name, *depots[vid]) for k, (name, vid) in VEHICLES.items()], LINK, MULT,
+                                    work)
+            yield base
+        finally:
+            stop_vehicles(procs[::-1])
 
 
 @pytest.fixture
 def page_on(dune_server, browser) -> Iterator[Console]:
-    ctx = browser.new_context(viewport={"width": 1440, "height": 900})
-    page = ctx.new_page()
-    page.set_default_timeout(60_000)
-    page.set_default_navigation_timeout(180_000)  # three DUNE load the machine
-    c = Console(page, dune_server)
-    try:
+    # three DUNE load the machine: long waits
+    with console_page(browser, dune_server, timeout_ms=60_000, navigation_timeout_ms=180_000) as c:
         yield c
-        assert c.outside == [], f"requests left the machine: {c.outside}"
-        assert c.errors == [], f"the page raised: {c.errors}"
-    finally:
-        ctx.close()
 
 
 def _dispatch(c: Console, plan_id: str) -> list[str]:
