@@ -70,9 +70,10 @@ def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, 
     assert best.makespan <= first.makespan + 1e-9
     doc = plan_doc(inst, routes_to_steps(m, best.routes))
     assert oracle(mission, doc) == []
-    # the schedule (waits at shared places, DUNE's PopUps and loiter run-outs) agrees with the decoder
+    # the schedule (waits at shared places, DUNE's PopUps and loiter run-outs) agrees with the
+    # decoder, to the model's distance margin (model.PLANAR_REL, PLANAR_ABS_M) and never less
     sched_end = max((a.end for a in schedule(m, best.routes)), default=0.0)
-    assert abs(doc["makespan_s"] - sched_end) < 1e-3
+    assert doc["makespan_s"] - 1e-6 <= sched_end <= doc["makespan_s"] * (1 + 1e-5) + 0.05
     # the model is never optimistic: each vehicle alone takes no longer, and uses no more energy,
     # than the model says (PopUps are charged at the fleet's fastest speed: more for slower ones)
     for v, route in enumerate(best.routes):
@@ -107,7 +108,8 @@ def test_models_from_instance_and_from_up_problem_agree(case: tuple[int, int, in
     inst, m = model_of(mission)
     enc = encode(inst)
     m2 = FleetModel.from_up_problem(enc.problem, enc.names)
-    assert m.differences(m2) == []
+    # the UP problem carries geodesics, the instance's model planar distances within its margin
+    assert m.differences(m2, rtol=1e-5, atol=2e-3) == []
 
 
 # -- the engine protocol ------------------------------------------------------------------------

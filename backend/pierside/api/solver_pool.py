@@ -35,7 +35,7 @@ KILL_AFTER_S = 10.0
 MIN_SOLVE_S = 0.2  # a request that waited in the queue until less than this is left is not started
 # kept back from the child's deadline for sending the plan over the pipe, storing it and answering
 # (measured ~0.3 s for a 200-task plan on a heavily loaded 2-core machine)
-RESPONSE_RESERVE_S = 0.25
+RESPONSE_RESERVE_S = 0.12
 
 
 class Busy(Exception):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 # measured about 0.25 ms per task for decode + check at 200-1,000 tasks on a loaded 2-core
 # machine; the reserve is twice that so a busy machine still answers in time
 FINISH_BASE_S = 0.08
-FINISH_PER_TASK_S = 0.0004
+FINISH_PER_TASK_S = 0.0003
 MIN_ENGINE_S = 0.05  # an engine always gets this much, even when the deadline is (nearly) past
 
 

@@ -62,6 +62,14 @@ class LocalFrame:
         x, y = self._fwd.transform(p[0], p[1])
         return (float(x), float(y))
 
+    def to_xy_array(self, points: Sequence[Sequence[float]]) -> np.ndarray:
+        """(N, 2) metres east/north of N [lon, lat] points, in one call."""
+        if not points:
+            return np.zeros((0, 2))
+        pts = np.asarray(points, dtype=float)
+        x, y = self._fwd.transform(pts[:, 0], pts[:, 1])
+        return np.column_stack((x, y))
+
     def to_lonlat(self, p: Sequence[float]) -> LonLat:
         lon, lat = self._inv.transform(p[0], p[1])
         return (float(lon), float(lat))

@@ -4,7 +4,9 @@ Everything the search needs, as arrays indexed by small integers:
 
 - vehicles `v`: speed (m/s), battery (Wh), propulsion energy per metre (Wh/m), start and depot
   location, payload set;
-- locations `l`: a symmetric geodesic distance matrix `dist` in metres;
+- locations `l`: symmetric distance matrices in metres, `dist` never more and `dist_high` never
+  less than the geodesic distance (the same geodesics off the UP problem; from a compiled
+  instance, planar distances in its local frame with a margin: see `_distances`);
 - tasks `t`: survey or sample, payload, payload power, survey path length or sample duration,
   and its one (sample) or two (survey: entry, exit) locations;
 - nodes `n = 2*t + o`: a task flown in orientation `o`. A survey's node 0 enters at its entry
@@ -21,11 +23,11 @@ engine's plan) is in the model too, so a plan the engines call feasible stays so
 - a sample's loiter run-out and join, (radius + 2 m) / speed, is part of its `task_s` (and its
   payload energy, `task_wh`), held samples excepted (the data is on board: no loiter);
 - a move longer than `popup_after_m` that leads to a task ends with a PopUp (`popup_s` at the
-  vehicle's propulsion power). `cost` is `dist` plus that allowance in metres on such arcs, at
+  vehicle's propulsion power). `cost` is `dist_high` plus that allowance in metres on such arcs, at
   the fleet's fastest speed: one matrix serves every vehicle, exact for the fastest and a little
   more than the PopUp for slower ones (never less: plans keep their batteries). The move home
-  ends with the communicates, so arcs into a depot carry none. `dist` stays the plain metres
-  (move durations, the lower bound).
+  ends with the communicates, so arcs into a depot carry none. `dist` stays the plain metres,
+  never too long (the lower bound reads it).
 
 `from_instance` reads a compiled `Instance`; `from_up_problem` rebuilds the same model from the
 unified-planning problem `pierside.core.pddl_problem.encode` produces (its initial state), so the
@@ -62,7 +64,7 @@ class FleetModel:
     depot: np.ndarray  # (V,) location index
     payloads: list[frozenset[str]]
     loc_names: list[str]
-    dist: np.ndarray  # (L, L) metres, symmetric, zero diagonal
+    dist: np.ndarray  # (L, L) metres, symmetric, zero diagonal: never more than the geodesic distance
     task_ids: list[str]
     is_survey: np.ndarray  # (T,) bool
     task_payload: list[str]
@@ -75,6 +77,7 @@ class FleetModel:
     join_m: np.ndarray | None = None  # (T,) a sample's loiter run-out in metres (None: none)
     popup_s: float = 0.0  # a PopUp's seconds after a long move into a task
     popup_after_m: float = math.inf  # moves longer than this into a task end with a PopUp
+    dist_high: np.ndarray | None = None  # (L, L) never less than the geodesic distance (None: dist)
     # derived in __post_init__
     capable: np.ndarray = field(init=False, repr=False)  # (V, T) bool
     task_s: np.ndarray = field(init=False, repr=False)  # (V, T) seconds doing the task
@@ -98,6 +101,7 @@ class FleetModel:
         self.sample_s = np.asarray(self.sample_s, dtype=float).reshape(T)
         L = len(self.loc_names)
         self.dist = np.asarray(self.dist, dtype=float).reshape(L, L)
+        self.dist_high = self.dist if self.dist_high is None else np.asarray(self.dist_high, dtype=float).reshape(L, L)
         self.capable = np.array(
             [[self.task_payload[t] in self.payloads[v] for t in range(T)] for v in range(V)], dtype=bool
         ).reshape(V, T)
@@ -124,10 +128,10 @@ class FleetModel:
         for locs in self.task_locs:
             task_places[list(locs)] = True
         into = task_places | ~np.isin(np.arange(L), self.depot)
-        self.popup = (self.dist > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
+        self.popup = (self.dist_high > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
         np.fill_diagonal(self.popup, False)
         fastest = float(self.speed.max()) if V else 0.0
-        self.cost = self.dist + self.popup * (self.popup_s * fastest)
+        self.cost = self.dist_high + self.popup * (self.popup_s * fastest)
         self.D = self.cost.tolist()
 
     # -- sizes ---------------------------------------------------------------------------------
@@ -190,21 +194,11 @@ class FleetModel:
         return errs
 
     # -- single tasks --------------------------------------------------------------------------
-    def round_trip(self, v: int, t: int) -> tuple[float, float, int]:
-        """(seconds, Wh, node) for vehicle v doing task t alone: start -> task -> depot, communicate."""
-        s, dpt = int(self.start[v]), int(self.depot[v])
-        best = (float("inf"), float("inf"), 2 * t)
-        for n in (2 * t, 2 * t + 1):
-            d = self.D[s][int(self.node_in[n])] + self.D[int(self.node_out[n])][dpt]
-            secs = d / float(self.speed[v]) + float(self.task_s[v, t]) + self.comm_s
-            wh = d * float(self.wh_per_m[v]) + float(self.task_wh[v, t])
-            if wh < best[1]:
-                best = (secs, wh, n)
-        return best
-
     def round_trips(self) -> tuple[np.ndarray, np.ndarray]:
         """(V, T) arrays of round-trip seconds and Wh (inf where the vehicle is not capable)."""
-        d0 = self.cost[self.start[:, None], self.node_in[None, :]] + self.cost[
+        # plain distances, no PopUps: what no route can undercut (the bound and the diagnosis
+        # read these; a route through other tasks may dodge a PopUp the direct move would have)
+        d0 = self.dist[self.start[:, None], self.node_in[None, :]] + self.dist[
             self.node_out[None, :], self.depot[:, None]
         ]  # (V, 2T)
         d = np.minimum(d0[:, 0::2], d0[:, 1::2])
@@ -279,7 +273,7 @@ class FleetModel:
         if diffs:
             return diffs
         for name in (
-            "speed", "battery_wh", "wh_per_m", "start", "depot", "dist", "is_survey", "power_w",
+            "speed", "battery_wh", "wh_per_m", "start", "depot", "dist", "dist_high", "is_survey", "power_w",
             "length_m", "sample_s", "capable", "task_s", "task_wh", "join_m", "cost",
         ):
             a, b = getattr(self, name), getattr(other, name)
@@ -312,7 +306,7 @@ class FleetModel:
             depot=np.array([index[v.depot] for v in vs], dtype=np.int64),
             payloads=[frozenset(v.payloads) for v in vs],
             loc_names=loc_names,
-            dist=_distance_matrix([inst.locations[n].lonlat for n in loc_names], stop_at),
+            **_distances(inst, loc_names, stop_at),
             task_ids=[t.id for t in tasks],
             is_survey=np.array([t.is_survey for t in tasks], dtype=bool),
             task_payload=[t.payload for t in tasks],
@@ -448,6 +442,31 @@ class FleetModel:
 def _join_m(is_survey: bool, payload: str) -> float:
     """A task's loiter run-out: samples loiter, but not for data already on board (held)."""
     return 0.0 if is_survey or payload.startswith(HELD_PAYLOAD_PREFIX) else dune_timing.LOITER_JOIN_M
+
+
+# Within PLANAR_MAX_M of the mission's frame centre (an azimuthal equidistant projection, whose
+# scale is off by about (r / R)^2 / 6: 4e-7 at 10 km) distances come from the plane, ~100 times
+# faster than geodesics (1,436 places: 0.02 s against 0.5-3 s), measured within 2.5e-8 of the
+# geodesic on t1000v30; `dist` is that less PLANAR_REL, `dist_high` more PLANAR_REL and PLANAR_ABS_M.
+PLANAR_MAX_M = 10_000.0
+PLANAR_REL = 2e-6
+PLANAR_ABS_M = 1e-3
+
+
+def _distances(inst: Instance, names: list[str], stop_at: float | None) -> dict[str, np.ndarray]:
+    """`dist` (never more than the geodesic distance) and `dist_high` (never less) between places."""
+    if stop_at is not None and time.perf_counter() > stop_at:
+        raise ModelTimeout(f"no time left to measure the distances between {len(names)} places")
+    lonlat = [inst.locations[n].lonlat for n in names]
+    xy = inst.frame.to_xy_array(lonlat)
+    if len(xy) and float(np.hypot(xy[:, 0], xy[:, 1]).max()) <= PLANAR_MAX_M:
+        plane = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        low = plane * (1.0 - PLANAR_REL)  # a plane's distances scaled: the triangle inequality holds
+        high = plane * (1.0 + PLANAR_REL) + PLANAR_ABS_M
+        np.fill_diagonal(high, 0.0)
+        return {"dist": low, "dist_high": high}
+    exact = _distance_matrix(lonlat, stop_at)
+    return {"dist": exact, "dist_high": exact}
 
 
 PAIRS_PER_THREAD = 50_000  # below this many pairs a second thread costs more than it saves

@@ -9,8 +9,8 @@ from .model import FleetModel
 
 
 def move_s(model: FleetModel, a: int, b: int, speed: float) -> float:
-    """A move's seconds as the decoder times it: transit, and the PopUp at its end if any."""
-    return float(model.dist[a, b]) / speed + model.popup_s * bool(model.popup[a, b])
+    """A move's seconds as the decoder times it (never less): transit, and the PopUp at its end if any."""
+    return float(model.dist_high[a, b]) / speed + model.popup_s * bool(model.popup[a, b])
 
 
 def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]:
