@@ -9,6 +9,7 @@ import math
 import time
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -21,7 +22,7 @@ from pierside.core.engines.base import RawStep
 from pierside.core.engines.fleet.bound import compute_bound, lower_bound, trivial_bound
 from pierside.core.engines.fleet.construct import construct
 from pierside.core.engines.fleet.engine import FleetEngine
-from pierside.core.engines.fleet.model import FleetModel
+from pierside.core.engines.fleet.model import PLANAR_ABS_M, PLANAR_REL, FleetModel, _distance_matrix
 from pierside.core.engines.fleet.search import Search
 from pierside.core.engines.fleet.steps import routes_to_steps, schedule
 from pierside.core.engines.fleet.up_planner import FleetUPPlanner, register_up_engine
@@ -110,6 +111,26 @@ def test_models_from_instance_and_from_up_problem_agree(case: tuple[int, int, in
     m2 = FleetModel.from_up_problem(enc.problem, enc.names)
     # the UP problem carries geodesics, the instance's model planar distances within its margin
     assert m.differences(m2, rtol=1e-5, atol=2e-3) == []
+
+
+@cfg(20)
+@given(missions_st, st.sampled_from([0.0, 15_000.0, 40_000.0]))
+def test_model_distances_bracket_the_geodesic(case: tuple[int, int, int], far_m: float) -> None:
+    """`dist` never more, `dist_high` never less than the geodesic distance of any two places (a
+    vehicle 15 km off: the frame's centre half-way, places 7.5 km from it); a mission spread
+    beyond the planar range (a vehicle 40 km off) gets the geodesics themselves."""
+    mission = small_mission(*case)
+    if far_m:
+        mission["vehicles"][0]["depot"] = ll(far_m, 0.0)
+    inst, m = model_of(mission)
+    geo = _distance_matrix([inst.locations[n].lonlat for n in m.loc_names])
+    assert (m.dist <= geo + 1e-9).all()
+    assert (m.dist_high >= geo - 1e-9).all()
+    assert (m.dist_high - m.dist <= 2 * PLANAR_REL * geo + PLANAR_ABS_M + 1e-9).all()  # and close to it
+    if far_m > 20_000:
+        assert np.array_equal(m.dist, geo) and np.array_equal(m.dist_high, geo)
+    else:
+        assert not np.array_equal(m.dist, geo)  # the plane served
 
 
 # -- the engine protocol ------------------------------------------------------------------------
