@@ -169,18 +169,28 @@ def test_no_time_left_answers_timeout_without_planning(monkeypatch) -> None:
     rec = _Recorder(proves=True)
     monkeypatch.setattr(registry, "get", lambda name: rec)
     mission = Mission.model_validate(load_example("paper-example.json"))
-    # compiling, then building the model (for the bound and the engine) stop at the deadline
+    # the deadline passed while compiling: compiling stops, no engine is started
+    out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, diagnose=True,
+                               deadline=Deadline(time.monotonic() - 1.0))
+    assert out.plan.status == "timeout"
+    assert out.plan.message is not None and out.plan.message.startswith("no time left to plan")
+    assert rec.limits == [] and not out.plan.steps
+
+
+def test_no_time_left_for_the_model_skips_the_bound_and_the_fleet_engine_says_so(monkeypatch) -> None:
+    mission = Mission.model_validate(load_example("paper-example.json"))
     compile_at = planner.compile_mission
-    for stage in ("compile", "model"):
-        if stage == "model":  # the deadline passes just after compiling
-            monkeypatch.setattr(planner, "compile_mission", lambda m, stop_at=None: compile_at(m))
-        out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, diagnose=True,
-                                   deadline=Deadline(time.monotonic() - 1.0))
-        assert out.plan.status == "timeout"
-        assert out.plan.message is not None and out.plan.message.startswith("no time left to plan"), stage
-        assert ("compiling the mission took" in out.plan.message) == (stage == "model")
-        assert rec.limits == []  # the engine was not started
-        assert not out.plan.steps
+    # the deadline passes just after compiling
+    monkeypatch.setattr(planner, "compile_mission", lambda m, stop_at=None: compile_at(m))
+    late = Deadline(time.monotonic() - 1.0)
+    out = planner.plan_mission(mission, engine="fleet", time_limit_s=10.0, diagnose=False, deadline=late)
+    assert out.plan.status == "timeout" and out.plan.bound_status == "timeout"
+    assert out.plan.message is not None and out.plan.message.startswith("no time left to plan")
+    # an engine that needs no fleet model still gets its moment, without the bound
+    rec = _Recorder(proves=True)
+    monkeypatch.setattr(registry, "get", lambda name: rec)
+    out = planner.plan_mission(mission, engine="recorder", time_limit_s=10.0, diagnose=False, deadline=late)
+    assert rec.limits == [MIN_ENGINE_S] and out.plan.bound_status == "timeout"
 
 
 def test_fleet_engine_plans_on_the_bound_jobs_model(monkeypatch) -> None:

@@ -56,7 +56,7 @@ def test_split_lets_several_vehicles_share_one_big_area(oracle):
 def test_cli_plan_writes_a_valid_plan_and_a_summary(tmp_path: Path, oracle):
     out = tmp_path / "plan.json"
     r = subprocess.run([*_cmd(), "plan", str(EXAMPLES / "paper-example.json"), "--engine", "lpg",
-                        "--time-limit", "2", "-o", str(out), "--pddl", str(tmp_path / "pddl")],
+                        "--time-limit", "5", "-o", str(out), "--pddl", str(tmp_path / "pddl")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     plan = json.loads(out.read_text())

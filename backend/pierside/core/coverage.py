@@ -30,7 +30,8 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -61,7 +62,8 @@ class CoveragePlan:
     ``heading_deg`` is the sweep lines' axis, clockwise from north, in [0, 180) (lines are flown
     both ways). ``spacing_m`` is the widest spacing between adjacent lines actually used (lines
     are spread evenly, so it is at most swath * (1 - overlap)); for single-line plans it is that
-    nominal spacing. ``coverage`` is the contract's rule evaluated on ``path``.
+    nominal spacing. ``coverage`` is the contract's rule evaluated on ``path``, when asked (a
+    buffer and an intersection: a fifth of the plan's time, and planning never asks).
     """
 
     path: list[XY]
@@ -70,7 +72,12 @@ class CoveragePlan:
     heading_deg: float
     lines: int
     cells: int
-    coverage: float
+    poly: Polygon = field(repr=False, compare=False)
+    swath_m: float = field(repr=False, compare=False)
+
+    @cached_property
+    def coverage(self) -> float:
+        return coverage_fraction(self.path, self.poly, self.swath_m)
 
     def reversed(self) -> CoveragePlan:
         """The same survey flown from its exit to its entry."""
@@ -155,7 +162,8 @@ def plan_coverage(
         heading_deg=math.degrees(math.atan2(u[0], u[1])) % 180.0,
         lines=total,
         cells=len(cells),
-        coverage=coverage_fraction(pts, poly, swath),
+        poly=poly,
+        swath_m=swath,
     )
 
 

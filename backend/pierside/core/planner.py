@@ -146,15 +146,14 @@ def _plan(
     # held until the engine's first plan (its first progress report) or BOUND_HOLD_SHARE of its
     # budget: building the relaxation holds the GIL and would slow the first plan down
     try:
-        # the bound job builds the fleet model (the engine reads it too), by when the engine
-        # should stop: with nothing left of the deadline there is no point in starting
+        # the bound job builds the fleet model (the fleet engine reads it too), by when the
+        # engine should stop: with nothing left of the deadline there is no point in starting
         stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
         job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit, stop_at)
                if with_bound else None)
-    except TimeoutError as e:  # the model was not built in time: the limit is kept, nothing planned
-        lap("bound_start_s")
-        return finish("timeout", name, f"no time left to plan: {e} (compiling the mission took "
-                      f"{timings['compile_s']:g} s of the time limit)", locations=locations)
+        bound_skipped = None
+    except TimeoutError as e:  # no bound then; an engine that needs the model says so itself
+        job, bound_skipped = None, f"no time left for the bound: {e}"
     lap("bound_start_s")
     limit = engine_limit()  # starting the bound took time (it builds the fleet model: ~0.2 s at 500 tasks)
 
@@ -176,7 +175,7 @@ def _plan(
         # the engine's own text keeps its clock; "plan" is written from the re-timed steps on demand
         pddl["engine_plan"] = pddl.pop("plan")
     bound: float | None = None
-    bound_status = "skipped"
+    bound_status = "timeout" if bound_skipped else "skipped"
     if job is not None:
         job.wait(due.left() - finish_reserve_s(n_tasks))
         job.stop_and_wait(min(0.05, due.left()))
