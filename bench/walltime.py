@@ -34,7 +34,8 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import missions as bench_missions  # noqa: E402
-from load import AUTH, Server  # noqa: E402
+from load import AUTH, TOKEN  # noqa: E402
+from local import LocalServer  # noqa: E402
 
 TARGET_OVERSHOOT_S = 0.5
 
@@ -98,13 +99,14 @@ def main(argv: list[str] | None = None) -> int:
     suite = bench_missions.suite(names)
     rows: list[dict] = []
     load: list[subprocess.Popen] = []
-    server: Server | None = None
+    server: LocalServer | None = None
     with tempfile.TemporaryDirectory(prefix="pierside-wall-") as tmp:
         tmpd = Path(tmp)
         try:
             data = tmpd / "data"
             data.mkdir()
-            server = Server(data, max_solves=2, max_queue=4)
+            server = LocalServer(data, TOKEN, tmpd / "server.log",
+                                 {"PIERSIDE_MAX_SOLVES": "2", "PIERSIDE_MAX_QUEUE": "4"})
             client = httpx.Client(base_url=server.base)
             ids = {}
             for name in names:
