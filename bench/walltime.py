@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="t20v3-s1 and t200v10, 5 s, 2 rounds")
     ap.add_argument("--missions", default="t20v3-s1,t200v10")
-    ap.add_argument("--engines", default="fleet,ortools")
+    ap.add_argument("--engines", default="fleet,ortools,pyvrp,lpg")
     ap.add_argument("--limit", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--load", type=int, default=2, help="background benchmark processes")

@@ -92,6 +92,15 @@ def test_lpg_refuses_problems_it_would_crash_on():
     assert "255" in r.message and "objects" in r.message
 
 
+def test_lpg_is_not_started_when_encoding_took_its_limit(tmp_path, monkeypatch):
+    # a binary that would leave a mark if it ran
+    monkeypatch.setenv("PIERSIDE_LPG_BINARY", str(_fake(tmp_path, f"touch {tmp_path / 'ran'}")))
+    r = LpgEngine().solve(inst_of(load_example("paper-example.json")), 0.0)
+    assert r.status == "timeout" and "no time left for LPG-TD" in r.message
+    assert not (tmp_path / "ran").exists()
+    assert "domain" in r.pddl  # what was encoded is still there to look at
+
+
 def _fake(tmp_path: Path, body: str) -> Path:
     f = tmp_path / "fake-lpg"
     f.write_text("#!/bin/sh\n" + body + "\n")

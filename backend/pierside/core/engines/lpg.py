@@ -117,6 +117,9 @@ def pddl_object_count(inst: Instance) -> int:
     return len(inst.locations) + len(inst.active_vehicles) + len(payloads) + 2 * len(inst.tasks)
 
 
+MIN_RUN_S = 0.2  # LPG-TD is not started with less than this left of its limit
+
+
 class LpgEngine:
     name = "lpg"
     proves_unsolvable = False
@@ -166,7 +169,10 @@ class LpgEngine:
             d, p, out = Path(tmp, "domain.pddl"), Path(tmp, "problem.pddl"), Path(tmp, "plan")
             d.write_text(domain)
             p.write_text(problem)
-            remaining = max(0.5, time_limit_s - (time.monotonic() - t0))
+            remaining = time_limit_s - (time.monotonic() - t0)
+            if remaining < MIN_RUN_S:  # encoding took the limit (a loaded machine): do not overrun it
+                return EngineResult("timeout", message=f"no time left for LPG-TD after encoding the mission "
+                                    f"({time.monotonic() - t0:.1f} s of {time_limit_s:g} s)", pddl=pddl)
             cmd = [str(binary), "-o", str(d), "-f", str(p), "-n", str(self.solutions), "-out", str(out),
                    "-seed", str(self.seed), "-cputime", str(max(1, int(remaining)))]
             rc, log, timed_out = _run(cmd, tmp, remaining, int(remaining) + 2)
