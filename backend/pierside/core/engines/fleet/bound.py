@@ -44,11 +44,21 @@ and the bounds below only under-estimate travel_v.
    it lower than the real optimum by up to 1/100 s per term. An infeasible MIP proves the
    mission unsolvable: no assignment of the tasks fits the batteries.
 
-   What it misses: travel is under-estimated by nearest-neighbour edges over every task a
-   vehicle could do, not only those it does, and the legs out from and back to the pier by the
-   task nearest to it. On missions where every payload is carried by several vehicles the gap
-   to the best plans found is therefore large (30-50 % at 50-200 tasks); an assignment-problem
-   (arc-based) relaxation was tried and was not tighter within seconds.
+   Beside the per-vehicle forms, the fleet's shared travel (`routes_travel_bounds`): for all
+   tasks and per payload group, the total travel of exactly k routes through them is at least a
+   Held-Karp style Lagrangian bound over spanning forests; u[v] (v does one of the group's tasks)
+   counts the routes exactly (y[v] <= sum x[v, .]: a vehicle is used only if it does a task), and
+   the bound as a function of the count enters by the lines of its lower convex hull.
+
+   Solving: CP-SAT with linearization level 2 (its LP with the MIP's cuts: 4768 s against 4736 s
+   at level 1 on t50v5 in 5 s); from SCIP_MIN_S of budget on, SCIP (`mip_bound`) gets the time
+   after CP-SAT's share, on the model without the fleet rows (SCIP stalls on them): on t50v5 it
+   proved 5063 s in 10 s and 5210 s in 30 s where CP-SAT proves ~4790 s.
+
+   What it misses: the MIP's own optimum is far above what either solver proves in seconds
+   (CP-SAT's best assignment of the relaxation at t50v5: ~5600 s, proven 4768 s): its LP splits
+   every far task between all vehicles, each paying a fifth of the trip out. And travel inside a
+   vehicle's region beyond its farthest task (the detours) is seen only through the fleet total.
 
 `lower_bound` = the max of all three (the trivial one alone if OR-Tools is missing or fails).
 """
@@ -66,11 +76,15 @@ from typing import Any
 
 import numpy as np
 
+from ...dune_timing import POPUP_AFTER_M, POPUP_S
 from .model import FleetModel
 
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
+LAGRANGE_SHARE = 0.1  # of the bound's time, at most, for the fleet travel's subgradient steps
+CPSAT_SHARE = 0.3  # of the relaxation's time for CP-SAT when SCIP runs after it (see mip_bound)
+SCIP_MIN_S = 10.0  # SCIP only from this budget on: in 5 s it proved less than CP-SAT on every mission
 BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
@@ -91,6 +105,7 @@ def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
     nin, nout = model.node_in, model.node_out
     big = np.inf
     inn = np.full((V, T), big)
+    inn_task = np.full((V, T), big)  # incoming from another task only (not the start)
     out = np.full((V, T), big)
     io = np.full((V, T), big)
     ds = np.zeros(V)
@@ -111,11 +126,12 @@ def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
         out_n = np.minimum(pred.min(axis=1), to_depot)  # (N,) outgoing per node
         in_n2, out_n2 = in_n.reshape(-1, 2), out_n.reshape(-1, 2)
         inn[v, tasks] = in_n2.min(axis=1)
+        inn_task[v, tasks] = pred.min(axis=0).reshape(-1, 2).min(axis=1)
         out[v, tasks] = out_n2.min(axis=1)
         io[v, tasks] = ((in_n2 + out_n2) / 2).min(axis=1)
         ds[v] = from_start.min()
         dd[v] = to_depot.min()
-    return {"in": inn, "out": out, "io": io, "ds": ds, "dd": dd}
+    return {"in": inn, "in_task": inn_task, "out": out, "io": io, "ds": ds, "dd": dd}
 
 
 def exclusive_tasks(model: FleetModel) -> list[list[int]]:
@@ -182,13 +198,14 @@ def path_bound(
     return max(0.0, bnd / TIME_SCALE), status
 
 
-def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[str, float]:
+def _run(cm: Any, time_limit_s: float, stop: threading.Event | None, linearization: int = 1) -> tuple[str, float]:
     from ortools.sat.python import cp_model
 
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = max(0.02, float(time_limit_s))
     solver.parameters.num_workers = BOUND_WORKERS
     solver.parameters.random_seed = 0
+    solver.parameters.linearization_level = linearization
     watcher = None
     done = threading.Event()
     if stop is not None:
@@ -223,47 +240,85 @@ def task_gaps(model: FleetModel) -> tuple[np.ndarray, np.ndarray]:
     return td, homes
 
 
-def routes_travel_bounds(td: np.ndarray, root: np.ndarray, max_routes: int) -> np.ndarray:
-    """out[k-1]: a lower bound (metres) on the total travel of k routes from home visiting all the tasks.
+def routes_travel_bounds(td: np.ndarray, root: np.ndarray, max_routes: int, time_s: float = 0.2,
+                         iterations: int = 200) -> np.ndarray:
+    """out[k-1]: a lower bound (metres) on the total travel of exactly k routes from home visiting all the tasks.
 
     Contract every start and depot into one root: each route leaves it and comes back once, so k
     routes have 2k root edges, each ending at a task (a task ends at most two of them), and what
-    is left of the routes without their root edges is a forest of k paths spanning all tasks. So
-    travel >= 2 * (the k smallest root distances) + the lightest forest of T - k edges (Kruskal
-    stopped early: the minimum spanning tree without its k - 1 longest edges). `td` are least
-    task-to-task distances, `root` least home-to-task distances.
+    is left of the routes without their root edges is a forest of k paths spanning all tasks.
+    Relax "every task has degree 2" with Lagrange multipliers lam (any sign): edge costs become
+    c(i, j) + lam_i + lam_j, root edges c(r, i) + lam_i, and for every lam
+        travel >= (lightest forest of T - k edges) + 2 * (the k smallest root costs) - 2 * sum(lam)
+    (a real set of routes is one such structure, whose modified cost is its travel + 2 sum lam).
+    lam = 0 is the plain spanning-forest bound; subgradient steps on the degrees (Held-Karp)
+    raise it by ~20 % on the benchmark missions. Every iterate is a valid bound for every k, so
+    the best per k is kept. `td` are least task-to-task distances, `root` least home-to-task ones.
     """
     T = td.shape[0]
     K = max(1, min(max_routes, T))
     if T == 0:
         return np.zeros(K)
-    C = td.copy()
-    np.fill_diagonal(C, np.inf)
-    edges = _mst_edges(C)
-    heavy = np.sort(edges)[::-1]
-    near = np.sort(root)
+    if T == 1:
+        return np.full(K, 2.0 * float(root[0]))
+    C0 = np.asarray(td, dtype=float).copy()
+    np.fill_diagonal(C0, np.inf)
+    root = np.asarray(root, dtype=float)
+    lam = np.zeros(T)
+    best = np.full(K, -np.inf)
     ks = np.arange(1, K + 1)
-    forest = float(edges.sum()) - np.concatenate(([0.0], np.cumsum(heavy)))[ks - 1]
-    return 2.0 * np.cumsum(near)[ks - 1] + forest
+    theta, stale, target_best = 1.0, 0, -np.inf
+    t_end = time.perf_counter() + time_s
+    for _ in range(max(1, iterations)):
+        w, a, b = _mst(C0 + lam[:, None] + lam[None, :])
+        order = np.argsort(w)  # the forest of k paths keeps the T - k lightest tree edges
+        cw = np.concatenate(([0.0], np.cumsum(w[order])))
+        rc = root + lam
+        ro = np.argsort(rc)
+        cr = np.cumsum(rc[ro])
+        val = cw[T - ks] + 2.0 * cr[ks - 1] - 2.0 * float(lam.sum())
+        best = np.maximum(best, val)
+        # the step serves k = K (plans use the whole fleet); the other k are bounds all the same
+        k = K
+        g = np.full(T, -2.0)
+        kept = order[: T - k]
+        np.add.at(g, a[kept], 1.0)
+        np.add.at(g, b[kept], 1.0)
+        g[ro[:k]] += 2.0
+        if val[k - 1] > target_best + 1e-9:
+            target_best, stale = float(val[k - 1]), 0
+        else:
+            stale += 1
+            if stale >= 8:
+                theta, stale = 0.5 * theta, 0
+        norm = float(g @ g)
+        if norm == 0.0 or theta < 1e-3 or time.perf_counter() > t_end:
+            break
+        lam = lam + theta * 0.05 * max(target_best, 1.0) / norm * g
+    return best
 
 
-def _mst_edges(C: np.ndarray) -> np.ndarray:
-    """Prim on a dense symmetric matrix: the lengths of the minimum spanning tree's edges."""
+def _mst(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Prim on a dense symmetric matrix (n >= 2): the minimum spanning tree's (lengths, ends a, ends b)."""
     n = C.shape[0]
-    if n <= 1:
-        return np.zeros(0)
     inside = np.zeros(n, dtype=bool)
     inside[0] = True
     best = C[0].copy()
     best[0] = np.inf
-    out = np.empty(n - 1)
+    parent = np.zeros(n, dtype=np.int64)
+    w = np.empty(n - 1)
+    a = np.empty(n - 1, dtype=np.int64)
+    b = np.empty(n - 1, dtype=np.int64)
     for i in range(n - 1):
         j = int(np.argmin(best))
-        out[i] = best[j]
+        w[i], a[i], b[i] = best[j], parent[j], j
         inside[j] = True
         best[j] = np.inf
-        np.minimum(best, np.where(inside, np.inf, C[j]), out=best)
-    return out
+        row = np.where(inside, np.inf, C[j])
+        closer = row < best
+        best[closer] = row[closer]
+        parent[closer] = j
+    return w, a, b
 
 
 def radial_travel(model: FleetModel) -> np.ndarray:
@@ -319,19 +374,28 @@ def assignment_bound(
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
     exclusive_paths: list[float] | None = None,
-    fleet_travel: list[tuple[list[int], np.ndarray]] | None = None,
+    fleet_travel: list[tuple[list[int], list[int], np.ndarray]] | None = None,
+    detail: dict[str, Any] | None = None,
+    on_bound: Callable[[float], None] | None = None,
+    dune: bool = False,
 ) -> tuple[float, str]:
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
     Each vehicle has a travel-time variable tr[v] (1/100 s), at least each of its edge forms,
     its exclusive walk, and its least travel out to and back from each task it does
-    (`radial_travel`); then
-    M >= tr[v] + its tasks' and communicates' time. `fleet_travel`, when given, is
-    (vehicles, bounds): bounds[k-1] lower-bounds the total travel (metres) of k routes of those
-    vehicles visiting their group's tasks (`routes_travel_bounds`; the least over k' <= k is
-    used, as fewer routes than vehicles may visit the group). So sum_v speed_v * tr[v] >= bounds[K-1], K the
-    vehicles used: the load and the trips out to it must be shared, which no single vehicle's
-    bound sees.
+    (`radial_travel`); then M >= tr[v] + its tasks' and communicates' time. `fleet_travel`,
+    when given, is (vehicles, tasks, bounds): bounds[k-1] lower-bounds the total travel (metres)
+    of exactly k routes visiting those tasks (`routes_travel_bounds`), k the number of the
+    vehicles doing one of them. So sum_v speed_v * tr[v] >= bounds[k-1]: the load and the trips
+    out to it must be shared, which no single vehicle's bound sees. `detail` receives each
+    solver's (status, bound).
+
+    `dune`: bound the decoded plan, with DUNE's PopUps (`core.dune_timing`): every move into a
+    task longer than POPUP_AFTER_M ends with one (POPUP_S). A task whose every possible
+    predecessor task is farther than that is entered by such a move unless it comes first from
+    a near start: pop[v] >= sum of those x[v,t] - (1 if v's start is near some task), and
+    pop[v] >= y[v] if every task is far from v's start (the first move is long). Not valid for
+    the engines' own makespans while their model leaves PopUps out: the search stops on the bound.
     """
     try:
         from ortools.sat.python import cp_model
@@ -365,7 +429,6 @@ def assignment_bound(
     for t in range(T):
         cm.add_exactly_one([x[v, t] for v in range(V) if (v, t) in x])
     tr: dict[int, Any] = {}
-    used: dict[int, Any] = {}
     for v in range(V):
         if stop is not None and stop.is_set():  # building this model is GIL-bound Python: leave at once
             return 0.0, "stopped"
@@ -373,15 +436,24 @@ def assignment_bound(
         if not ts:
             continue
         y = cm.new_bool_var(f"y{v}")
-        used[v] = y
         tr[v] = cm.new_int_var(0, horizon, f"tr{v}")
         sp = float(model.speed[v])
         wpm = float(model.wh_per_m[v])
         for t in ts:
             cm.add_implication(x[v, t], y)
             cm.add(tcoef(radial[v, t] / sp) * x[v, t] <= tr[v])
+        cm.add(y <= sum(x[v, t] for t in ts))  # used means doing a task
         svc = {t: float(model.task_s[v, t]) + model.comm_s for t in ts}
-        cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) <= M)
+        popups: Any = 0
+        if dune:
+            far = [t for t in ts if em["in_task"][v, t] > POPUP_AFTER_M]
+            start_far = bool(em["ds"][v] > POPUP_AFTER_M)
+            pop = cm.new_int_var(0, len(ts), f"pop{v}")
+            cm.add(pop >= sum(x[v, t] for t in far) - (0 if start_far else 1) * y)
+            if start_far:
+                cm.add(pop >= y)
+            popups = tcoef(POPUP_S) * pop
+        cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) + popups <= M)
         forms = [
             ({t: em["in"][v, t] for t in ts}, em["dd"][v]),
             ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
@@ -397,25 +469,92 @@ def assignment_bound(
                 + int(fl(fixed * wpm * ENERGY_SCALE)) * y
                 <= cap
             )
-    for vehicles, bounds in fleet_travel or []:
+    fleet_rows: list[int] = []  # their constraints' indices in the proto: SCIP goes faster without them
+    for vehicles, members, bounds in fleet_travel or []:
         group = [v for v in vehicles if v in tr]
         if not group:
             continue
-        # the routes through the group's tasks are at most the vehicles used, K: what holds for
-        # every k <= K is the least bound over those k
-        need = np.minimum.accumulate(np.asarray(bounds, dtype=float))
-        need = np.concatenate((need, np.full(max(0, len(group) - len(need)), need[-1])))
-        z = [cm.new_bool_var(f"k{id(bounds)}_{k}") for k in range(len(group))]
-        cm.add_exactly_one(z)
-        cm.add(sum((k + 1) * zk for k, zk in enumerate(z)) >= sum(used[v] for v in group))
+        # u[v]: v does at least one of the group's tasks, so sum u is exactly the number of
+        # routes through the group (each skipping the other tasks is no longer, by the triangle
+        # inequality) and bounds[k-1] holds for k = sum u
+        u = {}
+        for v in group:
+            mine = [x[v, t] for t in members if (v, t) in x]
+            if not mine:
+                continue
+            u[v] = cm.new_bool_var(f"u{id(bounds)}_{v}")
+            for lit in mine:
+                cm.add_implication(lit, u[v])
+            cm.add(u[v] <= sum(mine))
+        if not u:
+            continue
+        need = np.asarray(bounds, dtype=float)[: len(u)]
         # speed_v * tr_v / 100 is metres; tr_v is the true travel time rounded down, by < 1/100 s
-        coef = {v: int(math.ceil(float(model.speed[v]) * 100.0)) for v in group}
+        coef = {v: int(math.ceil(float(model.speed[v]) * 100.0)) for v in u}
         slack = sum(coef.values())
-        cm.add(sum(coef[v] * tr[v] for v in group) + slack
-               >= sum(int(fl(float(need[k]) * 1e4)) * zk for k, zk in enumerate(z)))
+        count = sum(u.values())
+        # need[k-1] as a function of the count k, by the lines of its lower convex hull: each
+        # line is below every point, so each is valid, and linear in u (SCIP's LP stalls on a
+        # one-hot choice of k with large coefficients: measured, 4763 s against 5063 s without)
+        for alpha, beta in _hull_lines(need):
+            fleet_rows.append(len(cm.Proto().constraints))
+            cm.add(sum(coef[v] * tr[v] for v in u) + slack >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
     cm.minimize(M)
-    name, bnd = _run(cm, time_limit_s, stop)
-    return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, set(fleet_rows), on_bound)
+
+
+def _hull_lines(values: np.ndarray) -> list[tuple[float, float]]:
+    """(alpha, beta) with alpha + beta * k <= values[k-1] for every k = 1..len: the lower hull's edges."""
+    pts = [(float(k + 1), float(y)) for k, y in enumerate(values) if math.isfinite(y)]
+    if not pts:
+        return []
+    hull: list[tuple[float, float]] = []
+    for p in pts:
+        while len(hull) >= 2:
+            (x1, y1), (x2, y2) = hull[-2], hull[-1]
+            if (y2 - y1) * (p[0] - x1) >= (p[1] - y1) * (x2 - x1):  # hull[-1] is not below the chord
+                hull.pop()
+            else:
+                break
+        hull.append(p)
+    if len(hull) == 1:
+        return [(hull[0][1], 0.0)]
+    lines = []
+    for (x1, y1), (x2, y2) in zip(hull, hull[1:], strict=False):
+        beta = (y2 - y1) / (x2 - x1)
+        lines.append((y1 - beta * x1, beta))
+    return lines
+
+
+def _solve_relaxation(
+    cm: Any,
+    time_limit_s: float,
+    stop: threading.Event | None,
+    detail: dict[str, Any],
+    scip_skip: set[int],
+    on_bound: Callable[[float], None] | None = None,
+) -> tuple[float, str]:
+    """CP-SAT first (it proves infeasibility and closes small missions), then SCIP for the rest.
+
+    Both answers are proven bounds on the same MIP, so the larger is kept.
+    """
+    from .mip_bound import scip_available, solve_bound
+
+    t0 = time.perf_counter()
+    scip = time_limit_s >= SCIP_MIN_S and scip_available()
+    name, bnd = _run(cm, (CPSAT_SHARE if scip else 1.0) * time_limit_s, stop, linearization=2)
+    detail["cpsat"] = (name, round(bnd / TIME_SCALE, 1))
+    if name in ("OPTIMAL", "INFEASIBLE") or not scip or (stop is not None and stop.is_set()):
+        return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+    if on_bound is not None:  # CP-SAT's proof holds while SCIP works on a better one
+        on_bound(max(0.0, bnd / TIME_SCALE))
+    left = time_limit_s - (time.perf_counter() - t0)
+    if left > 0.05:
+        name2, bnd2 = solve_bound(cm.Proto(), left, stop, skip=scip_skip)
+        detail["scip"] = (name2, round(bnd2 / TIME_SCALE, 1))
+        if name2 in ("OPTIMAL", "FEASIBLE"):  # of the model without the fleet rows: a bound, not a closure
+            bnd = max(bnd, bnd2)
+    return max(0.0, bnd / TIME_SCALE), name
 
 
 def compute_bound(
@@ -423,8 +562,11 @@ def compute_bound(
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
     on_bound: Callable[[float], None] | None = None,
+    dune: bool = False,
 ) -> tuple[float, dict[str, Any]]:
     """max(trivial, assignment relaxation with exclusive-task walks), and how it was obtained.
+
+    `dune`: a bound on decoded plans, with DUNE's forced PopUps (see `assignment_bound`).
 
     Half the time goes to the exclusive walks (shared by the vehicles that have some), the rest
     to the assignment MIP. Any failure of the solver leaves the trivial bound.
@@ -461,12 +603,16 @@ def compute_bound(
             return lb, info
         travel = []
         td, homes = task_gaps(model)
-        for vehicles, tasks in fleet_groups(model, model.usable()):
+        groups = fleet_groups(model, model.usable())
+        for vehicles, tasks in groups:
             root = homes[vehicles][:, tasks].min(axis=0)
-            travel.append((vehicles, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles))))
-        info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, b in travel]
+            lag_s = LAGRANGE_SHARE * time_limit_s / len(groups)
+            travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
+        info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
-        ab, status = assignment_bound(model, left, stop, paths, travel)
+        ab, status = assignment_bound(model, left, stop, paths, travel, info,
+                                      on_bound=None if on_bound is None else lambda b: on_bound(max(lb, b)),
+                                      dune=dune)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
     except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
@@ -604,6 +750,6 @@ def shared_job(inst: Any) -> BoundJob | None:
     return None
 
 
-def lower_bound(model: FleetModel, time_limit_s: float = 1.0) -> float:
-    """The best makespan bound we can prove in `time_limit_s` (blocking)."""
-    return compute_bound(model, time_limit_s)[0]
+def lower_bound(model: FleetModel, time_limit_s: float = 1.0, dune: bool = False) -> float:
+    """The best makespan bound we can prove in `time_limit_s` (blocking); `dune`: of decoded plans."""
+    return compute_bound(model, time_limit_s, dune=dune)[0]

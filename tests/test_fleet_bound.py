@@ -1,0 +1,178 @@
+"""The fleet engine's lower bound, term by term: each is below what it bounds.
+
+- the fleet travel of exactly k routes (Held-Karp style Lagrangian over spanning forests) is at
+  most the shortest k routes, found by brute force on tiny point sets;
+- the lines that carry it into the relaxation are below every point;
+- SCIP's bound on the relaxation's CP-SAT model is at most that model's optimum, and with
+  constraints left out it is a bound all the same;
+- the whole bound is at most CP-SAT's proven optimum of the engine's model on small missions;
+- with DUNE's PopUps (`dune=True`) it is at most the decoded plans' makespans, and forced
+  PopUps raise it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import ll, small_mission
+from pierside.core.decode import build_steps
+from pierside.core.dune_timing import POPUP_S
+from pierside.core.engines.fleet.bound import _hull_lines, compute_bound, routes_travel_bounds
+from pierside.core.engines.fleet.construct import construct
+from pierside.core.engines.fleet.exact import exact_makespan
+from pierside.core.engines.fleet.mip_bound import scip_available, solve_bound
+from pierside.core.engines.fleet.model import FleetModel
+from pierside.core.engines.fleet.search import Search
+from pierside.core.engines.fleet.steps import routes_to_steps
+from pierside.core.instance import compile_mission
+from pierside.models.mission import Mission
+
+
+def cfg(n: int) -> settings:
+    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+def k_routes_optimum(td: np.ndarray, root: np.ndarray, k: int) -> float:
+    """Least total travel of exactly k non-empty routes root -> tasks -> root covering every task."""
+    T = td.shape[0]
+    best = math.inf
+    for labels in itertools.product(range(k), repeat=T):
+        if len(set(labels)) != k or labels[0] != 0:  # route 0 holds task 0: one labelling per partition
+            continue
+        total = 0.0
+        for r in range(k):
+            members = [t for t in range(T) if labels[t] == r]
+            total += min(root[p[0]] + sum(td[a, b] for a, b in zip(p, p[1:], strict=False)) + root[p[-1]]
+                         for p in itertools.permutations(members))
+            if total >= best:
+                break
+        best = min(best, total)
+    return best
+
+
+points_st = st.tuples(
+    st.lists(st.tuples(st.floats(0, 1000), st.floats(0, 1000)), min_size=1, max_size=6),
+    st.tuples(st.floats(0, 1000), st.floats(0, 1000)),
+)
+
+
+@cfg(60)
+@given(points_st)
+def test_fleet_travel_is_at_most_the_shortest_k_routes(case: tuple[list[tuple[float, float]], tuple[float, float]]) -> None:
+    pts, home = case
+    xy = np.array(pts)
+    td = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    root = np.hypot(xy[:, 0] - home[0], xy[:, 1] - home[1])
+    K = min(3, len(pts))
+    bounds = routes_travel_bounds(td, root, K, time_s=5.0, iterations=300)
+    assert bounds.shape == (K,)
+    for k in range(1, K + 1):
+        assert bounds[k - 1] <= k_routes_optimum(td, root, k) + 1e-6 * (1 + bounds[k - 1])
+
+
+def test_fleet_travel_beats_the_spanning_forest() -> None:
+    # five points on a line away from home: one route must go out and back (2 x 500 m); the
+    # forest plus twice the nearest root edge (400 + 2 x 100 = 600 m) misses 400 m of it;
+    # the subgradient steps make the far point pay for its second edge
+    xy = np.array([[100.0 * (i + 1), 0.0] for i in range(5)])
+    td = np.abs(xy[:, None, 0] - xy[None, :, 0])
+    root = xy[:, 0].copy()
+    bounds = routes_travel_bounds(td, root, 1, time_s=5.0, iterations=300)
+    assert bounds[0] == pytest.approx(1000.0, abs=1.0)
+    assert bounds[0] <= k_routes_optimum(td, root, 1) + 1e-6
+
+
+@cfg(200)
+@given(st.lists(st.floats(-1e4, 1e4), min_size=1, max_size=12))
+def test_hull_lines_are_below_every_point(values: list[float]) -> None:
+    v = np.array(values)
+    lines = _hull_lines(v)
+    assert lines
+    for alpha, beta in lines:
+        for k, y in enumerate(values, start=1):
+            assert alpha + beta * k <= y + 1e-6 * (1 + abs(y))
+    # and the hull goes through the first point
+    assert max(a + b * 1 for a, b in lines) == pytest.approx(values[0], abs=1e-6 * (1 + abs(values[0])))
+
+
+def test_scip_bound_is_a_bound_of_the_cp_sat_model() -> None:
+    assert scip_available()  # OR-Tools' wheels bundle SCIP
+    from ortools.sat.python import cp_model
+
+    # a small min-max assignment: 6 jobs (20 in all) on 2 machines, optimum 10
+    jobs = [5, 5, 4, 3, 2, 1]
+    cm = cp_model.CpModel()
+    x = {(m, j): cm.new_bool_var(f"x{m}{j}") for m in range(2) for j in range(len(jobs))}
+    M = cm.new_int_var(0, 100, "M")
+    for j in range(len(jobs)):
+        cm.add_exactly_one([x[0, j], x[1, j]])
+    first = len(cm.Proto().constraints)
+    for m in range(2):
+        cm.add(sum(jobs[j] * x[m, j] for j in range(len(jobs))) <= M)
+    cm.minimize(M)
+    solver = cp_model.CpSolver()
+    assert solver.solve(cm) == cp_model.OPTIMAL
+    opt = solver.objective_value
+    assert opt == 10
+    status, bnd = solve_bound(cm.Proto(), 5.0)
+    assert status == "OPTIMAL"
+    assert opt - 1.01 <= bnd <= opt
+    # without the machines' load rows nothing binds M: a weaker bound, still a bound
+    status, bnd = solve_bound(cm.Proto(), 5.0, skip={first, first + 1})
+    assert status == "OPTIMAL" and bnd <= 0.0 + 1e-9
+
+
+@cfg(10)
+@given(st.tuples(st.integers(0, 10**6), st.integers(2, 3), st.integers(3, 6)))
+def test_bound_is_at_most_the_proven_optimum(case: tuple[int, int, int]) -> None:
+    m = FleetModel.from_instance(compile_mission(Mission.model_validate(small_mission(*case))))
+    ex = exact_makespan(m, 20.0)
+    assert ex["status"] == "OPTIMAL"  # 6 tasks close in well under a second
+    lb, info = compute_bound(m, 2.0)
+    # the exact model rounds arcs up by < 1/100 s each
+    assert lb <= ex["makespan_s"] + 1e-6, info
+
+
+def decoded_makespan(inst: object, m: FleetModel, routes: list[list[int]]) -> float:
+    steps = build_steps(inst, routes_to_steps(m, routes))
+    return max((st.start_s + st.duration_s for st in steps), default=0.0)
+
+
+@cfg(25)
+@given(st.tuples(st.integers(0, 10**6), st.integers(1, 4), st.integers(2, 12)))
+def test_dune_bound_is_at_most_the_decoded_plans(case: tuple[int, int, int]) -> None:
+    inst = compile_mission(Mission.model_validate(small_mission(*case)))
+    m = FleetModel.from_instance(inst)
+    best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=40)
+    assert best.complete
+    lb, info = compute_bound(m, 1.0, dune=True)
+    assert lb <= decoded_makespan(inst, m, best.routes) + 1e-3, info
+    # without `dune` it bounds the model's own makespans (what the search stops on)
+    plain, _ = compute_bound(m, 1.0)
+    assert plain <= best.makespan + 1e-3
+
+
+def test_forced_popups_raise_the_bound() -> None:
+    # one vehicle, two contacts 1 km either side of its pier: both moves into them are longer
+    # than 300 m, so the decoded plan has two PopUps, and the bound knows it
+    mission = {
+        "name": "two-far-contacts",
+        "vehicles": [{"id": "solo", "depot": ll(0, 0), "speed_mps": 1.0, "battery_wh": 1000.0, "move_w": 10.0,
+                      "payloads": ["ctd"]}],
+        "tasks": [{"id": "east", "type": "sample", "payload": "ctd", "point": ll(1000, 0)},
+                  {"id": "west", "type": "sample", "payload": "ctd", "point": ll(-1000, 0)}],
+    }
+    inst = compile_mission(Mission.model_validate(mission))
+    m = FleetModel.from_instance(inst)
+    plain, _ = compute_bound(m, 1.0)
+    dune, info = compute_bound(m, 1.0, dune=True)
+    assert dune >= plain + 2 * POPUP_S - 0.05, info
+    best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=10)
+    assert dune <= decoded_makespan(inst, m, best.routes) + 1e-3
