@@ -224,7 +224,7 @@ def preface(args: argparse.Namespace) -> list[str]:
         "the single-task round trip, exact routes of the tasks only one vehicle can do, and a CP-SAT "
         "assignment relaxation with per-vehicle travel (out-and-back to each task, edge forms) and the "
         "fleet's shared travel (a Held-Karp style Lagrangian bound on exactly k routes), solved by CP-SAT "
-        f"and, from 10 s on, SCIP), given {args.bound_s:g} s per mission. Optima are CP-SAT's on the fleet "
+        f"(optimisation, then probes on the makespan), with DUNE's forced PopUps), given {args.bound_s:g} s per mission. Optima are CP-SAT's on the fleet "
         f"engine's routing model (`bench/exact.py`, {args.exact_s:g} s, shown only when proven). LPG-TD's "
         "build crashes on 255 or more PDDL objects: `error/crash` rows. "
         f"Load average (1 min) when the run started: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--engines", default=",".join(ENGINES))
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--bound-s", type=float, default=30.0,
-                    help="seconds for the lower bound, per mission (from 10 s on SCIP works after CP-SAT: see fleet/bound.py)")
+                    help="seconds for the lower bound, per mission")
     ap.add_argument("--exact-s", type=float, default=30.0,
                     help="seconds for CP-SAT's exact optimum on the calibration missions and 20-task ones (0: none)")
     ap.add_argument("--no-scale", action="store_true", help="skip the 500- and 1,000-task runs")

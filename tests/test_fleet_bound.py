@@ -3,8 +3,7 @@
 - the fleet travel of exactly k routes (Held-Karp style Lagrangian over spanning forests) is at
   most the shortest k routes, found by brute force on tiny point sets;
 - the lines that carry it into the relaxation are below every point;
-- SCIP's bound on the relaxation's CP-SAT model is at most that model's optimum, and with
-  constraints left out it is a bound all the same;
+- the probes on M (decision problems "a point with M <= m?") prove no more than a plan;
 - the whole bound is at most CP-SAT's proven optimum of the engine's model on small missions;
 - with DUNE's PopUps (`dune=True`) it is at most the decoded plans' makespans, and forced
   PopUps raise it.
@@ -23,10 +22,10 @@ from hypothesis import strategies as st
 from conftest import ll, small_mission
 from pierside.core.decode import build_steps
 from pierside.core.dune_timing import POPUP_S
+from pierside.core.engines.fleet import bound as bound_mod
 from pierside.core.engines.fleet.bound import _hull_lines, compute_bound, routes_travel_bounds
 from pierside.core.engines.fleet.construct import construct
 from pierside.core.engines.fleet.exact import exact_makespan
-from pierside.core.engines.fleet.mip_bound import scip_available, solve_bound
 from pierside.core.engines.fleet.model import FleetModel
 from pierside.core.engines.fleet.search import Search
 from pierside.core.engines.fleet.steps import routes_to_steps
@@ -102,31 +101,52 @@ def test_hull_lines_are_below_every_point(values: list[float]) -> None:
     assert max(a + b * 1 for a, b in lines) == pytest.approx(values[0], abs=1e-6 * (1 + abs(values[0])))
 
 
-def test_scip_bound_is_a_bound_of_the_cp_sat_model() -> None:
-    assert scip_available()  # OR-Tools' wheels bundle SCIP
+@cfg(6)
+@given(st.integers(0, 10**6))
+def test_probes_on_m_prove_no_more_than_a_plan(seed: int) -> None:
+    # 30 tasks: CP-SAT's optimisation, given only its minimum (20 ms), does not close the
+    # relaxation, so the probes on M do the work; what they prove stays below a real plan
+    mission = small_mission(seed, 4, 30)
+    kit = sorted({p for v in mission["vehicles"] for p in v["payloads"]})
+    for v in mission["vehicles"]:  # every vehicle may do every task: no exclusive walk closes it
+        v["payloads"] = kit
+    m = FleetModel.from_instance(compile_mission(Mission.model_validate(mission)))
+    best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=40)
+    raised: list[float] = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(bound_mod, "OPTIMISE_SHARE", 0.0)
+        lb, info = compute_bound(m, 3.0, on_bound=raised.append)
+    assert lb <= best.makespan + 1e-6, info
+    assert all(r <= best.makespan + 1e-6 for r in raised)
+    if info.get("status") != "OPTIMAL":
+        assert info["probes"][0] > 0, info
+
+
+@cfg(100)
+@given(st.integers(1000, 4999), st.lists(st.sampled_from(["answer", "timeout"]), min_size=1, max_size=30))
+def test_probe_steps_stop_below_the_optimum_and_near_it(opt: int, answers: list[str]) -> None:
+    # the steps on M against an oracle MIP whose optimum is `opt` (1/100 s): a probe below it is
+    # INFEASIBLE, at or above it FEASIBLE, or it runs out of time (`answers`, in turn)
     from ortools.sat.python import cp_model
 
-    # a small min-max assignment: 6 jobs (20 in all) on 2 machines, optimum 10
-    jobs = [5, 5, 4, 3, 2, 1]
     cm = cp_model.CpModel()
-    x = {(m, j): cm.new_bool_var(f"x{m}{j}") for m in range(2) for j in range(len(jobs))}
-    M = cm.new_int_var(0, 100, "M")
-    for j in range(len(jobs)):
-        cm.add_exactly_one([x[0, j], x[1, j]])
-    first = len(cm.Proto().constraints)
-    for m in range(2):
-        cm.add(sum(jobs[j] * x[m, j] for j in range(len(jobs))) <= M)
-    cm.minimize(M)
-    solver = cp_model.CpSolver()
-    assert solver.solve(cm) == cp_model.OPTIMAL
-    opt = solver.objective_value
-    assert opt == 10
-    status, bnd = solve_bound(cm.Proto(), 5.0)
-    assert status == "OPTIMAL"
-    assert opt - 1.01 <= bnd <= opt
-    # without the machines' load rows nothing binds M: a weaker bound, still a bound
-    status, bnd = solve_bound(cm.Proto(), 5.0, skip={first, first + 1})
-    assert status == "OPTIMAL" and bnd <= 0.0 + 1e-9
+    cm.minimize(cm.new_int_var(0, 10**6, "M"))
+    turn = itertools.cycle(answers)
+
+    def probe(_proto: object, _index: int, m: int, _t: float, _stop: object) -> str:
+        if next(turn) == "timeout":
+            return "UNKNOWN"
+        return "INFEASIBLE" if m < opt else "FEASIBLE"
+
+    raised: list[float] = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(bound_mod, "_run", lambda *a, **k: ("FEASIBLE", 1000.0, 5000.0))
+        mp.setattr(bound_mod, "_probe", probe)
+        bnd, _ = bound_mod._solve_relaxation(cm, 1e9, None, {}, raised.append)
+    assert bnd * 100 <= opt + 1e-9
+    assert all(r * 100 <= opt + 1e-9 for r in raised)
+    if "timeout" not in answers:  # every probe answered: the steps reach the optimum's neighbourhood
+        assert bnd * 100 >= opt * (1 - 2 * bound_mod.PROBE_GAP) - 2
 
 
 @cfg(10)

@@ -50,10 +50,13 @@ and the bounds below only under-estimate travel_v.
    counts the routes exactly (y[v] <= sum x[v, .]: a vehicle is used only if it does a task), and
    the bound as a function of the count enters by the lines of its lower convex hull.
 
-   Solving: CP-SAT with linearization level 2 (its LP with the MIP's cuts: 4768 s against 4736 s
-   at level 1 on t50v5 in 5 s); from SCIP_MIN_S of budget on, SCIP (`mip_bound`) gets the time
-   after CP-SAT's share, on the model without the fleet rows (SCIP stalls on them): on t50v5 it
-   proved 5063 s in 10 s and 5210 s in 30 s where CP-SAT proves ~4790 s.
+   Solving: CP-SAT with linearization level 2 (its LP with the MIP's cuts) optimises for
+   OPTIMISE_SHARE of the time (small missions close there); then probes: "is there a point with
+   M <= m?" for m stepping up from the proven bound (`_solve_relaxation`). From 50 tasks CP-SAT's
+   objective bound stalls (t50v5: ~4800 s whether it has 5 or 30 s) while the decision problem
+   is proven infeasible quickly well above it: t50v5 5083 s in 5 s, 5307 s in 30 s; t100v8
+   6197 s / 6442 s (optimisation alone: 6075 s). SCIP (in OR-Tools) was tried on the same model:
+   5207-5293 s on t50v5 in 30 s, less than the probes, and less than CP-SAT in 5 s.
 
    What it misses: the MIP's own optimum is far above what either solver proves in seconds
    (CP-SAT's best assignment of the relaxation at t50v5: ~5600 s, proven 4768 s): its LP splits
@@ -83,8 +86,12 @@ TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
 LAGRANGE_SHARE = 0.1  # of the bound's time, at most, for the fleet travel's subgradient steps
-CPSAT_SHARE = 0.3  # of the relaxation's time for CP-SAT when SCIP runs after it (see mip_bound)
-SCIP_MIN_S = 10.0  # SCIP only from this budget on: in 5 s it proved less than CP-SAT on every mission
+OPTIMISE_SHARE = 0.3  # of the relaxation's time for CP-SAT's optimisation; the rest for probes on M
+PROBE_SHARE = 0.5  # of the time left, per probe
+PROBE_MIN_S = 0.5
+PROBE_LINEARIZATION = 1
+PROBE_GAP = 0.002  # stop probing when the interval or the step is this narrow (relative)
+PROBE_STEP = 0.02  # the first step above the proven bound (relative); doubled on each proof
 BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
@@ -192,13 +199,16 @@ def path_bound(
             cm.add(skip[k] + skip[k + 1] == 1)
     cm.add_circuit(arcs)
     cm.minimize(sum(c * lit for c, (_, _, lit) in zip(cost, arcs, strict=False)))
-    status, bnd = _run(cm, time_limit_s, stop)
+    status, bnd, _ = _run(cm, time_limit_s, stop)
     if status == "INFEASIBLE":
         return math.inf, status
     return max(0.0, bnd / TIME_SCALE), status
 
 
-def _run(cm: Any, time_limit_s: float, stop: threading.Event | None, linearization: int = 1) -> tuple[str, float]:
+def _run(
+    cm: Any, time_limit_s: float, stop: threading.Event | None, linearization: int = 1
+) -> tuple[str, float, float]:
+    """(status, best proven objective bound, best objective found or inf) of a CP-SAT solve."""
     from ortools.sat.python import cp_model
 
     solver = cp_model.CpSolver()
@@ -224,9 +234,10 @@ def _run(cm: Any, time_limit_s: float, stop: threading.Event | None, linearizati
         done.set()
     name = solver.status_name(status)
     if status == cp_model.INFEASIBLE:
-        return name, math.inf
+        return name, math.inf, math.inf
+    found = solver.objective_value if status in (cp_model.OPTIMAL, cp_model.FEASIBLE) else math.inf
     bnd = solver.best_objective_bound
-    return name, (bnd if math.isfinite(bnd) else 0.0)
+    return name, (bnd if math.isfinite(bnd) else 0.0), found
 
 
 
@@ -378,6 +389,7 @@ def assignment_bound(
     detail: dict[str, Any] | None = None,
     on_bound: Callable[[float], None] | None = None,
     dune: bool = False,
+    floor_s: float = 0.0,
 ) -> tuple[float, str]:
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
@@ -388,7 +400,9 @@ def assignment_bound(
     of exactly k routes visiting those tasks (`routes_travel_bounds`), k the number of the
     vehicles doing one of them. So sum_v speed_v * tr[v] >= bounds[k-1]: the load and the trips
     out to it must be shared, which no single vehicle's bound sees. `detail` receives each
-    solver's (status, bound).
+    solver's (status, bound). `floor_s`: a bound already proven for the MIP (the trivial and
+    exclusive-walk ones are: M >= x * round trip and the exclusive walk are among its rows), where
+    the probes on M start.
 
     `dune`: bound the decoded plan, with DUNE's PopUps (`core.dune_timing`): every move into a
     task longer than POPUP_AFTER_M ends with one (POPUP_S). A task whose every possible
@@ -469,7 +483,6 @@ def assignment_bound(
                 + int(fl(fixed * wpm * ENERGY_SCALE)) * y
                 <= cap
             )
-    fleet_rows: list[int] = []  # their constraints' indices in the proto: SCIP goes faster without them
     for vehicles, members, bounds in fleet_travel or []:
         group = [v for v in vehicles if v in tr]
         if not group:
@@ -494,13 +507,13 @@ def assignment_bound(
         slack = sum(coef.values())
         count = sum(u.values())
         # need[k-1] as a function of the count k, by the lines of its lower convex hull: each
-        # line is below every point, so each is valid, and linear in u (SCIP's LP stalls on a
-        # one-hot choice of k with large coefficients: measured, 4763 s against 5063 s without)
+        # line is below every point, so each is valid, and linear in u (no one-hot choice of k)
         for alpha, beta in _hull_lines(need):
-            fleet_rows.append(len(cm.Proto().constraints))
             cm.add(sum(coef[v] * tr[v] for v in u) + slack >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
     cm.minimize(M)
-    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, set(fleet_rows), on_bound)
+    # the rows round each term down by < 1/100 s: the MIP's optimum may be that much under floor_s
+    floor = max(0, int(math.floor(floor_s * TIME_SCALE)) - (T + 2))
+    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
 
 
 def _hull_lines(values: np.ndarray) -> list[tuple[float, float]]:
@@ -531,30 +544,61 @@ def _solve_relaxation(
     time_limit_s: float,
     stop: threading.Event | None,
     detail: dict[str, Any],
-    scip_skip: set[int],
     on_bound: Callable[[float], None] | None = None,
+    floor: int = 0,
 ) -> tuple[float, str]:
-    """CP-SAT first (it proves infeasibility and closes small missions), then SCIP for the rest.
+    """CP-SAT's optimisation first (it proves infeasibility and closes small missions), then probes.
 
-    Both answers are proven bounds on the same MIP, so the larger is kept.
+    From 50 tasks CP-SAT's objective bound stalls (t50v5: ~4800 s after 5 s) while the decision
+    question "is there a point with M <= m?" is answered INFEASIBLE in 0.4-3 s up to m = 5300 s
+    (t100v8: 6300 s in 2 s, against 6075 s). So the time left goes to probes on m between
+    the proven bound and the best point found: steps up from the proven bound, doubled after
+    each INFEASIBLE (a proof of M > m), halved when a probe finds no answer in its time (proofs
+    just above the bound are the quick ones). Every INFEASIBLE is a proof on the same MIP.
     """
-    from .mip_bound import scip_available, solve_bound
-
     t0 = time.perf_counter()
-    scip = time_limit_s >= SCIP_MIN_S and scip_available()
-    name, bnd = _run(cm, (CPSAT_SHARE if scip else 1.0) * time_limit_s, stop, linearization=2)
+    name, bnd, found = _run(cm, OPTIMISE_SHARE * time_limit_s, stop, linearization=2)
     detail["cpsat"] = (name, round(bnd / TIME_SCALE, 1))
-    if name in ("OPTIMAL", "INFEASIBLE") or not scip or (stop is not None and stop.is_set()):
+    if name in ("OPTIMAL", "INFEASIBLE") or (stop is not None and stop.is_set()):
         return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
-    if on_bound is not None:  # CP-SAT's proof holds while SCIP works on a better one
-        on_bound(max(0.0, bnd / TIME_SCALE))
-    left = time_limit_s - (time.perf_counter() - t0)
-    if left > 0.05:
-        name2, bnd2 = solve_bound(cm.Proto(), left, stop, skip=scip_skip)
-        detail["scip"] = (name2, round(bnd2 / TIME_SCALE, 1))
-        if name2 in ("OPTIMAL", "FEASIBLE"):  # of the model without the fleet rows: a bound, not a closure
-            bnd = max(bnd, bnd2)
-    return max(0.0, bnd / TIME_SCALE), name
+    proto = cm.Proto()
+    m_index = proto.objective.vars[0]  # the objective is M alone
+    lo = max(int(math.floor(bnd)), floor)  # M >= lo is proven
+    top = list(proto.variables[m_index].domain)[-1]  # the repeated field: index it only as a list
+    hi = int(min(found, top)) if math.isfinite(found) else int(top)
+    probes = 0
+    step = max(1, int(PROBE_STEP * lo))
+    while hi - lo > max(1, int(PROBE_GAP * lo)) and step >= max(1, int(PROBE_GAP * lo)):
+        left = time_limit_s - (time.perf_counter() - t0)
+        if left < 0.05 or (stop is not None and stop.is_set()):
+            break
+        m = min(lo + step, hi - 1)
+        status = _probe(proto, m_index, m, min(left, max(PROBE_MIN_S, PROBE_SHARE * left)), stop)
+        probes += 1
+        if status == "INFEASIBLE":  # proven: M > m
+            lo = m + 1
+            step *= 2
+            if on_bound is not None:
+                on_bound(lo / TIME_SCALE)
+        elif status in ("FEASIBLE", "OPTIMAL"):  # a point with M <= m: nothing above it to prove
+            hi = m
+            step = max(1, (hi - lo) // 2)
+        else:  # no answer in the probe's time: a smaller step is easier to prove
+            step //= 2
+    detail["probes"] = (probes, round(lo / TIME_SCALE, 1))
+    return max(0.0, max(bnd, lo) / TIME_SCALE), name
+
+
+def _probe(proto: Any, m_index: int, m_max: int, time_limit_s: float, stop: threading.Event | None) -> str:
+    """CP-SAT's status for the relaxation with M <= m_max and no objective (a decision problem)."""
+    from ortools.sat.python import cp_model
+
+    cm = cp_model.CpModel()
+    cm.Proto().copy_from(proto)
+    cm.Proto().clear_objective()
+    cm.add(cm.get_int_var_from_proto_index(m_index) <= m_max)
+    name, _, _ = _run(cm, time_limit_s, stop, linearization=PROBE_LINEARIZATION)
+    return name
 
 
 def compute_bound(
@@ -612,7 +656,7 @@ def compute_bound(
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
         ab, status = assignment_bound(model, left, stop, paths, travel, info,
                                       on_bound=None if on_bound is None else lambda b: on_bound(max(lb, b)),
-                                      dune=dune)
+                                      dune=dune, floor_s=lb)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
     except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
