@@ -58,8 +58,8 @@ and the bounds below only under-estimate travel_v.
    6197 s / 6442 s (optimisation alone: 6075 s). SCIP (in OR-Tools) was tried on the same model:
    5207-5293 s on t50v5 in 30 s, less than the probes, and less than CP-SAT in 5 s.
 
-   What it misses: the MIP's own optimum is far above what either solver proves in seconds
-   (CP-SAT's best assignment of the relaxation at t50v5: ~5600 s, proven 4768 s): its LP splits
+   What it misses: the MIP's own optimum is above what the probes prove in seconds (t50v5:
+   CP-SAT's best assignment of the relaxation ~5660 s, proven 5083 s in 5 s): its LP splits
    every far task between all vehicles, each paying a fifth of the trip out. And travel inside a
    vehicle's region beyond its farthest task (the detours) is seen only through the fleet total.
 
@@ -400,9 +400,9 @@ def assignment_bound(
     of exactly k routes visiting those tasks (`routes_travel_bounds`), k the number of the
     vehicles doing one of them. So sum_v speed_v * tr[v] >= bounds[k-1]: the load and the trips
     out to it must be shared, which no single vehicle's bound sees. `detail` receives each
-    solver's (status, bound). `floor_s`: a bound already proven for the MIP (the trivial and
-    exclusive-walk ones are: M >= x * round trip and the exclusive walk are among its rows), where
-    the probes on M start.
+    solver's (status, bound). `floor_s`: a bound already proven for every plan (the trivial and
+    exclusive-walk ones), where the probes on M start: what comes back is that, or a probe's
+    proof above it, and both bound every plan.
 
     `dune`: bound the decoded plan, with DUNE's PopUps (`core.dune_timing`): every move into a
     task longer than POPUP_AFTER_M ends with one (POPUP_S). A task whose every possible
@@ -511,8 +511,7 @@ def assignment_bound(
         for alpha, beta in _hull_lines(need):
             cm.add(sum(coef[v] * tr[v] for v in u) + slack >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
     cm.minimize(M)
-    # the rows round each term down by < 1/100 s: the MIP's optimum may be that much under floor_s
-    floor = max(0, int(math.floor(floor_s * TIME_SCALE)) - (T + 2))
+    floor = max(0, int(math.floor(floor_s * TIME_SCALE)))
     return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
 
 
@@ -563,7 +562,7 @@ def _solve_relaxation(
         return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
     proto = cm.Proto()
     m_index = proto.objective.vars[0]  # the objective is M alone
-    lo = max(int(math.floor(bnd)), floor)  # M >= lo is proven
+    lo = max(int(math.floor(bnd)), floor)  # M >= lo holds for every plan: proven by CP-SAT or given
     top = list(proto.variables[m_index].domain)[-1]  # the repeated field: index it only as a list
     hi = int(min(found, top)) if math.isfinite(found) else int(top)
     probes = 0
