@@ -44,11 +44,24 @@ and the bounds below only under-estimate travel_v.
    it lower than the real optimum by up to 1/100 s per term. An infeasible MIP proves the
    mission unsolvable: no assignment of the tasks fits the batteries.
 
-   What it misses: travel is under-estimated by nearest-neighbour edges over every task a
-   vehicle could do, not only those it does, and the legs out from and back to the pier by the
-   task nearest to it. On missions where every payload is carried by several vehicles the gap
-   to the best plans found is therefore large (30-50 % at 50-200 tasks); an assignment-problem
-   (arc-based) relaxation was tried and was not tighter within seconds.
+   Beside the per-vehicle forms, the fleet's shared travel (`routes_travel_bounds`): for all
+   tasks and per payload group, the total travel of exactly k routes through them is at least a
+   Held-Karp style Lagrangian bound over spanning forests; u[v] (v does one of the group's tasks)
+   counts the routes exactly (y[v] <= sum x[v, .]: a vehicle is used only if it does a task), and
+   the bound as a function of the count enters by the lines of its lower convex hull.
+
+   Solving: CP-SAT with linearization level 2 (its LP with the MIP's cuts) optimises for
+   OPTIMISE_SHARE of the time (small missions close there); then probes: "is there a point with
+   M <= m?" for m stepping up from the proven bound (`_solve_relaxation`). From 50 tasks CP-SAT's
+   objective bound stalls (t50v5: ~4800 s whether it has 5 or 30 s) while the decision problem
+   is proven infeasible quickly well above it: t50v5 5083 s in 5 s, 5307 s in 30 s; t100v8
+   6197 s / 6442 s (optimisation alone: 6075 s). SCIP (in OR-Tools) was tried on the same model:
+   5207-5293 s on t50v5 in 30 s, less than the probes, and less than CP-SAT in 5 s.
+
+   What it misses: the MIP's own optimum is above what the probes prove in seconds (t50v5:
+   CP-SAT's best assignment of the relaxation ~5660 s, proven 5083 s in 5 s): its LP splits
+   every far task between all vehicles, each paying a fifth of the trip out. And travel inside a
+   vehicle's region beyond its farthest task (the detours) is seen only through the fleet total.
 
 `lower_bound` = the max of all three (the trivial one alone if OR-Tools is missing or fails).
 """
@@ -66,11 +79,19 @@ from typing import Any
 
 import numpy as np
 
+from ...dune_timing import POPUP_AFTER_M, POPUP_S
 from .model import FleetModel
 
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
+LAGRANGE_SHARE = 0.1  # of the bound's time, at most, for the fleet travel's subgradient steps
+OPTIMISE_SHARE = 0.3  # of the relaxation's time for CP-SAT's optimisation; the rest for probes on M
+PROBE_SHARE = 0.5  # of the time left, per probe
+PROBE_MIN_S = 0.5
+PROBE_LINEARIZATION = 1
+PROBE_GAP = 0.002  # stop probing when the interval or the step is this narrow (relative)
+PROBE_STEP = 0.02  # the first step above the proven bound (relative); doubled on each proof
 BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
@@ -91,6 +112,7 @@ def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
     nin, nout = model.node_in, model.node_out
     big = np.inf
     inn = np.full((V, T), big)
+    inn_task = np.full((V, T), big)  # incoming from another task only (not the start)
     out = np.full((V, T), big)
     io = np.full((V, T), big)
     ds = np.zeros(V)
@@ -111,11 +133,12 @@ def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
         out_n = np.minimum(pred.min(axis=1), to_depot)  # (N,) outgoing per node
         in_n2, out_n2 = in_n.reshape(-1, 2), out_n.reshape(-1, 2)
         inn[v, tasks] = in_n2.min(axis=1)
+        inn_task[v, tasks] = pred.min(axis=0).reshape(-1, 2).min(axis=1)
         out[v, tasks] = out_n2.min(axis=1)
         io[v, tasks] = ((in_n2 + out_n2) / 2).min(axis=1)
         ds[v] = from_start.min()
         dd[v] = to_depot.min()
-    return {"in": inn, "out": out, "io": io, "ds": ds, "dd": dd}
+    return {"in": inn, "in_task": inn_task, "out": out, "io": io, "ds": ds, "dd": dd}
 
 
 def exclusive_tasks(model: FleetModel) -> list[list[int]]:
@@ -176,19 +199,23 @@ def path_bound(
             cm.add(skip[k] + skip[k + 1] == 1)
     cm.add_circuit(arcs)
     cm.minimize(sum(c * lit for c, (_, _, lit) in zip(cost, arcs, strict=False)))
-    status, bnd = _run(cm, time_limit_s, stop)
+    status, bnd, _ = _run(cm, time_limit_s, stop)
     if status == "INFEASIBLE":
         return math.inf, status
     return max(0.0, bnd / TIME_SCALE), status
 
 
-def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[str, float]:
+def _run(
+    cm: Any, time_limit_s: float, stop: threading.Event | None, linearization: int = 1
+) -> tuple[str, float, float]:
+    """(status, best proven objective bound, best objective found or inf) of a CP-SAT solve."""
     from ortools.sat.python import cp_model
 
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = max(0.02, float(time_limit_s))
     solver.parameters.num_workers = BOUND_WORKERS
     solver.parameters.random_seed = 0
+    solver.parameters.linearization_level = linearization
     watcher = None
     done = threading.Event()
     if stop is not None:
@@ -207,9 +234,10 @@ def _run(cm: Any, time_limit_s: float, stop: threading.Event | None) -> tuple[st
         done.set()
     name = solver.status_name(status)
     if status == cp_model.INFEASIBLE:
-        return name, math.inf
+        return name, math.inf, math.inf
+    found = solver.objective_value if status in (cp_model.OPTIMAL, cp_model.FEASIBLE) else math.inf
     bnd = solver.best_objective_bound
-    return name, (bnd if math.isfinite(bnd) else 0.0)
+    return name, (bnd if math.isfinite(bnd) else 0.0), found
 
 
 
@@ -223,47 +251,85 @@ def task_gaps(model: FleetModel) -> tuple[np.ndarray, np.ndarray]:
     return td, homes
 
 
-def routes_travel_bounds(td: np.ndarray, root: np.ndarray, max_routes: int) -> np.ndarray:
-    """out[k-1]: a lower bound (metres) on the total travel of k routes from home visiting all the tasks.
+def routes_travel_bounds(td: np.ndarray, root: np.ndarray, max_routes: int, time_s: float = 0.2,
+                         iterations: int = 200) -> np.ndarray:
+    """out[k-1]: a lower bound (metres) on the total travel of exactly k routes from home visiting all the tasks.
 
     Contract every start and depot into one root: each route leaves it and comes back once, so k
     routes have 2k root edges, each ending at a task (a task ends at most two of them), and what
-    is left of the routes without their root edges is a forest of k paths spanning all tasks. So
-    travel >= 2 * (the k smallest root distances) + the lightest forest of T - k edges (Kruskal
-    stopped early: the minimum spanning tree without its k - 1 longest edges). `td` are least
-    task-to-task distances, `root` least home-to-task distances.
+    is left of the routes without their root edges is a forest of k paths spanning all tasks.
+    Relax "every task has degree 2" with Lagrange multipliers lam (any sign): edge costs become
+    c(i, j) + lam_i + lam_j, root edges c(r, i) + lam_i, and for every lam
+        travel >= (lightest forest of T - k edges) + 2 * (the k smallest root costs) - 2 * sum(lam)
+    (a real set of routes is one such structure, whose modified cost is its travel + 2 sum lam).
+    lam = 0 is the plain spanning-forest bound; subgradient steps on the degrees (Held-Karp)
+    raise it by ~20 % on the benchmark missions. Every iterate is a valid bound for every k, so
+    the best per k is kept. `td` are least task-to-task distances, `root` least home-to-task ones.
     """
     T = td.shape[0]
     K = max(1, min(max_routes, T))
     if T == 0:
         return np.zeros(K)
-    C = td.copy()
-    np.fill_diagonal(C, np.inf)
-    edges = _mst_edges(C)
-    heavy = np.sort(edges)[::-1]
-    near = np.sort(root)
+    if T == 1:
+        return np.full(K, 2.0 * float(root[0]))
+    C0 = np.asarray(td, dtype=float).copy()
+    np.fill_diagonal(C0, np.inf)
+    root = np.asarray(root, dtype=float)
+    lam = np.zeros(T)
+    best = np.full(K, -np.inf)
     ks = np.arange(1, K + 1)
-    forest = float(edges.sum()) - np.concatenate(([0.0], np.cumsum(heavy)))[ks - 1]
-    return 2.0 * np.cumsum(near)[ks - 1] + forest
+    theta, stale, target_best = 1.0, 0, -np.inf
+    t_end = time.perf_counter() + time_s
+    for _ in range(max(1, iterations)):
+        w, a, b = _mst(C0 + lam[:, None] + lam[None, :])
+        order = np.argsort(w)  # the forest of k paths keeps the T - k lightest tree edges
+        cw = np.concatenate(([0.0], np.cumsum(w[order])))
+        rc = root + lam
+        ro = np.argsort(rc)
+        cr = np.cumsum(rc[ro])
+        val = cw[T - ks] + 2.0 * cr[ks - 1] - 2.0 * float(lam.sum())
+        best = np.maximum(best, val)
+        # the step serves k = K (plans use the whole fleet); the other k are bounds all the same
+        k = K
+        g = np.full(T, -2.0)
+        kept = order[: T - k]
+        np.add.at(g, a[kept], 1.0)
+        np.add.at(g, b[kept], 1.0)
+        g[ro[:k]] += 2.0
+        if val[k - 1] > target_best + 1e-9:
+            target_best, stale = float(val[k - 1]), 0
+        else:
+            stale += 1
+            if stale >= 8:
+                theta, stale = 0.5 * theta, 0
+        norm = float(g @ g)
+        if norm == 0.0 or theta < 1e-3 or time.perf_counter() > t_end:
+            break
+        lam = lam + theta * 0.05 * max(target_best, 1.0) / norm * g
+    return best
 
 
-def _mst_edges(C: np.ndarray) -> np.ndarray:
-    """Prim on a dense symmetric matrix: the lengths of the minimum spanning tree's edges."""
+def _mst(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Prim on a dense symmetric matrix (n >= 2): the minimum spanning tree's (lengths, ends a, ends b)."""
     n = C.shape[0]
-    if n <= 1:
-        return np.zeros(0)
     inside = np.zeros(n, dtype=bool)
     inside[0] = True
     best = C[0].copy()
     best[0] = np.inf
-    out = np.empty(n - 1)
+    parent = np.zeros(n, dtype=np.int64)
+    w = np.empty(n - 1)
+    a = np.empty(n - 1, dtype=np.int64)
+    b = np.empty(n - 1, dtype=np.int64)
     for i in range(n - 1):
         j = int(np.argmin(best))
-        out[i] = best[j]
+        w[i], a[i], b[i] = best[j], parent[j], j
         inside[j] = True
         best[j] = np.inf
-        np.minimum(best, np.where(inside, np.inf, C[j]), out=best)
-    return out
+        row = np.where(inside, np.inf, C[j])
+        closer = row < best
+        best[closer] = row[closer]
+        parent[closer] = j
+    return w, a, b
 
 
 def radial_travel(model: FleetModel) -> np.ndarray:
@@ -319,19 +385,31 @@ def assignment_bound(
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
     exclusive_paths: list[float] | None = None,
-    fleet_travel: list[tuple[list[int], np.ndarray]] | None = None,
+    fleet_travel: list[tuple[list[int], list[int], np.ndarray]] | None = None,
+    detail: dict[str, Any] | None = None,
+    on_bound: Callable[[float], None] | None = None,
+    dune: bool = False,
+    floor_s: float = 0.0,
 ) -> tuple[float, str]:
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
     Each vehicle has a travel-time variable tr[v] (1/100 s), at least each of its edge forms,
     its exclusive walk, and its least travel out to and back from each task it does
-    (`radial_travel`); then
-    M >= tr[v] + its tasks' and communicates' time. `fleet_travel`, when given, is
-    (vehicles, bounds): bounds[k-1] lower-bounds the total travel (metres) of k routes of those
-    vehicles visiting their group's tasks (`routes_travel_bounds`; the least over k' <= k is
-    used, as fewer routes than vehicles may visit the group). So sum_v speed_v * tr[v] >= bounds[K-1], K the
-    vehicles used: the load and the trips out to it must be shared, which no single vehicle's
-    bound sees.
+    (`radial_travel`); then M >= tr[v] + its tasks' and communicates' time. `fleet_travel`,
+    when given, is (vehicles, tasks, bounds): bounds[k-1] lower-bounds the total travel (metres)
+    of exactly k routes visiting those tasks (`routes_travel_bounds`), k the number of the
+    vehicles doing one of them. So sum_v speed_v * tr[v] >= bounds[k-1]: the load and the trips
+    out to it must be shared, which no single vehicle's bound sees. `detail` receives each
+    solver's (status, bound). `floor_s`: a bound already proven for every plan (the trivial and
+    exclusive-walk ones), where the probes on M start: what comes back is that, or a probe's
+    proof above it, and both bound every plan.
+
+    `dune`: bound the decoded plan, with DUNE's PopUps (`core.dune_timing`): every move into a
+    task longer than POPUP_AFTER_M ends with one (POPUP_S). A task whose every possible
+    predecessor task is farther than that is entered by such a move unless it comes first from
+    a near start: pop[v] >= sum of those x[v,t] - (1 if v's start is near some task), and
+    pop[v] >= y[v] if every task is far from v's start (the first move is long). Not valid for
+    the engines' own makespans while their model leaves PopUps out: the search stops on the bound.
     """
     try:
         from ortools.sat.python import cp_model
@@ -365,7 +443,6 @@ def assignment_bound(
     for t in range(T):
         cm.add_exactly_one([x[v, t] for v in range(V) if (v, t) in x])
     tr: dict[int, Any] = {}
-    used: dict[int, Any] = {}
     for v in range(V):
         if stop is not None and stop.is_set():  # building this model is GIL-bound Python: leave at once
             return 0.0, "stopped"
@@ -373,15 +450,24 @@ def assignment_bound(
         if not ts:
             continue
         y = cm.new_bool_var(f"y{v}")
-        used[v] = y
         tr[v] = cm.new_int_var(0, horizon, f"tr{v}")
         sp = float(model.speed[v])
         wpm = float(model.wh_per_m[v])
         for t in ts:
             cm.add_implication(x[v, t], y)
             cm.add(tcoef(radial[v, t] / sp) * x[v, t] <= tr[v])
+        cm.add(y <= sum(x[v, t] for t in ts))  # used means doing a task
         svc = {t: float(model.task_s[v, t]) + model.comm_s for t in ts}
-        cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) <= M)
+        popups: Any = 0
+        if dune:
+            far = [t for t in ts if em["in_task"][v, t] > POPUP_AFTER_M]
+            start_far = bool(em["ds"][v] > POPUP_AFTER_M)
+            pop = cm.new_int_var(0, len(ts), f"pop{v}")
+            cm.add(pop >= sum(x[v, t] for t in far) - (0 if start_far else 1) * y)
+            if start_far:
+                cm.add(pop >= y)
+            popups = tcoef(POPUP_S) * pop
+        cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) + popups <= M)
         forms = [
             ({t: em["in"][v, t] for t in ts}, em["dd"][v]),
             ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
@@ -397,25 +483,121 @@ def assignment_bound(
                 + int(fl(fixed * wpm * ENERGY_SCALE)) * y
                 <= cap
             )
-    for vehicles, bounds in fleet_travel or []:
+    for vehicles, members, bounds in fleet_travel or []:
         group = [v for v in vehicles if v in tr]
         if not group:
             continue
-        # the routes through the group's tasks are at most the vehicles used, K: what holds for
-        # every k <= K is the least bound over those k
-        need = np.minimum.accumulate(np.asarray(bounds, dtype=float))
-        need = np.concatenate((need, np.full(max(0, len(group) - len(need)), need[-1])))
-        z = [cm.new_bool_var(f"k{id(bounds)}_{k}") for k in range(len(group))]
-        cm.add_exactly_one(z)
-        cm.add(sum((k + 1) * zk for k, zk in enumerate(z)) >= sum(used[v] for v in group))
+        # u[v]: v does at least one of the group's tasks, so sum u is exactly the number of
+        # routes through the group (each skipping the other tasks is no longer, by the triangle
+        # inequality) and bounds[k-1] holds for k = sum u
+        u = {}
+        for v in group:
+            mine = [x[v, t] for t in members if (v, t) in x]
+            if not mine:
+                continue
+            u[v] = cm.new_bool_var(f"u{id(bounds)}_{v}")
+            for lit in mine:
+                cm.add_implication(lit, u[v])
+            cm.add(u[v] <= sum(mine))
+        if not u:
+            continue
+        need = np.asarray(bounds, dtype=float)[: len(u)]
         # speed_v * tr_v / 100 is metres; tr_v is the true travel time rounded down, by < 1/100 s
-        coef = {v: int(math.ceil(float(model.speed[v]) * 100.0)) for v in group}
+        coef = {v: int(math.ceil(float(model.speed[v]) * 100.0)) for v in u}
         slack = sum(coef.values())
-        cm.add(sum(coef[v] * tr[v] for v in group) + slack
-               >= sum(int(fl(float(need[k]) * 1e4)) * zk for k, zk in enumerate(z)))
+        count = sum(u.values())
+        # need[k-1] as a function of the count k, by the lines of its lower convex hull: each
+        # line is below every point, so each is valid, and linear in u (no one-hot choice of k)
+        for alpha, beta in _hull_lines(need):
+            cm.add(sum(coef[v] * tr[v] for v in u) + slack >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
     cm.minimize(M)
-    name, bnd = _run(cm, time_limit_s, stop)
-    return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+    floor = max(0, int(math.floor(floor_s * TIME_SCALE)))
+    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
+
+
+def _hull_lines(values: np.ndarray) -> list[tuple[float, float]]:
+    """(alpha, beta) with alpha + beta * k <= values[k-1] for every k = 1..len: the lower hull's edges."""
+    pts = [(float(k + 1), float(y)) for k, y in enumerate(values) if math.isfinite(y)]
+    if not pts:
+        return []
+    hull: list[tuple[float, float]] = []
+    for p in pts:
+        while len(hull) >= 2:
+            (x1, y1), (x2, y2) = hull[-2], hull[-1]
+            if (y2 - y1) * (p[0] - x1) >= (p[1] - y1) * (x2 - x1):  # hull[-1] is not below the chord
+                hull.pop()
+            else:
+                break
+        hull.append(p)
+    if len(hull) == 1:
+        return [(hull[0][1], 0.0)]
+    lines = []
+    for (x1, y1), (x2, y2) in zip(hull, hull[1:], strict=False):
+        beta = (y2 - y1) / (x2 - x1)
+        lines.append((y1 - beta * x1, beta))
+    return lines
+
+
+def _solve_relaxation(
+    cm: Any,
+    time_limit_s: float,
+    stop: threading.Event | None,
+    detail: dict[str, Any],
+    on_bound: Callable[[float], None] | None = None,
+    floor: int = 0,
+) -> tuple[float, str]:
+    """CP-SAT's optimisation first (it proves infeasibility and closes small missions), then probes.
+
+    From 50 tasks CP-SAT's objective bound stalls (t50v5: ~4800 s after 5 s) while the decision
+    question "is there a point with M <= m?" is answered INFEASIBLE in 0.4-3 s up to m = 5300 s
+    (t100v8: 6300 s in 2 s, against 6075 s). So the time left goes to probes on m between
+    the proven bound and the best point found: steps up from the proven bound, doubled after
+    each INFEASIBLE (a proof of M > m), halved when a probe finds no answer in its time (proofs
+    just above the bound are the quick ones). Every INFEASIBLE is a proof on the same MIP.
+    """
+    t0 = time.perf_counter()
+    name, bnd, found = _run(cm, OPTIMISE_SHARE * time_limit_s, stop, linearization=2)
+    detail["cpsat"] = (name, round(bnd / TIME_SCALE, 1))
+    if name in ("OPTIMAL", "INFEASIBLE") or (stop is not None and stop.is_set()):
+        return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+    proto = cm.Proto()
+    m_index = proto.objective.vars[0]  # the objective is M alone
+    lo = max(int(math.floor(bnd)), floor)  # M >= lo holds for every plan: proven by CP-SAT or given
+    top = list(proto.variables[m_index].domain)[-1]  # the repeated field: index it only as a list
+    hi = int(min(found, top)) if math.isfinite(found) else int(top)
+    probes = 0
+    step = max(1, int(PROBE_STEP * lo))
+    while hi - lo > max(1, int(PROBE_GAP * lo)) and step >= max(1, int(PROBE_GAP * lo)):
+        left = time_limit_s - (time.perf_counter() - t0)
+        if left < 0.05 or (stop is not None and stop.is_set()):
+            break
+        m = min(lo + step, hi - 1)
+        status = _probe(proto, m_index, m, min(left, max(PROBE_MIN_S, PROBE_SHARE * left)), stop)
+        probes += 1
+        if status == "INFEASIBLE":  # proven: M > m
+            lo = m + 1
+            step *= 2
+            if on_bound is not None:
+                on_bound(lo / TIME_SCALE)
+        elif status in ("FEASIBLE", "OPTIMAL"):  # a point with M <= m: nothing above it to prove
+            hi = m
+            step = max(1, (hi - lo) // 2)
+        else:  # no answer in the probe's time: a smaller step is easier to prove
+            step //= 2
+    detail["probes"] = (probes, round(lo / TIME_SCALE, 1))
+    return max(0.0, max(bnd, lo) / TIME_SCALE), name
+
+
+def _probe(proto: Any, m_index: int, m_max: int, time_limit_s: float, stop: threading.Event | None) -> str:
+    """CP-SAT's status for the relaxation with M <= m_max and no objective (a decision problem)."""
+    from ortools.sat.python import cp_model
+
+    cm = cp_model.CpModel()
+    cm.Proto().copy_from(proto)
+    cm.Proto().clear_objective()
+    cm.add(cm.get_int_var_from_proto_index(m_index) <= m_max)
+    name, _, _ = _run(cm, time_limit_s, stop, linearization=PROBE_LINEARIZATION)
+    return name
 
 
 def compute_bound(
@@ -423,8 +605,11 @@ def compute_bound(
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
     on_bound: Callable[[float], None] | None = None,
+    dune: bool = False,
 ) -> tuple[float, dict[str, Any]]:
     """max(trivial, assignment relaxation with exclusive-task walks), and how it was obtained.
+
+    `dune`: a bound on decoded plans, with DUNE's forced PopUps (see `assignment_bound`).
 
     Half the time goes to the exclusive walks (shared by the vehicles that have some), the rest
     to the assignment MIP. Any failure of the solver leaves the trivial bound.
@@ -461,12 +646,16 @@ def compute_bound(
             return lb, info
         travel = []
         td, homes = task_gaps(model)
-        for vehicles, tasks in fleet_groups(model, model.usable()):
+        groups = fleet_groups(model, model.usable())
+        for vehicles, tasks in groups:
             root = homes[vehicles][:, tasks].min(axis=0)
-            travel.append((vehicles, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles))))
-        info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, b in travel]
+            lag_s = LAGRANGE_SHARE * time_limit_s / len(groups)
+            travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
+        info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
-        ab, status = assignment_bound(model, left, stop, paths, travel)
+        ab, status = assignment_bound(model, left, stop, paths, travel, info,
+                                      on_bound=None if on_bound is None else lambda b: on_bound(max(lb, b)),
+                                      dune=dune, floor_s=lb)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
     except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
@@ -604,6 +793,6 @@ def shared_job(inst: Any) -> BoundJob | None:
     return None
 
 
-def lower_bound(model: FleetModel, time_limit_s: float = 1.0) -> float:
-    """The best makespan bound we can prove in `time_limit_s` (blocking)."""
-    return compute_bound(model, time_limit_s)[0]
+def lower_bound(model: FleetModel, time_limit_s: float = 1.0, dune: bool = False) -> float:
+    """The best makespan bound we can prove in `time_limit_s` (blocking); `dune`: of decoded plans."""
+    return compute_bound(model, time_limit_s, dune=dune)[0]
