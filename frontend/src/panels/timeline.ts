@@ -8,6 +8,7 @@ import type { StepEvent } from '../api/messages';
 import type { PlanDocument } from '../api/models';
 import { vehicleColor } from '../lib/colors';
 import { escapeHtml, fmtClock, fmtDuration, fmtEnergy } from '../lib/format';
+import { COMPACT_STEPS, timelineBars } from '../lib/timelinebars';
 import { type ExecState, store } from '../state';
 import { h } from '../ui';
 
@@ -85,27 +86,38 @@ export class GanttTimeline {
 
   private planItems(plan: PlanDocument, kind: 'plan' | 'cmp'): Item[] {
     const off = this.offsetOf(plan);
-    return plan.steps.map((s, i) => {
-      const label = s.task ? `${s.action === 'move' ? '→ ' : ''}${s.task}` : s.action;
+    const steps = plan.steps;
+    return timelineBars(steps, steps.length > COMPACT_STEPS).map((b) => {
+      const first = steps[b.steps[0]];
+      const last = steps[b.steps[b.steps.length - 1]];
+      const n = b.steps.length;
+      const energy = b.steps.reduce((e, i) => e + steps[i].energy_wh, 0);
+      const label = b.lead_s > 0 || b.action !== 'move' ? (n > 1 && !b.task ? `${b.action} ×${n}` : (b.task ?? b.action)) : first.task ? `→ ${first.task}` : 'move';
+      const task = b.task ? ` ${escapeHtml(b.task)}` : n > 1 ? ` ×${n}` : '';
       const title = [
-        `<b>${escapeHtml(s.action)}</b>${s.task ? ` ${escapeHtml(s.task)}` : ''}`,
-        `${escapeHtml(s.vehicle)}${kind === 'cmp' ? ` (compared plan ${escapeHtml(plan.engine)})` : ''}`,
-        `start ${fmtClock(s.start_s)} · duration ${fmtDuration(s.duration_s)}`,
-        `energy ${fmtEnergy(s.energy_wh)}`,
-        `${escapeHtml(s.from)} → ${escapeHtml(s.to)}`,
+        `<b>${escapeHtml(b.action)}</b>${task}`,
+        `${escapeHtml(b.vehicle)}${kind === 'cmp' ? ` (compared plan ${escapeHtml(plan.engine)})` : ''}`,
+        ...(b.lead_s > 0 ? [`move from ${fmtClock(b.start_s)} (${fmtDuration(b.lead_s)}), then`] : []),
+        `start ${fmtClock(b.start_s + b.lead_s)} · duration ${fmtDuration(b.end_s - b.start_s - b.lead_s)}`,
+        `energy ${fmtEnergy(energy)}`,
+        ...(n > 1 && !b.task ? [`for ${escapeHtml(b.steps.slice(0, 6).map((i) => steps[i].task ?? '?').join(', '))}${n > 6 ? ', …' : ''}`] : []),
+        `${escapeHtml(first.from)} → ${escapeHtml(last.to)}`,
       ].join('<br>');
+      const span = Math.max(b.end_s - b.start_s, 0.5);
       return {
-        id: `${kind}:${plan.id}:${i}`,
-        group: s.vehicle,
+        id: `${kind}:${plan.id}:${b.steps[0]}`,
+        group: b.vehicle,
         subgroup: kind,
         sg: kind === 'plan' ? 0 : 1,
-        start: toDate(off + s.start_s),
-        end: toDate(off + s.start_s + Math.max(s.duration_s, 0.5)),
+        start: toDate(off + b.start_s),
+        end: toDate(off + b.start_s + span),
         content: kind === 'cmp' ? '' : escapeHtml(label),
         title,
-        className: `act act-${s.action}${kind === 'cmp' ? ' cmp' : ''}`,
+        className: `act act-${b.action}${b.lead_s > 0 ? ' lead' : ''}${n > 1 && !b.task ? ' joined' : ''}${kind === 'cmp' ? ' cmp' : ''}`,
+        // the folded move's share of the bar, drawn in the move colour (style.css, .vis-item.lead)
+        ...(b.lead_s > 0 ? { style: `--lead: ${((100 * b.lead_s) / span).toFixed(1)}%` } : {}),
         type: 'range',
-        task: s.task,
+        task: b.task,
         kind,
       };
     });
