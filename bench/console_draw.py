@@ -83,6 +83,9 @@ MEASURE_JS = """async ([selector, doneSrc, arg]) => {
 
 TASKS_DRAWN = """
   if (window.pierside.missionId !== arg.mission) return false;
+  const map = document.querySelector('[data-testid=map]').dataset;
+  // a large mission's tasks are on a canvas (CANVAS_TASKS in frontend/src/map/drawing.ts): its mark
+  if (map.taskRenderer === 'canvas') return map.tasksMission === arg.mission && +map.tasksDrawn === arg.tasks;
   const markers = document.querySelectorAll('[data-testid^=task-marker-]').length;
   const areas = document.querySelectorAll('path[data-testid^=task-area-]').length;
   return markers === arg.samples && areas === arg.tasks - arg.samples;

@@ -9,7 +9,17 @@ import L from './geoman';
 
 export type DrawMode = 'polygon' | 'rectangle' | 'point' | 'edit' | 'drag' | 'remove' | null;
 
-type TaskLayer = L.Polygon | L.Marker;
+// a contact: a marker with its id label, or (a large mission) a ring on the canvas
+type TaskLayer = L.Polygon | L.Marker | L.CircleMarker;
+type PointLayer = L.Marker | L.CircleMarker;
+
+// Above this many tasks the areas and contacts go on a canvas: one SVG path and one four-element
+// marker per task (1,000 on a large mission) made opening it, every layout of the page and every
+// pan or zoom slow. Smaller missions keep their elements, with their test ids (task-area-ID,
+// task-marker-ID) and classes, and the contacts their id labels.
+export const CANVAS_TASKS = 200;
+
+const isPoint = (l: TaskLayer): l is PointLayer => l instanceof L.Marker || l instanceof L.CircleMarker;
 
 const EDIT_OPTS = { allowSelfIntersection: false, snappable: true, snapDistance: 12 } as const;
 
@@ -41,6 +51,9 @@ export class DrawingLayer {
   private group: L.FeatureGroup;
   mode: DrawMode = null;
   private pendingCommit = new Map<string, number>();
+  private canvas = L.canvas({ padding: 0.3 });
+  /** whether the task layers are on the canvas (a mission of more than CANVAS_TASKS tasks) */
+  private onCanvas = false;
   /** ids of tasks the current plan's diagnosis calls infeasible */
   infeasible = new Set<string>();
 
@@ -172,7 +185,7 @@ export class DrawingLayer {
         const t = m.tasks.find((x) => x.id === id);
         if (t && t.type === 'survey') t.area = { type: 'Polygon', coordinates: rings };
       });
-    } else if (task.type === 'sample' && layer instanceof L.Marker) {
+    } else if (task.type === 'sample' && isPoint(layer)) {
       const ll = layer.getLatLng();
       store.editMission(`move ${id}`, (m) => {
         const t = m.tasks.find((x) => x.id === id);
@@ -186,7 +199,9 @@ export class DrawingLayer {
   private makeLayer(t: Task): TaskLayer {
     let layer: TaskLayer;
     if (t.type === 'survey') {
-      layer = L.polygon(ringsToLatLngs(t.area.coordinates), { pmIgnore: false, weight: 4, fillOpacity: 0.18, bubblingMouseEvents: false } as L.PolylineOptions);
+      layer = L.polygon(ringsToLatLngs(t.area.coordinates), { pmIgnore: false, weight: 4, fillOpacity: 0.18, bubblingMouseEvents: false, ...(this.onCanvas ? { renderer: this.canvas } : {}) } as L.PolylineOptions);
+    } else if (this.onCanvas) {
+      layer = L.circleMarker([t.point[1], t.point[0]], { pmIgnore: false, renderer: this.canvas, radius: 9, weight: 4, bubblingMouseEvents: false } as L.CircleMarkerOptions);
     } else {
       layer = L.marker([t.point[1], t.point[0]], { pmIgnore: false, icon: contactIcon(t.id, payloadColor(t.payload), ''), bubblingMouseEvents: false, keyboard: false } as L.MarkerOptions);
     }
@@ -217,7 +232,17 @@ export class DrawingLayer {
 
   private sync(): void {
     const tasks = store.mission.tasks;
+    const canvas = tasks.length > CANVAS_TASKS;
+    if (canvas !== this.onCanvas) {
+      // the other renderer: every layer is made again
+      this.group.clearLayers();
+      this.layers.clear();
+      this.onCanvas = canvas;
+    }
+    const el = this.map.getContainer();
+    el.dataset.taskRenderer = canvas ? 'canvas' : 'svg';
     const ids = new Set(tasks.map((t) => t.id));
+    let added = false;
     for (const [id, layer] of this.layers) {
       if (!ids.has(id)) {
         this.group.removeLayer(layer);
@@ -231,6 +256,7 @@ export class DrawingLayer {
         this.layers.set(t.id, l);
         this.group.addLayer(l);
         this.enableForMode(l);
+        added = true;
         continue;
       }
       const shown = layer._task;
@@ -240,6 +266,7 @@ export class DrawingLayer {
         this.layers.set(t.id, l);
         this.group.addLayer(l);
         this.enableForMode(l);
+        added = true;
         continue;
       }
       if (shown && !sameGeometry(shown, t) && !this.layerMatches(layer, t)) {
@@ -247,17 +274,22 @@ export class DrawingLayer {
         const wasEditing = layer.pm?.enabled?.();
         if (wasEditing) layer.pm.disable();
         if (t.type === 'survey' && layer instanceof L.Polygon) layer.setLatLngs(ringsToLatLngs(t.area.coordinates));
-        if (t.type === 'sample' && layer instanceof L.Marker) layer.setLatLng([t.point[1], t.point[0]]);
+        if (t.type === 'sample' && isPoint(layer)) layer.setLatLng([t.point[1], t.point[0]]);
         if (wasEditing) this.enableForMode(layer);
       }
       layer._task = JSON.parse(JSON.stringify(t)) as Task;
     }
+    // on the canvas, shapes are drawn in the order they were added: contacts go above the areas
+    if (canvas && added) for (const l of this.layers.values()) if (l instanceof L.CircleMarker) l.bringToFront();
+    // a mark for bench/console_draw.py: which mission's tasks are on the map, and how many
+    el.dataset.tasksMission = store.missionId ?? '';
+    el.dataset.tasksDrawn = String(this.layers.size);
     this.restyle();
   }
 
   private layerMatches(layer: TaskLayer, t: Task): boolean {
     if (t.type === 'survey' && layer instanceof L.Polygon) return JSON.stringify(polygonRings(layer)) === JSON.stringify(t.area.coordinates.map((r) => closeRing(r)));
-    if (t.type === 'sample' && layer instanceof L.Marker) {
+    if (t.type === 'sample' && isPoint(layer)) {
       const p = roundLonLat([layer.getLatLng().lng, layer.getLatLng().lat]);
       return p[0] === roundLonLat(t.point)[0] && p[1] === roundLonLat(t.point)[1];
     }
@@ -277,12 +309,19 @@ export class DrawingLayer {
       const bad = this.infeasible.has(t.id);
       const flagged = uncovered.has(t.id);
       const color = bad ? '#d50000' : payloadColor(t.payload);
-      if (layer instanceof L.Polygon) {
+      if (layer instanceof L.CircleMarker) {
+        const p = layer as L.CircleMarker & { _styleKey?: string };
+        const key = `${color}|${selected}|${bad}|${flagged}`;
+        if (p._styleKey === key) continue;
+        p._styleKey = key;
+        layer.setStyle({ color, radius: selected ? 12 : 9, weight: selected ? 6 : 4, dashArray: bad || flagged ? '5 4' : undefined, fillColor: bad ? '#ffebee' : '#ffffff', fillOpacity: 0.9 });
+        if (selected) layer.bringToFront();
+      } else if (layer instanceof L.Polygon) {
         // setStyle rewrites the SVG path's attributes: on a mission of hundreds of areas a selection
         // restyled them all; only the ones whose look changes are touched now
         const p = layer as L.Polygon & { _styleKey?: string };
         const key = `${color}|${selected}|${bad}|${flagged}`;
-        if (p._styleKey === key && layer.getElement()?.getAttribute('data-testid')) continue;
+        if (p._styleKey === key && (this.onCanvas || layer.getElement()?.getAttribute('data-testid'))) continue;
         p._styleKey = key;
         layer.setStyle({
           color,
@@ -297,7 +336,7 @@ export class DrawingLayer {
           el.classList.toggle('task-infeasible', bad);
           el.classList.toggle('task-selected', selected);
         }
-      } else {
+      } else if (layer instanceof L.Marker) {
         const cls = [selected ? 'selected' : '', bad ? 'infeasible' : '', flagged ? 'flagged' : ''].join(' ');
         const key = `${t.id}|${color}|${cls}`;
         const m = layer as L.Marker & { _iconKey?: string };
@@ -312,7 +351,7 @@ export class DrawingLayer {
   zoomTo(id: string): void {
     const layer = this.layers.get(id);
     if (!layer) return;
-    if (layer instanceof L.Marker) this.map.setView(layer.getLatLng(), Math.max(this.map.getZoom(), 16));
+    if (isPoint(layer)) this.map.setView(layer.getLatLng(), Math.max(this.map.getZoom(), 16));
     else this.map.fitBounds(layer.getBounds(), { maxZoom: 17, padding: [40, 40] });
   }
 

@@ -1,12 +1,17 @@
 // Tasks panel: survey areas and contacts with their payload, live coverage figures, and flags
 // (payload nobody in the fleet carries, infeasible by the last diagnosis).
-import type { Task } from '../api/models';
+import type { Mission, Task } from '../api/models';
 import { coverage } from '../coverage';
 import { payloadColor } from '../lib/colors';
 import { fmtArea, fmtDistance, fmtDuration, fmtNum } from '../lib/format';
 import { ID_RE, fleetPayloads, usedIds } from '../lib/geo';
 import { store } from '../state';
 import { clear, h, section, setOperatorControls, toast } from '../ui';
+
+// Above this many tasks the list builds a row's controls only when the row comes near the view: the
+// 1,000 rows of a large mission, each with its payload menu, took a quarter of a second to build and
+// made every layout of the page slower. Smaller missions build every row at once.
+export const LAZY_ROWS = 200;
 
 export interface TasksDeps {
   zoomTo: (id: string) => void;
@@ -62,12 +67,121 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
   const figureEls = new Map<string, HTMLElement>();
   // the diagnosis drawn last: a new plan re-renders the list only when it changes the flags
   let shownBad = '';
+  // what every row needs from the mission, worked out once a render
+  interface RowContext {
+    m: Mission;
+    cat: ReturnType<typeof store.fullCatalogue>;
+    carried: Set<string>;
+    bad: Map<string, string[]>;
+  }
+  // the row's controls, flags and figures (some 40 elements with the payload menu)
+  const buildRow = (row: HTMLElement, t: Task, { m, cat, carried, bad }: RowContext) => {
+    const id = t.id;
+    const edit = (label: string, fn: (task: Task) => void) =>
+      store.editMission(label, (mm) => {
+        const x = mm.tasks.find((y) => y.id === id);
+        if (x) fn(x);
+      });
+
+    const select = h('select', { class: 'op payload-select', 'data-testid': `task-payload-${id}`, 'aria-label': `Payload for ${id}` }) as HTMLSelectElement;
+    const fleetGroup = h('optgroup', { label: 'Carried by the fleet' });
+    const otherGroup = h('optgroup', { label: 'Not carried by any available vehicle' });
+    const names = new Set([...Object.keys(cat), ...carried, t.payload]);
+    for (const p of names) {
+      const spec = cat[p];
+      const opt = h('option', { value: p }, `${p}${spec ? ` — ${spec.swath_m} m swath, ${spec.power_w} W` : ' (unknown)'}${carried.has(p) ? '' : ' ⚠'}`);
+      (carried.has(p) ? fleetGroup : otherGroup).append(opt);
+    }
+    if (fleetGroup.childElementCount) select.append(fleetGroup);
+    if (otherGroup.childElementCount) select.append(otherGroup);
+    select.value = t.payload;
+    select.addEventListener('change', () => edit(`payload of ${id}`, (x) => (x.payload = select.value)));
+
+    const idInput = h('input', { class: 'op task-id', value: id, 'data-testid': `task-id-${id}`, spellcheck: 'false', 'aria-label': 'Task id' }) as HTMLInputElement;
+    idInput.addEventListener('change', () => {
+      const nid = idInput.value.trim();
+      if (nid === id) return;
+      const used = usedIds(store.mission);
+      used.delete(id.toLowerCase());
+      if (!ID_RE.test(nid) || nid.length > 64 || used.has(nid.toLowerCase())) {
+        toast(used.has(nid.toLowerCase()) ? `The id "${nid}" is already used.` : 'An id is letters, digits, "_", "." or "-", starting with a letter or digit.', 'warn');
+        idInput.value = id;
+        return;
+      }
+      if (store.editMission(`rename ${id} to ${nid}`, (mm) => {
+        const x = mm.tasks.find((y) => y.id === id);
+        if (x) x.id = nid;
+      })) store.select(nid);
+    });
+
+    const del = h('button', { class: 'btn btn-small btn-danger op', type: 'button', 'data-testid': `task-delete-${id}`, title: `Delete ${id}` }, '✕');
+    del.addEventListener('click', (e) => {
+      e.stopPropagation();
+      store.editMission(`delete ${id}`, (mm) => {
+        mm.tasks = mm.tasks.filter((x) => x.id !== id);
+      });
+    });
+    const zoom = h('button', { class: 'btn btn-small', type: 'button', title: 'Show on the map', 'data-testid': `task-zoom-${id}` }, '◎');
+    zoom.addEventListener('click', (e) => {
+      e.stopPropagation();
+      store.select(id);
+      deps.zoomTo(id);
+    });
+
+    const flags: HTMLElement[] = [];
+    if (!carried.has(t.payload)) flags.push(h('div', { class: 'flag flag-warn', 'data-testid': `task-flag-${id}` }, `⚠ no available vehicle carries ${t.payload}`));
+    const reasons = bad.get(id);
+    if (reasons) flags.push(h('div', { class: 'flag flag-bad', 'data-testid': `task-infeasible-${id}` }, `✖ infeasible${reasons.length ? `: ${reasons.join('; ')}` : ''}`));
+
+    let extra: HTMLElement | null = null;
+    if (t.type === 'sample') {
+      const dur = h('input', { type: 'number', class: 'op', min: 1, step: 10, value: t.duration_s ?? '', placeholder: String(m.settings?.sample_s ?? 60), 'data-testid': `task-duration-${id}` }) as HTMLInputElement;
+      dur.addEventListener('change', () => {
+        const v = dur.value.trim() === '' ? null : Number(dur.value);
+        if (v !== null && !(v > 0)) return toast('The hold time must be above 0 s.', 'warn');
+        edit(`hold time of ${id}`, (x) => {
+          if (x.type !== 'sample') return;
+          if (v === null) delete x.duration_s;
+          else x.duration_s = v;
+        });
+      });
+      extra = h('label', { class: 'inline' }, 'hold, s', dur);
+    }
+
+    const figureEl = figures(t);
+    figureEls.set(id, figureEl);
+    row.className = `task-row${store.selected === id ? ' selected' : ''}${reasons ? ' infeasible' : ''}`;
+    row.replaceChildren(
+      h('div', { class: 'task-head' }, h('span', { class: 'task-kind', style: `color:${payloadColor(t.payload)}`, title: t.type }, t.type === 'survey' ? '▰' : '●'), idInput, zoom, del),
+      h('div', { class: 'task-payload' }, select, extra),
+      ...flags,
+      figureEl,
+    );
+    setOperatorControls(row, !store.readOnly);
+  };
+
+  // a mission of more than LAZY_ROWS tasks builds a row when it comes within a screen of the view
+  const pending = new Map<Element, () => void>();
+  const rowsInView = new IntersectionObserver(
+    (entries) => {
+      for (const e of entries) {
+        if (!e.isIntersecting) continue;
+        const fill = pending.get(e.target);
+        pending.delete(e.target);
+        rowsInView.unobserve(e.target);
+        fill?.();
+      }
+    },
+    { rootMargin: '100% 0px' },
+  );
   const render = () => {
     const m = store.mission;
     const cat = store.fullCatalogue();
     const carried = fleetPayloads(m);
     const bad = infeasibleReasons();
     shownBad = JSON.stringify([...bad]);
+    rowsInView.disconnect();
+    pending.clear();
     clear(list);
     figureEls.clear();
     const areas = m.tasks.filter((t) => t.type === 'survey').length;
@@ -78,93 +192,20 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
       ? `⚠ ${uncovered.length} task(s) need a payload no available vehicle carries: ${uncovered.map((t) => `${t.id} (${t.payload})`).join(', ')}. Planning will report them as infeasible.`
       : '';
 
+    const ctx: RowContext = { m, cat, carried, bad };
+    const lazy = m.tasks.length > LAZY_ROWS;
     for (const t of m.tasks) {
-      const id = t.id;
-      const edit = (label: string, fn: (task: Task) => void) =>
-        store.editMission(label, (mm) => {
-          const x = mm.tasks.find((y) => y.id === id);
-          if (x) fn(x);
-        });
-
-      const select = h('select', { class: 'op payload-select', 'data-testid': `task-payload-${id}`, 'aria-label': `Payload for ${id}` }) as HTMLSelectElement;
-      const fleetGroup = h('optgroup', { label: 'Carried by the fleet' });
-      const otherGroup = h('optgroup', { label: 'Not carried by any available vehicle' });
-      const names = new Set([...Object.keys(cat), ...carried, t.payload]);
-      for (const p of names) {
-        const spec = cat[p];
-        const opt = h('option', { value: p }, `${p}${spec ? ` — ${spec.swath_m} m swath, ${spec.power_w} W` : ' (unknown)'}${carried.has(p) ? '' : ' ⚠'}`);
-        (carried.has(p) ? fleetGroup : otherGroup).append(opt);
-      }
-      if (fleetGroup.childElementCount) select.append(fleetGroup);
-      if (otherGroup.childElementCount) select.append(otherGroup);
-      select.value = t.payload;
-      select.addEventListener('change', () => edit(`payload of ${id}`, (x) => (x.payload = select.value)));
-
-      const idInput = h('input', { class: 'op task-id', value: id, 'data-testid': `task-id-${id}`, spellcheck: 'false', 'aria-label': 'Task id' }) as HTMLInputElement;
-      idInput.addEventListener('change', () => {
-        const nid = idInput.value.trim();
-        if (nid === id) return;
-        const used = usedIds(store.mission);
-        used.delete(id.toLowerCase());
-        if (!ID_RE.test(nid) || nid.length > 64 || used.has(nid.toLowerCase())) {
-          toast(used.has(nid.toLowerCase()) ? `The id "${nid}" is already used.` : 'An id is letters, digits, "_", "." or "-", starting with a letter or digit.', 'warn');
-          idInput.value = id;
-          return;
-        }
-        if (store.editMission(`rename ${id} to ${nid}`, (mm) => {
-          const x = mm.tasks.find((y) => y.id === id);
-          if (x) x.id = nid;
-        })) store.select(nid);
-      });
-
-      const del = h('button', { class: 'btn btn-small btn-danger op', type: 'button', 'data-testid': `task-delete-${id}`, title: `Delete ${id}` }, '✕');
-      del.addEventListener('click', (e) => {
-        e.stopPropagation();
-        store.editMission(`delete ${id}`, (mm) => {
-          mm.tasks = mm.tasks.filter((x) => x.id !== id);
-        });
-      });
-      const zoom = h('button', { class: 'btn btn-small', type: 'button', title: 'Show on the map', 'data-testid': `task-zoom-${id}` }, '◎');
-      zoom.addEventListener('click', (e) => {
-        e.stopPropagation();
-        store.select(id);
-        deps.zoomTo(id);
-      });
-
-      const flags: HTMLElement[] = [];
-      if (!carried.has(t.payload)) flags.push(h('div', { class: 'flag flag-warn', 'data-testid': `task-flag-${id}` }, `⚠ no available vehicle carries ${t.payload}`));
-      const reasons = bad.get(id);
-      if (reasons) flags.push(h('div', { class: 'flag flag-bad', 'data-testid': `task-infeasible-${id}` }, `✖ infeasible${reasons.length ? `: ${reasons.join('; ')}` : ''}`));
-
-      let extra: HTMLElement | null = null;
-      if (t.type === 'sample') {
-        const dur = h('input', { type: 'number', class: 'op', min: 1, step: 10, value: t.duration_s ?? '', placeholder: String(m.settings?.sample_s ?? 60), 'data-testid': `task-duration-${id}` }) as HTMLInputElement;
-        dur.addEventListener('change', () => {
-          const v = dur.value.trim() === '' ? null : Number(dur.value);
-          if (v !== null && !(v > 0)) return toast('The hold time must be above 0 s.', 'warn');
-          edit(`hold time of ${id}`, (x) => {
-            if (x.type !== 'sample') return;
-            if (v === null) delete x.duration_s;
-            else x.duration_s = v;
-          });
-        });
-        extra = h('label', { class: 'inline' }, 'hold, s', dur);
-      }
-
-      const figureEl = figures(t);
-      figureEls.set(id, figureEl);
-      const row = h(
-        'li',
-        { class: `task-row${store.selected === id ? ' selected' : ''}${reasons ? ' infeasible' : ''}`, 'data-testid': `task-${id}`, 'data-task-id': id },
-        h('div', { class: 'task-head' }, h('span', { class: 'task-kind', style: `color:${payloadColor(t.payload)}`, title: t.type }, t.type === 'survey' ? '▰' : '●'), idInput, zoom, del),
-        h('div', { class: 'task-payload' }, select, extra),
-        flags,
-        figureEl,
-      );
-      row.addEventListener('click', () => store.select(id));
+      const reasons = bad.get(t.id);
+      const row = h('li', { class: `task-row${store.selected === t.id ? ' selected' : ''}${reasons ? ' infeasible' : ''}`, 'data-testid': `task-${t.id}`, 'data-task-id': t.id });
+      row.addEventListener('click', () => store.select(t.id));
+      if (lazy) {
+        // a stand-in (kind and id) until the row comes near the view
+        row.append(h('div', { class: 'task-head' }, h('span', { class: 'task-kind', style: `color:${payloadColor(t.payload)}`, title: t.type }, t.type === 'survey' ? '▰' : '●'), h('span', { class: 'task-id-text' }, t.id)));
+        pending.set(row, () => buildRow(row, t, ctx));
+        rowsInView.observe(row);
+      } else buildRow(row, t, ctx);
       list.append(row);
     }
-    setOperatorControls(list, !store.readOnly);
   };
 
   store.events.on('mission', () => {
