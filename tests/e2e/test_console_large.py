@@ -68,3 +68,12 @@ def test_a_large_mission_is_drawn_on_a_canvas_with_rows_built_in_view(console, t
     console.click_map((lon - lon0) / (lon1 - lon0) * 100, (lat - lat0) / (lat1 - lat0) * 100)
     page.wait_for_function("(id) => window.pierside.selected === id", arg=target)
     assert "selected" in page.get_attribute(f"[data-testid=task-{target}]", "class")
+
+    # the editing modes work on the canvas's shapes: Erase removes the contact clicked
+    for mode in ("edit-mode", "drag-mode"):
+        page.click(f"[data-testid={mode}]")
+        page.click(f"[data-testid={mode}]")
+    page.click("[data-testid=delete-mode]")
+    console.click_map((lon - lon0) / (lon1 - lon0) * 100, (lat - lat0) / (lat1 - lat0) * 100)
+    page.wait_for_function("(n) => window.pierside.mission.tasks.length === n - 1", arg=n)
+    assert target not in {t["id"] for t in console.mission()["tasks"]}
