@@ -312,10 +312,22 @@ FINDINGS = [
     "restyled every task area (now only those whose look changes); rows out of view skip layout "
     "(`content-visibility`); a plan of more than 400 steps draws its routes on a canvas instead of one SVG "
     "path per step (`CANVAS_STEPS` in frontend/src/map/routes.ts; smaller plans keep their SVG classes).",
-    "What is left: vis-timeline still measures every bar in view (a t1000v30 plan has ~3,000), and the map "
-    "and task list hold an element per task: when measured, t500v20 met the target and t1000v30 missed it "
-    "(1.5-2.0 s to open the mission or show the plan). Next steps if it matters: fewer bars (moves folded into the "
-    "task bar at full zoom), the task list virtualised, task areas on a canvas.",
+    "Then, for t1000v30 (from commit 3934710, a second round of profiling: Chromium CPU profiles and the "
+    "renderer main thread's CPU time from a trace, as wall times on the shared machine moved 2x with its "
+    "load): showing the plan was mostly vis-timeline measuring its bars, each vehicle row a forced layout "
+    "of the whole page, and the page held 1,000 task rows (some 40 elements each, with the payload menu) "
+    "and 600 four-element contact markers that every such layout paid for. Three changes: a plan of more "
+    "than 400 steps gets a compact timeline (`COMPACT_STEPS`, frontend/src/lib/timelinebars.ts: a move is "
+    "the grey lead-in of the task bar after it, a vehicle's back-to-back communicate steps one bar), 3,030 "
+    "steps are 1,060 bars and 208 in view instead of 594; a mission of more than 200 tasks builds a task "
+    "row's controls when it comes near the view (`LAZY_ROWS`, frontend/src/panels/tasks.ts) and draws its "
+    "areas and contacts on a canvas (`CANVAS_TASKS`, frontend/src/map/drawing.ts; the map marks "
+    "`data-tasks-drawn`, which this benchmark waits for). Renderer main-thread CPU on t1000v30, before / "
+    "after (1-2 rounds each, load average 5-9): open mission 670-720 / 180-185 ms, show plan 1,030-1,090 / "
+    "545-550 ms. Smaller missions and plans keep their SVG elements, test ids and one bar a step.",
+    "What is left: showing a large plan is still about half vis-timeline (its bars in view and the time "
+    "axis, each a forced layout) and a tenth building the 3,030 route shapes for the canvas; grouping a "
+    "vehicle's consecutive steps further when zoomed out, or one canvas for the Gantt, would be next.",
 ]
 
 
