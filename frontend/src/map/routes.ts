@@ -18,6 +18,12 @@ function tip(s: PlanStep, label: string): string {
   return `<b>${escapeHtml(s.vehicle)}</b> ${escapeHtml(s.action)}${s.task ? ` <b>${escapeHtml(s.task)}</b>` : ''}${label}<br>start ${fmtClock(s.start_s)} · ${fmtDuration(s.duration_s)} · ${fmtEnergy(s.energy_wh)}`;
 }
 
+function tipMany(steps: PlanStep[], label: string): string {
+  const s = steps[0];
+  const tasks = steps.map((x) => x.task ?? '?');
+  return `<b>${escapeHtml(s.vehicle)}</b> ${escapeHtml(s.action)} ×${steps.length}${label}<br>for ${escapeHtml(tasks.slice(0, 6).join(', '))}${tasks.length > 6 ? ', …' : ''}<br>from ${fmtClock(s.start_s)}`;
+}
+
 // Above this many steps a plan's routes go on a canvas: one SVG element per step (thousands on a
 // plan of 500+ tasks) made showing the plan and every pan or zoom slow. Smaller plans keep SVG
 // paths, with their classes (route-move, route-survey, route-compare) for styling and the tests.
@@ -43,11 +49,28 @@ export class RouteLayer {
     const order = (store.planMission ?? store.mission).vehicles.map((v) => v.id);
     const pane = faint ? 'routes' : 'routesTop';
     const label = faint ? ` <i>(compared: ${escapeHtml(plan.engine)})</i>` : '';
-    const renderer = plan.steps.length > CANVAS_STEPS ? { renderer: this.canvas[pane] } : {};
+    const large = plan.steps.length > CANVAS_STEPS;
+    const renderer = large ? { renderer: this.canvas[pane] } : {};
+    // a large plan draws one ring where a vehicle does the same thing at the same place again (its
+    // communicate steps at the depot, one a task: a thousand rings on one spot for t1000v30)
+    const rings = new Map<string, PlanStep[]>();
     for (const s of plan.steps) {
       const color = vehicleColor(s.vehicle, order);
       const pts = stepPath(plan, s).map((p) => [p[1], p[0]] as L.LatLngTuple);
       if (!pts.length) continue;
+      const ring = !((s.action === 'move' || s.action === 'survey') && pts.length > 1);
+      // the steps this ring stands for (filled as the loop goes on)
+      let again: PlanStep[] | undefined;
+      if (large && ring) {
+        const key = `${s.vehicle}|${s.action}|${pts[0][0]},${pts[0][1]}`;
+        const same = rings.get(key);
+        if (same) {
+          same.push(s);
+          continue;
+        }
+        again = [s];
+        rings.set(key, again);
+      }
       let layer: L.Layer;
       if ((s.action === 'move' || s.action === 'survey') && pts.length > 1) {
         const survey = s.action === 'survey';
@@ -74,7 +97,7 @@ export class RouteLayer {
           className: `route route-${s.action}`,
         });
       }
-      layer.bindTooltip(() => tip(s, label), { sticky: true, className: 'route-tooltip' }); // built when shown
+      layer.bindTooltip(() => (again && again.length > 1 ? tipMany(again, label) : tip(s, label)), { sticky: true, className: 'route-tooltip' }); // built when shown
       if (s.task) {
         const task = s.task;
         layer.on('click', () => store.select(task));
