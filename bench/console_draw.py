@@ -322,7 +322,8 @@ FINDINGS = [
     "steps are 1,060 bars and 208 in view instead of 594; a mission of more than 200 tasks builds a task "
     "row's controls when it comes near the view (`LAZY_ROWS`, frontend/src/panels/tasks.ts) and draws its "
     "areas and contacts on a canvas (`CANVAS_TASKS`, frontend/src/map/drawing.ts; the map marks "
-    "`data-tasks-drawn`, which this benchmark waits for). Renderer main-thread CPU on t1000v30, before / "
+    "`data-tasks-drawn`, which this benchmark waits for); a large plan's routes draw one ring where a vehicle "
+    "communicates at the same spot again (3,030 route shapes are 2,060). Renderer main-thread CPU on t1000v30, before / "
     "after (1-2 rounds each, load average 5-9): open mission 670-720 / 180-185 ms, show plan 1,030-1,090 / "
     "545-550 ms. Smaller missions and plans keep their SVG elements, test ids and one bar a step.",
     "What is left: showing a large plan is still about half vis-timeline (its bars in view and the time "
