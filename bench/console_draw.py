@@ -316,7 +316,7 @@ FINDINGS = [
     "renderer main thread's CPU time from a trace, as wall times on the shared machine moved 2x with its "
     "load): showing the plan was mostly vis-timeline measuring its bars, each vehicle row a forced layout "
     "of the whole page, and the page held 1,000 task rows (some 40 elements each, with the payload menu) "
-    "and 600 four-element contact markers that every such layout paid for. Three changes: a plan of more "
+    "and 600 four-element contact markers that every such layout paid for. The changes: a plan of more "
     "than 400 steps gets a compact timeline (`COMPACT_STEPS`, frontend/src/lib/timelinebars.ts: a move is "
     "the grey lead-in of the task bar after it, a vehicle's back-to-back communicate steps one bar), 3,030 "
     "steps are 1,060 bars and 208 in view instead of 594; a mission of more than 200 tasks builds a task "
@@ -325,9 +325,13 @@ FINDINGS = [
     "`data-tasks-drawn`, which this benchmark waits for); a large plan's routes draw one ring where a vehicle "
     "communicates at the same spot again (3,030 route shapes are 2,060). Renderer main-thread CPU on t1000v30, before / "
     "after (1-2 rounds each, load average 5-9): open mission 670-720 / 180-185 ms, show plan 1,030-1,090 / "
-    "545-550 ms. Smaller missions and plans keep their SVG elements, test ids and one bar a step.",
+    "545-550 ms (before the ring folding). Wall times, the same harness, before and after runs interleaved "
+    "(2 rounds each, twice, with tracing on, load average 5-7): open mission 837-1,440 / 394-520 ms, show "
+    "plan 1,372-2,249 / 926-1,413 ms. Smaller missions and plans keep their SVG elements, test ids and one "
+    "bar a step. The table's t1000v30 misses the target on its max (the column counts any round of 1 s or "
+    "more); its median open is under 1 s and its median show about 1.1 s at load average 6.7.",
     "What is left: showing a large plan is still about half vis-timeline (its bars in view and the time "
-    "axis, each a forced layout) and a tenth building the 3,030 route shapes for the canvas; grouping a "
+    "axis, each a forced layout) and a tenth building the 2,060 route shapes for the canvas; grouping a "
     "vehicle's consecutive steps further when zoomed out, or one canvas for the Gantt, would be next.",
 ]
 
