@@ -29,6 +29,19 @@ export function estimateSpeed(m: Mission, payload: string): number {
 // behind them.
 const MAX_IN_FLIGHT = 2;
 
+/** After the next frame has been painted (or 1.5 s, in a hidden page that paints none). */
+function afterPaint(): Promise<void> {
+  return new Promise((resolve) => {
+    const timer = window.setTimeout(resolve, 1500);
+    requestAnimationFrame(() =>
+      requestAnimationFrame(() => {
+        window.clearTimeout(timer);
+        resolve();
+      }),
+    );
+  });
+}
+
 class CoverageService {
   readonly events = new Emitter<{ update: string }>();
   readonly entries = new Map<string, CoverageEntry>();
@@ -37,6 +50,23 @@ class CoverageService {
   private unavailable = false;
   private queue = new Map<string, () => Promise<void>>();
   private inFlight = 0;
+  private held = 0;
+
+  /**
+   * Starts no new estimate until `work` is done and painted: the plan the operator asked to see is
+   * fetched and drawn first, without sharing the server (and the machine) with the estimates still
+   * coming in for a large mission (hundreds, two at a time). Those already out finish; the rest follow.
+   */
+  async whileHeld<T>(work: () => Promise<T>): Promise<T> {
+    this.held++;
+    try {
+      return await work();
+    } finally {
+      await afterPaint();
+      this.held--;
+      this.pump();
+    }
+  }
 
   refresh(): void {
     const m = store.mission;
@@ -81,7 +111,7 @@ class CoverageService {
   }
 
   private pump(): void {
-    while (this.inFlight < MAX_IN_FLIGHT && this.queue.size) {
+    while (this.held === 0 && this.inFlight < MAX_IN_FLIGHT && this.queue.size) {
       const [id, job] = this.queue.entries().next().value as [string, () => Promise<void>];
       this.queue.delete(id);
       this.inFlight++;

@@ -4,6 +4,7 @@ import { ApiError, api, wsUrl } from './api/client';
 import type { ProgressMessage } from './api/messages';
 import type { Mission, PlanDocument, Relaxation, Solving } from './api/models';
 import { currentToken, tokenRejected } from './auth';
+import { coverage } from './coverage';
 import { Emitter } from './lib/emitter';
 import { haversineM, pathLengthM } from './lib/geo';
 import { type PlanProgress, progressStep } from './lib/progress';
@@ -35,8 +36,12 @@ function isPlan(p: PlanDocument | Solving): p is PlanDocument {
   return 'steps' in p;
 }
 
-/** Shows a plan (document or id): routes, timeline, figures, diagnosis. */
-export async function showPlan(planOrId: PlanDocument | string, opts: { compare?: boolean } = {}): Promise<PlanDocument | null> {
+/** Shows a plan (document or id): routes, timeline, figures, diagnosis; ahead of the coverage estimates. */
+export function showPlan(planOrId: PlanDocument | string, opts: { compare?: boolean } = {}): Promise<PlanDocument | null> {
+  return coverage.whileHeld(() => showPlanNow(planOrId, opts));
+}
+
+async function showPlanNow(planOrId: PlanDocument | string, opts: { compare?: boolean }): Promise<PlanDocument | null> {
   let got: PlanDocument | Solving;
   try {
     got = typeof planOrId === 'string' ? await api.getPlan(planOrId) : planOrId;
