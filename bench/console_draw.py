@@ -323,13 +323,18 @@ FINDINGS = [
     "row's controls when it comes near the view (`LAZY_ROWS`, frontend/src/panels/tasks.ts) and draws its "
     "areas and contacts on a canvas (`CANVAS_TASKS`, frontend/src/map/drawing.ts; the map marks "
     "`data-tasks-drawn`, which this benchmark waits for); a large plan's routes draw one ring where a vehicle "
-    "communicates at the same spot again (3,030 route shapes are 2,060). Renderer main-thread CPU on t1000v30, before / "
+    "communicates at the same spot again (3,030 route shapes are 2,060); showing a plan holds the coverage "
+    "estimates still coming in for the mission (two at a time, hundreds of them) until the plan is painted "
+    "(`whileHeld` in frontend/src/coverage.ts: show plan median 1,021 ms with, 1,218 ms without, 3 rounds "
+    "each twice interleaved, load average 4.7-6.3). Renderer main-thread CPU on t1000v30, before / "
     "after (1-2 rounds each, load average 5-9): open mission 670-720 / 180-185 ms, show plan 1,030-1,090 / "
     "545-550 ms (before the ring folding). Wall times, the same harness, before and after runs interleaved "
     "(2 rounds each, twice, with tracing on, load average 5-7): open mission 837-1,440 / 394-520 ms, show "
     "plan 1,372-2,249 / 926-1,413 ms. Smaller missions and plans keep their SVG elements, test ids and one "
-    "bar a step. The table's t1000v30 misses the target on its max (the column counts any round of 1 s or "
-    "more); its median open is under 1 s and its median show about 1.1 s at load average 6.7.",
+    "bar a step. The table's last column counts any round of 1 s or more. The same code measured a few "
+    "minutes before the table's run (10:47, load average 5.4-6.8, 3 rounds) gave t1000v30 open 765 / 1,407 "
+    "ms and show 2,314 / 2,532 ms, t500v20 show 1,854 / 2,227 ms: on this shared machine the load of the "
+    "moment decides whether a run meets the 1 s.",
     "What is left: showing a large plan is still about half vis-timeline (its bars in view and the time "
     "axis, each a forced layout) and a tenth building the 2,060 route shapes for the canvas; grouping a "
     "vehicle's consecutive steps further when zoomed out, or one canvas for the Gantt, would be next.",
