@@ -4,6 +4,7 @@ import { ApiError, api } from './api/client';
 import type { CoverageResult, Mission, SurveyTask } from './api/models';
 import { Emitter } from './lib/emitter';
 import { polygonAreaM2 } from './lib/geo';
+import { JobQueue } from './lib/jobqueue';
 import L from './map/leaflet';
 import { store } from './state';
 
@@ -48,24 +49,15 @@ class CoverageService {
   private timers = new Map<string, number>();
   private aborts = new Map<string, AbortController>();
   private unavailable = false;
-  private queue = new Map<string, () => Promise<void>>();
-  private inFlight = 0;
-  private held = 0;
+  private jobs = new JobQueue(MAX_IN_FLIGHT);
 
   /**
    * Starts no new estimate until `work` is done and painted: the plan the operator asked to see is
    * fetched and drawn first, without sharing the server (and the machine) with the estimates still
    * coming in for a large mission (hundreds, two at a time). Those already out finish; the rest follow.
    */
-  async whileHeld<T>(work: () => Promise<T>): Promise<T> {
-    this.held++;
-    try {
-      return await work();
-    } finally {
-      await afterPaint();
-      this.held--;
-      this.pump();
-    }
+  whileHeld<T>(work: () => Promise<T>): Promise<T> {
+    return this.jobs.whileHeld(work, afterPaint);
   }
 
   refresh(): void {
@@ -75,7 +67,7 @@ class CoverageService {
     for (const id of [...this.entries.keys()]) {
       if (!live.has(id)) {
         this.entries.delete(id);
-        this.queue.delete(id);
+        this.jobs.drop(id);
         this.aborts.get(id)?.abort();
         this.events.emit('update', id);
       }
@@ -98,27 +90,9 @@ class CoverageService {
         window.setTimeout(() => {
           this.timers.delete(t.id);
           // by its turn the task may have changed again or gone: then nothing to ask
-          this.enqueue(t.id, async () => (this.entries.get(t.id) === entry ? this.fetch(t, entry, custom) : undefined));
+          this.jobs.add(t.id, async () => (this.entries.get(t.id) === entry ? this.fetch(t, entry, custom) : undefined));
         }, 250),
       );
-    }
-  }
-
-  /** Runs `job` (the latest one for task `id`) when fewer than MAX_IN_FLIGHT estimates are out. */
-  private enqueue(id: string, job: () => Promise<void>): void {
-    this.queue.set(id, job); // a task edited again while queued keeps its place with the new request
-    this.pump();
-  }
-
-  private pump(): void {
-    while (this.held === 0 && this.inFlight < MAX_IN_FLIGHT && this.queue.size) {
-      const [id, job] = this.queue.entries().next().value as [string, () => Promise<void>];
-      this.queue.delete(id);
-      this.inFlight++;
-      void job().finally(() => {
-        this.inFlight--;
-        this.pump();
-      });
     }
   }
 
