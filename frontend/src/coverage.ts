@@ -4,6 +4,7 @@ import { ApiError, api } from './api/client';
 import type { CoverageResult, Mission, SurveyTask } from './api/models';
 import { Emitter } from './lib/emitter';
 import { polygonAreaM2 } from './lib/geo';
+import { JobQueue } from './lib/jobqueue';
 import L from './map/leaflet';
 import { store } from './state';
 
@@ -29,14 +30,35 @@ export function estimateSpeed(m: Mission, payload: string): number {
 // behind them.
 const MAX_IN_FLIGHT = 2;
 
+/** After the next frame has been painted (or 1.5 s, in a hidden page that paints none). */
+function afterPaint(): Promise<void> {
+  return new Promise((resolve) => {
+    const timer = window.setTimeout(resolve, 1500);
+    requestAnimationFrame(() =>
+      requestAnimationFrame(() => {
+        window.clearTimeout(timer);
+        resolve();
+      }),
+    );
+  });
+}
+
 class CoverageService {
   readonly events = new Emitter<{ update: string }>();
   readonly entries = new Map<string, CoverageEntry>();
   private timers = new Map<string, number>();
   private aborts = new Map<string, AbortController>();
   private unavailable = false;
-  private queue = new Map<string, () => Promise<void>>();
-  private inFlight = 0;
+  private jobs = new JobQueue(MAX_IN_FLIGHT);
+
+  /**
+   * Starts no new estimate until `work` is done and painted: the plan the operator asked to see is
+   * fetched and drawn first, without sharing the server (and the machine) with the estimates still
+   * coming in for a large mission (hundreds, two at a time). Those already out finish; the rest follow.
+   */
+  whileHeld<T>(work: () => Promise<T>): Promise<T> {
+    return this.jobs.whileHeld(work, afterPaint);
+  }
 
   refresh(): void {
     const m = store.mission;
@@ -45,7 +67,7 @@ class CoverageService {
     for (const id of [...this.entries.keys()]) {
       if (!live.has(id)) {
         this.entries.delete(id);
-        this.queue.delete(id);
+        this.jobs.drop(id);
         this.aborts.get(id)?.abort();
         this.events.emit('update', id);
       }
@@ -68,27 +90,9 @@ class CoverageService {
         window.setTimeout(() => {
           this.timers.delete(t.id);
           // by its turn the task may have changed again or gone: then nothing to ask
-          this.enqueue(t.id, async () => (this.entries.get(t.id) === entry ? this.fetch(t, entry, custom) : undefined));
+          this.jobs.add(t.id, async () => (this.entries.get(t.id) === entry ? this.fetch(t, entry, custom) : undefined));
         }, 250),
       );
-    }
-  }
-
-  /** Runs `job` (the latest one for task `id`) when fewer than MAX_IN_FLIGHT estimates are out. */
-  private enqueue(id: string, job: () => Promise<void>): void {
-    this.queue.set(id, job); // a task edited again while queued keeps its place with the new request
-    this.pump();
-  }
-
-  private pump(): void {
-    while (this.inFlight < MAX_IN_FLIGHT && this.queue.size) {
-      const [id, job] = this.queue.entries().next().value as [string, () => Promise<void>];
-      this.queue.delete(id);
-      this.inFlight++;
-      void job().finally(() => {
-        this.inFlight--;
-        this.pump();
-      });
     }
   }
 
