@@ -30,9 +30,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -47,6 +44,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import missions as bench_missions  # noqa: E402
+from local import LocalServer  # noqa: E402
 
 DIST = ROOT / "frontend" / "dist"
 CHROMIUM = "/usr/bin/chromium"
@@ -112,35 +110,13 @@ FRAMES_JS = """() => {
 }"""
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """The real server with the built console, on 127.0.0.1; stopped by its id."""
+class Server(LocalServer):
+    """The real server with the built console (bench/local.py), and the REST calls this bench makes."""
 
     def __init__(self, data: Path, dist: Path) -> None:
-        self.port = free_port()
-        self.base = f"http://127.0.0.1:{self.port}/"
-        env = {**os.environ, "PIERSIDE_HOST": "127.0.0.1", "PIERSIDE_PORT": str(self.port),
-               "PIERSIDE_DATA_DIR": str(data), "PIERSIDE_OPERATOR_TOKEN": TOKEN,
-               "PIERSIDE_FRONTEND_DIST": str(dist)}
-        env.pop("PIERSIDE_DATABASE_URL", None)
-        self.log = open(data / "server.log", "wb")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], cwd=ROOT, env=env, stdout=self.log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 180:
-            if self.proc.poll() is not None:
-                raise SystemExit(f"the server exited with {self.proc.returncode}: see {data / 'server.log'}")
-            with contextlib.suppress(OSError), urllib.request.urlopen(self.base + "api/health", timeout=2) as r:
-                if r.status == 200:
-                    return
-            time.sleep(0.2)
-        self.stop()
-        raise SystemExit("the server did not come up within 180 s")
+        super().__init__(data / "data", TOKEN, data / "server.log", {"PIERSIDE_FRONTEND_DIST": str(dist)},
+                         timeout_s=180)
+        self.base += "/"  # the page's URL; paths below are relative to it
 
     def call(self, method: str, path: str, body: Any = None, timeout: float = 300) -> Any:
         data = json.dumps(body).encode() if body is not None else None
@@ -148,17 +124,6 @@ class Server:
                                      headers={"Authorization": f"Bearer {TOKEN}", "Content-Type": "application/json"})
         with urllib.request.urlopen(req, timeout=timeout) as r:
             return json.loads(r.read())
-
-    def stop(self) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.proc.pid, signal.SIGTERM)
-        try:
-            self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(15)
-        self.log.close()
 
 
 def prepare(server: Server, name: str) -> dict[str, Any]:
