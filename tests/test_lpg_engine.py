@@ -121,8 +121,9 @@ def _fake(tmp_path: Path, body: str) -> Path:
 def test_a_broken_planner_is_contained(tmp_path, monkeypatch, body, status, words):
     monkeypatch.setenv("PIERSIDE_LPG_BINARY", str(_fake(tmp_path, body)))
     t0 = time.monotonic()
+    # 4 s: the binary must get its turn after the mission is encoded (a second of that on a loaded machine)
     out = plan_mission(Mission.model_validate(load_example("paper-example.json")), engine="lpg",
-                       time_limit_s=1.0, diagnose=False)
+                       time_limit_s=4.0, diagnose=False)
     assert time.monotonic() - t0 < 30
     assert out.plan.status == status
     assert words in out.plan.message
