@@ -113,7 +113,7 @@ def test_a_bound_that_does_not_finish_is_cut_and_marked(monkeypatch) -> None:
     monkeypatch.setattr(fleet_bound, "compute_bound", slow_bound)
     mission = Mission.model_validate(load_example("paper-example.json"))
     model_lb = fleet_bound.trivial_bound(FleetModel.from_instance(compile_mission(mission)))
-    out = planner.plan_mission(mission, engine="fleet", time_limit_s=1.0, diagnose=False)
+    out = planner.plan_mission(mission, engine="fleet", time_limit_s=3.0, diagnose=False)
     assert out.plan.status == "solved"
     assert out.plan.bound_status == "timeout"
     # what was proven by then (the single-task bound) is still a bound
@@ -142,7 +142,7 @@ def test_fleet_engine_reads_the_planners_bound_job(monkeypatch) -> None:
 
     monkeypatch.setattr(fleet_bound, "compute_bound", counting)
     mission = Mission.model_validate(load_example("paper-example.json"))
-    planner.plan_mission(mission, engine="fleet", time_limit_s=1.0, diagnose=False)
+    planner.plan_mission(mission, engine="fleet", time_limit_s=3.0, diagnose=False)
     assert len(calls) == 1  # one relaxation per request, not one in the planner and one in the engine
     # the engine alone still computes its own
     FleetEngine().solve(compile_mission(mission), 0.5)
@@ -206,3 +206,21 @@ def test_fleet_engine_plans_on_the_bound_jobs_model(monkeypatch) -> None:
     out = planner.plan_mission(mission, engine="fleet", time_limit_s=2.0, diagnose=False)
     assert out.plan.status == "solved" and out.plan.check is not None and out.plan.check.valid
     assert len(built) == 1  # built once, for the bound job, and read by the engine
+
+
+def test_a_short_limit_leaves_the_bound_out(monkeypatch) -> None:
+    calls: list[float] = []
+    real = fleet_bound.compute_bound
+
+    def counting(model, time_limit_s=1.0, stop=None, on_bound=None):  # noqa: ANN001
+        calls.append(time_limit_s)
+        return real(model, time_limit_s, stop, on_bound)
+
+    monkeypatch.setattr(fleet_bound, "compute_bound", counting)
+    mission = Mission.model_validate(load_example("paper-example.json"))
+    # under BOUND_MIN_LEFT_S after the first plan: the relaxation would only slow the answer down
+    limit = planner.BOUND_MIN_LEFT_S * 0.9
+    out = planner.plan_mission(mission, engine="fleet", time_limit_s=limit, diagnose=False)
+    assert out.plan.status == "solved" and out.plan.bound_status == "timeout"
+    assert calls == []
+    assert out.plan.lower_bound_s is not None  # the trivial bound, proven without the relaxation

@@ -387,7 +387,9 @@ def _event_levels(rot: Polygon, tol: float) -> np.ndarray:
         prev, nxt = _prev(b), _next(b)
         through = ((prev < b) & (b < nxt)) | ((prev > b) & (b > nxt))
         levels.append(b[~through])
-    lv = np.unique(np.concatenate(levels))
+    # np.sort, not np.unique: the line below drops repeats anyway, and np.unique imports numpy.ma
+    # on its first call (45-190 ms, once per planning process)
+    lv = np.sort(np.concatenate(levels))
     return lv[np.concatenate([[True], np.diff(lv) > tol])]
 
 

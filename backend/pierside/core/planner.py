@@ -33,6 +33,8 @@ DIAGNOSIS_SHARE = 0.3  # of the time limit, kept for a diagnosis from engines th
 BOUND_SHARE = 0.5  # of the engine's budget, for the lower bound (beside the search, its own thread)
 BOUND_MAX_S = 10.0
 BOUND_HOLD_SHARE = 0.25  # of the engine's budget, at most, the bound waits for the first plan
+BOUND_HOLD_MIN_S = 2.0  # ... but at least this (with short limits the first plan is what counts)
+BOUND_MIN_LEFT_S = 1.0  # the bound is not started at the first plan with less than this left
 
 
 @dataclass
@@ -149,7 +151,7 @@ def _plan(
         # the bound job builds the fleet model (the fleet engine reads it too), by when the
         # engine should stop: with nothing left of the deadline there is no point in starting
         stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
-        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit, stop_at)
+        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), max(BOUND_HOLD_SHARE * limit, BOUND_HOLD_MIN_S), stop_at)
                if with_bound else None)
         bound_skipped = None
     except TimeoutError as e:  # no bound then; an engine that needs the model says so itself
@@ -158,7 +160,11 @@ def _plan(
     limit = engine_limit()  # starting the bound took time (it builds the fleet model: ~0.2 s at 500 tasks)
 
     def progress(imp: Improvement) -> None:
-        if job is not None:
+        # the first plan frees the bound, unless too little is left for it to finish: building its
+        # relaxation holds the GIL (~0.4 s at 500 tasks) and would only slow the search, the
+        # decoding and the check down (measured: a 1 s request at 500 tasks checked in 0.35-0.5 s
+        # instead of 0.07 s, and answered 0.5 s late)
+        if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks):
             job.release()
         if on_progress is not None:
             on_progress(imp)
@@ -167,8 +173,8 @@ def _plan(
         result = eng.solve(inst, limit, progress)
     except Exception as e:  # an engine bug must not escape the core
         result = EngineResult("error", message=f"engine {name} failed: {type(e).__name__}: {e}")
-    if job is not None:
-        job.release()
+    if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks):
+        job.release()  # the engine is done early: the bound may have the rest of the time
     lap("engine_s")
     pddl = dict(result.pddl)
     if "plan" in pddl:

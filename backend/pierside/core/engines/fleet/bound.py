@@ -736,6 +736,7 @@ class BoundJob:
     def stop(self) -> None:
         """Stop now (CP-SAT is interrupted within ~50 ms); a job not done by then is a timeout."""
         self._stop.set()
+        self._go.set()  # a job still held leaves at once
         if not self.done.is_set():
             self.status = "timeout"
 
