@@ -159,8 +159,28 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(text)
     if args.out:
-        Path(args.out).write_text(text + "\n")
+        Path(args.out).write_text(HEADER.format(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                                                commit=_commit()) + text + "\n")
     return 0
+
+
+HEADER = """# Pierside plan requests: the time limit kept? (bench/walltime.py)
+
+Measured {date} at commit {commit} by `make bench` (`bench/walltime.py`), after `bench/run.py` and
+while background `bench/run.py --quick` loops load the machine (2 cores). Wall time is from spawning
+`pierside plan` to its exit (CLI: the interpreter's start-up and imports included) or from the POST
+to its response (HTTP: a real `python -m pierside.api` on 127.0.0.1). The target: no request takes
+more than its limit + 0.5 s.
+
+"""
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=ROOT, timeout=10).stdout.strip() or "?"
+    except (OSError, subprocess.SubprocessError):
+        return "?"
 
 
 if __name__ == "__main__":
