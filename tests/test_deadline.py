@@ -132,7 +132,8 @@ def test_a_bound_that_finishes_is_marked_complete() -> None:
     assert {"compile_s", "engine_s", "decode_s", "check_s"} <= set(out.plan.timings_s)
 
 
-def test_fleet_engine_reads_the_planners_bound_job(monkeypatch) -> None:
+def _count_relaxations(monkeypatch) -> list[float]:
+    """The budgets of every bound relaxation computed from now on (the real one runs)."""
     calls: list[float] = []
     real = fleet_bound.compute_bound
 
@@ -141,6 +142,11 @@ def test_fleet_engine_reads_the_planners_bound_job(monkeypatch) -> None:
         return real(model, time_limit_s, stop, on_bound)
 
     monkeypatch.setattr(fleet_bound, "compute_bound", counting)
+    return calls
+
+
+def test_fleet_engine_reads_the_planners_bound_job(monkeypatch) -> None:
+    calls = _count_relaxations(monkeypatch)
     mission = Mission.model_validate(load_example("paper-example.json"))
     planner.plan_mission(mission, engine="fleet", time_limit_s=3.0, diagnose=False)
     assert len(calls) == 1  # one relaxation per request, not one in the planner and one in the engine
@@ -209,14 +215,7 @@ def test_fleet_engine_plans_on_the_bound_jobs_model(monkeypatch) -> None:
 
 
 def test_a_short_limit_leaves_the_bound_out(monkeypatch) -> None:
-    calls: list[float] = []
-    real = fleet_bound.compute_bound
-
-    def counting(model, time_limit_s=1.0, stop=None, on_bound=None):  # noqa: ANN001
-        calls.append(time_limit_s)
-        return real(model, time_limit_s, stop, on_bound)
-
-    monkeypatch.setattr(fleet_bound, "compute_bound", counting)
+    calls = _count_relaxations(monkeypatch)
     mission = Mission.model_validate(load_example("paper-example.json"))
     # under BOUND_MIN_LEFT_S after the first plan: the relaxation would only slow the answer down
     limit = planner.BOUND_MIN_LEFT_S * 0.9
