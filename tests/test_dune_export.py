@@ -85,12 +85,14 @@ def _run(d: Dune, make_spec: Callable[[float], object], *, timed: bool = False, 
          timeout_s: float = 240) -> Run:
     """Run the plan `make_spec(dispatch_at)` on `d`, again if DUNE starved (fresh dispatch time).
     `dispatch_at` is `late_s` before now in the vehicle's clock; a timed run's times count from it."""
-    for _ in range(3):
+    # a starved DUNE (its daemon refuses: "CPU usage is too high") is given time to settle and the
+    # plan sent again, as an operator would; a fresh-clone CI run met three refusals in a row
+    for _ in range(5):
         at = d.clock + 5.0 - late_s
         run = d.run_plan(make_spec(at), t0=at if timed else None, timeout_s=timeout_s)
         if not (run.result == "failed" and run.errors and all(any(x in e for x in STARVED) for e in run.errors)):
             return run
-        d.settle(10.0)
+        d.settle(20.0)
     return run
 
 

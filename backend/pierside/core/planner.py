@@ -33,7 +33,10 @@ DIAGNOSIS_SHARE = 0.3  # of the time limit, kept for a diagnosis from engines th
 BOUND_SHARE = 0.5  # of the engine's budget, for the lower bound (beside the search, its own thread)
 BOUND_MAX_S = 10.0
 BOUND_HOLD_SHARE = 0.25  # of the engine's budget, at most, the bound waits for the first plan
-BOUND_HOLD_MIN_S = 2.0  # ... but at least this (with short limits the first plan is what counts)
+# ... and this much more per task: building the relaxation costs ~0.7 ms a task under the GIL, and
+# before the first plan of a large mission that is what counts (a small one is proven unsolvable
+# by the bound early, which the search alone never does)
+BOUND_HOLD_PER_TASK_S = 0.001
 BOUND_MIN_LEFT_S = 1.0  # the bound is not started at the first plan with less than this left
 
 
@@ -151,7 +154,7 @@ def _plan(
         # the bound job builds the fleet model (the fleet engine reads it too), by when the
         # engine should stop: with nothing left of the deadline there is no point in starting
         stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
-        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), max(BOUND_HOLD_SHARE * limit, BOUND_HOLD_MIN_S), stop_at)
+        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit + BOUND_HOLD_PER_TASK_S * n_tasks, stop_at)
                if with_bound else None)
         bound_skipped = None
     except TimeoutError as e:  # no bound then; an engine that needs the model says so itself
@@ -183,7 +186,8 @@ def _plan(
     bound: float | None = None
     bound_status = "timeout" if bound_skipped else "skipped"
     if job is not None:
-        job.wait(due.left() - finish_reserve_s(n_tasks))
+        if job.released:  # a bound still held back will not run: no waiting for it
+            job.wait(due.left() - finish_reserve_s(n_tasks))
         job.stop_and_wait(min(0.05, due.left()))
         bound, bound_status = (job.value if math.isfinite(job.value) else None), job.status
     lap("bound_wait_s")

@@ -707,6 +707,7 @@ class BoundJob:
         try:
             t = time.monotonic()
             self._go.wait(self._hold_s)
+            self._go.set()  # the hold is over: `released` says so
             if self._stop.is_set():
                 return
             budget = max(0.05, self.budget_s - (time.monotonic() - t))
@@ -732,6 +733,11 @@ class BoundJob:
     @property
     def infeasible(self) -> bool:
         return self.status == "infeasible"
+
+    @property
+    def released(self) -> bool:
+        """Whether the work has begun (or may: released, or its hold is over)."""
+        return self._go.is_set() or self._stop.is_set()
 
     def stop(self) -> None:
         """Stop now (CP-SAT is interrupted within ~50 ms); a job not done by then is a timeout."""
