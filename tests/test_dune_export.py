@@ -81,18 +81,22 @@ def dune_factory() -> Iterator:
 STARVED = ("entity state timeout", "no measurements available", "CPU usage is too high", "vehicle state timeout")
 
 
-def _run(d: Dune, make_spec: Callable[[float], object], *, timed: bool = False, late_s: float = 0.0,
-         timeout_s: float = 240) -> Run:
-    """Run the plan `make_spec(dispatch_at)` on `d`, again if DUNE starved (fresh dispatch time).
-    `dispatch_at` is `late_s` before now in the vehicle's clock; a timed run's times count from it."""
-    # a starved DUNE (its daemon refuses: "CPU usage is too high") is given time to settle and the
-    # plan sent again, as an operator would; a fresh-clone CI run met three refusals in a row
-    for _ in range(5):
+def _run(new_dune: Callable[[], Dune], make_spec: Callable[[float], object], *, timed: bool = False,
+         late_s: float = 0.0, timeout_s: float = 240) -> Run:
+    """Run the plan `make_spec(dispatch_at)` on a DUNE from `new_dune()`, on a fresh one if DUNE
+    starved. `dispatch_at` is `late_s` before now in the vehicle's clock; a timed run's times count
+    from it."""
+    # a starved DUNE (its daemon refuses: "CPU usage is too high", or aborts half-way) is stopped
+    # and the plan run again on a fresh one, back at the depot: sent again to the same vehicle it
+    # would start from wherever the aborted run left it (a fresh-clone CI run measured a transit
+    # 100 s short that way), and one CI run met three refusals in a row
+    for _ in range(4):
+        d = new_dune()
         at = d.clock + 5.0 - late_s
         run = d.run_plan(make_spec(at), t0=at if timed else None, timeout_s=timeout_s)
         if not (run.result == "failed" and run.errors and all(any(x in e for x in STARVED) for e in run.errors)):
             return run
-        d.settle(20.0)
+        d.stop()
     return run
 
 
@@ -108,8 +112,8 @@ def test_no_altimeter_vehicle_completes_its_plan(dune_factory):
     assert any("auv has no altimeter: its sidescan survey of box-1 runs at 3 m depth" in n for n in plan.notes)
     assert {g["z_units"] for g in imc_export.decode_plan_specification(
         imc_export.export_vehicle_plan(plan, mission, "auv"))} == {"DEPTH"}
-    d = dune_factory("lauv-xplore-1", 6, mult=10, altimeter=False)
-    run = _run(d, lambda _at: imc_export.plan_specification(plan, mission, "auv"))
+    run = _run(lambda: dune_factory("lauv-xplore-1", 6, mult=10, altimeter=False),
+               lambda _at: imc_export.plan_specification(plan, mission, "auv"))
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     assert "plan completed" in run.info
     got = run.durations()
@@ -122,8 +126,8 @@ def test_planned_popups_and_loiters_match_dune(dune_factory):
     plan = _plan(mission)
     mans = mv.vehicle_maneuvers(plan, mission, "auv")
     assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "Goto", "StationKeeping"]
-    d = dune_factory("lauv-noptilus-1", 5, mult=10)
-    run = _run(d, lambda _at: imc_export.plan_specification(plan, mission, "auv"))
+    run = _run(lambda: dune_factory("lauv-noptilus-1", 5, mult=10),
+               lambda _at: imc_export.plan_specification(plan, mission, "auv"))
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     rows = _rows(mans, run)
     assert len(rows) == len(mans)
@@ -145,11 +149,11 @@ def test_timed_plan_keeps_the_planned_pace_when_late(dune_factory):
     require("dune")
     mission = _mission(survey=False)
     plan = _plan(mission)
-    d = dune_factory("lauv-noptilus-1", 6, mult=10)
     late_s = 150.0  # dispatched "150 s ago" in the vehicle's clock: late from the start
     mans = mv.vehicle_maneuvers(plan, mission, "auv", timed=True, padding_s=60.0)
-    run = _run(d, lambda at: imc_export.plan_specification(plan, mission, "auv", timed=True, padding_s=60.0,
-                                                           dispatch_at=at), timed=True, late_s=late_s, timeout_s=300)
+    run = _run(lambda: dune_factory("lauv-noptilus-1", 6, mult=10),
+               lambda at: imc_export.plan_specification(plan, mission, "auv", timed=True, padding_s=60.0,
+                                                        dispatch_at=at), timed=True, late_s=late_s, timeout_s=300)
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
     got = run.durations()
     first = next(m for m in mans if m.action == "move" and m.role == "step")

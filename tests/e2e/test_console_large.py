@@ -57,13 +57,31 @@ def test_a_large_mission_is_drawn_on_a_canvas_with_rows_built_in_view(console, t
     page.wait_for_function("(id) => window.pierside.selected === id", arg=target)
     page.click("[data-testid=task-contact-101]", position={"x": 4, "y": 4})
     page.wait_for_function("() => window.pierside.selected === 'contact-101'")
-    page.wait_for_timeout(600)  # the map's move to the contact
-    # where the contact is on the screen, from the map's own pointer read-out at two points
+    # where the contact is on the screen, from the map's own pointer read-out at two points; the
+    # read-out follows Chromium's mousemove, which may come a frame after the move returns (a CI
+    # run read the same point twice), and the map may still be gliding to the contact: so each
+    # read waits for the read-out to change, and the pair is read until the map stands still
+    readout = "[data-testid=cursor-coords]"
+
     def at(dx: float, dy: float) -> tuple[float, float]:
+        before = page.evaluate(f"() => document.querySelector('{readout}').dataset.lon + ','"
+                               f" + document.querySelector('{readout}').dataset.lat")
         page.mouse.move(*console.map_point(dx, dy))
-        el = page.locator("[data-testid=cursor-coords]")
+        page.wait_for_function("([sel, before]) => { const d = document.querySelector(sel).dataset;"
+                               " return d.lon !== undefined && d.lon + ',' + d.lat !== before; }",
+                               arg=[readout, before])
+        el = page.locator(readout)
         return float(el.get_attribute("data-lon")), float(el.get_attribute("data-lat"))
-    (lon0, lat0), (lon1, lat1) = at(0, 0), at(100, 100)
+
+    seen: list[tuple[float, float, float, float]] = []
+    for _ in range(20):
+        at(-50, -50)  # away, so that each read below is a change
+        pair = (*at(0, 0), *at(100, 100))
+        if seen and pair == seen[-1]:
+            break
+        seen.append(pair)
+        page.wait_for_timeout(300)
+    lon0, lat0, lon1, lat1 = seen[-1]
     lon, lat = next(t["point"] for t in doc["tasks"] if t["id"] == target)
     console.click_map((lon - lon0) / (lon1 - lon0) * 100, (lat - lat0) / (lat1 - lat0) * 100)
     page.wait_for_function("(id) => window.pierside.selected === id", arg=target)

@@ -58,8 +58,11 @@ function addCursorReadout(map: L.Map): void {
     onAdd() {
       const el = h('div', { class: 'cursor-readout leaflet-bar', 'data-testid': 'cursor-coords' }, 'move the pointer over the map');
       L.DomEvent.disableClickPropagation(el);
-      map.on('mousemove', (e: L.LeafletMouseEvent) => {
-        const { lat, lng } = e.latlng;
+      // the container's own mousemove, not the map's: tasks stop their mouse events from
+      // bubbling to the map (a click on a task is not a click on the map), and the read-out
+      // must follow the pointer over a task as well
+      map.getContainer().addEventListener('mousemove', (e: MouseEvent) => {
+        const { lat, lng } = map.mouseEventToLatLng(e);
         el.textContent = `${lat.toFixed(5)}, ${lng.toFixed(5)}  ·  ${fmtLatLon(lat, lng)}`;
         el.dataset.lat = lat.toFixed(6);
         el.dataset.lon = lng.toFixed(6);
