@@ -148,27 +148,30 @@ def _plan(
     limit = engine_limit()
     # the engine's own search ends by `limit`; the bound runs beside it (CP-SAT frees the GIL)
     # and is stopped, marked "timeout", when it is not done by the time the answer is due
-    # held until the engine's first plan (its first progress report) or BOUND_HOLD_SHARE of its
-    # budget: building the relaxation holds the GIL and would slow the first plan down
+    # held until the engine's first plan (its first progress report), or BOUND_HOLD_SHARE of its
+    # budget plus BOUND_HOLD_PER_TASK_S a task: building the relaxation holds the GIL and would
+    # slow the first plan down
+    hold_s = BOUND_HOLD_SHARE * limit + BOUND_HOLD_PER_TASK_S * n_tasks
+    bound_skipped = False
     try:
         # the bound job builds the fleet model (the fleet engine reads it too), by when the
         # engine should stop: with nothing left of the deadline there is no point in starting
         stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
-        job = (_start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), BOUND_HOLD_SHARE * limit + BOUND_HOLD_PER_TASK_S * n_tasks, stop_at)
-               if with_bound else None)
-        bound_skipped = None
-    except TimeoutError as e:  # no bound then; an engine that needs the model says so itself
-        job, bound_skipped = None, f"no time left for the bound: {e}"
+        job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), hold_s, stop_at) if with_bound else None
+    except TimeoutError:  # no bound then; an engine that needs the model says so itself
+        job, bound_skipped = None, True
     lap("bound_start_s")
     limit = engine_limit()  # starting the bound took time (it builds the fleet model: ~0.2 s at 500 tasks)
 
-    def progress(imp: Improvement) -> None:
-        # the first plan frees the bound, unless too little is left for it to finish: building its
-        # relaxation holds the GIL (~0.4 s at 500 tasks) and would only slow the search, the
-        # decoding and the check down (measured: a 1 s request at 500 tasks checked in 0.35-0.5 s
-        # instead of 0.07 s, and answered 0.5 s late)
+    def release_bound() -> None:
+        # not with too little left for it to finish: building its relaxation holds the GIL (~0.4 s
+        # at 500 tasks) and would only slow the search, the decoding and the check down (measured:
+        # a 1 s request at 500 tasks checked in 0.35-0.5 s instead of 0.07 s, 0.5 s late)
         if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks):
             job.release()
+
+    def progress(imp: Improvement) -> None:
+        release_bound()  # the first plan frees the bound
         if on_progress is not None:
             on_progress(imp)
 
@@ -176,8 +179,7 @@ def _plan(
         result = eng.solve(inst, limit, progress)
     except Exception as e:  # an engine bug must not escape the core
         result = EngineResult("error", message=f"engine {name} failed: {type(e).__name__}: {e}")
-    if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks):
-        job.release()  # the engine is done early: the bound may have the rest of the time
+    release_bound()  # the engine is done early: the bound may have the rest of the time
     lap("engine_s")
     pddl = dict(result.pddl)
     if "plan" in pddl:
