@@ -22,7 +22,13 @@ from pierside.core.engines.base import RawStep
 from pierside.core.engines.fleet.bound import compute_bound, lower_bound, trivial_bound
 from pierside.core.engines.fleet.construct import construct
 from pierside.core.engines.fleet.engine import FleetEngine
-from pierside.core.engines.fleet.model import PLANAR_ABS_M, PLANAR_REL, FleetModel, _distance_matrix
+from pierside.core.engines.fleet.model import (
+    PLANAR_ABS_M,
+    PLANAR_REL,
+    FleetModel,
+    _distance_matrix,
+    speed_classes,
+)
 from pierside.core.engines.fleet.search import Search
 from pierside.core.engines.fleet.steps import routes_to_steps, schedule
 from pierside.core.engines.fleet.up_planner import FleetUPPlanner, register_up_engine
@@ -76,10 +82,14 @@ def test_search_plans_pass_the_oracle_and_never_get_worse(case: tuple[int, int, 
     sched_end = max((a.end for a in schedule(m, best.routes)), default=0.0)
     assert doc["makespan_s"] - 1e-6 <= sched_end <= doc["makespan_s"] * (1 + 1e-5) + 0.05
     # the model is never optimistic: each vehicle alone takes no longer, and uses no more energy,
-    # than the model says (PopUps are charged at the fleet's fastest speed: more for slower ones)
+    # than the model says (PopUps are charged at its speed class's speed: more for a slower
+    # vehicle in a shared class), and exactly as long when its class is its own speed, as it is
+    # for each of these few vehicles
+    assert np.array_equal(m.class_speed[m.speed_class], m.speed)
     for v, route in enumerate(best.routes):
         alone = schedule(m, [r if u == v else [] for u, r in enumerate(best.routes)])
-        assert max((a.end for a in alone), default=0.0) <= m.route_time(v, route) + 1e-6
+        alone_s = max((a.end for a in alone), default=0.0)
+        assert alone_s == pytest.approx(m.route_time(v, route), abs=1e-6)
         used = sum(st["energy_wh"] for st in doc["steps"] if st["vehicle"] == m.vehicle_ids[v])
         assert used <= m.route_energy(v, route) + 1e-6
     lb = lower_bound(m, 0.5)
@@ -134,6 +144,31 @@ def test_model_distances_bracket_the_geodesic(case: tuple[int, int, int], far_m:
 
 
 # -- the engine protocol ------------------------------------------------------------------------
+@cfg(200)
+@given(st.lists(st.sampled_from([0.8, 1.0, 1.05, 1.2, 1.3, 1.45, 1.6, 2.0]), min_size=1, max_size=9),
+       st.integers(1, 5))
+def test_speed_classes_charge_no_vehicle_too_little_and_the_fleet_least(speeds: list[float], k: int) -> None:
+    speed = np.array(speeds)
+    cls, top = speed_classes(speed, k)
+    assert len(top) <= k and list(top) == sorted(set(top))
+    assert all(top[cls[v]] >= speed[v] for v in range(len(speed)))  # never less than its own PopUp
+    assert all(top[c] == speed[cls == c].max() for c in range(len(top)))  # charged at its fastest
+    u = sorted(set(speeds))
+    if len(u) <= k:
+        assert np.array_equal(top[cls], speed)  # every speed its own class: exact for all
+
+    def over(tops: list[float]) -> float:
+        return sum(min(t for t in tops if t >= x) / x - 1.0 for x in speeds)
+
+    # against every way of cutting the distinct speeds into at most k runs
+    best = math.inf
+    for cuts in range(1 << (len(u) - 1)):
+        tops = [x for i, x in enumerate(u[:-1]) if cuts >> i & 1] + [u[-1]]
+        if len(tops) <= k:
+            best = min(best, over(tops))
+    assert over(list(top)) == pytest.approx(best, abs=1e-9)
+
+
 def test_engine_respects_time_limit_and_reports_progress() -> None:
     mission = small_mission(7, 4, 15)
     inst = compile_mission(Mission.model_validate(mission))

@@ -80,13 +80,13 @@ class OrToolsEngine:
             )
         tasks = node_task
         is_task = tasks >= 0
-        leg = nodes.leg(m)
         svc_s = np.zeros((V, N))
         svc_wh = np.zeros((V, N))
         svc_s[:, is_task] = m.task_s[:, tasks[is_task]] + m.comm_s
         svc_wh[:, is_task] = m.task_wh[:, tasks[is_task]]
         time_mats, energy_mats = [], []
         for v in range(V):
+            leg = nodes.leg(m, v)  # its PopUps at its class's speed
             tm = np.ceil((leg / m.speed[v] + svc_s[v][:, None]) * TIME_SCALE)
             em = np.ceil((leg * m.wh_per_m[v] + svc_wh[v][:, None]) * ENERGY_SCALE)
             tm[v, V + v] = 0  # an unused vehicle stays where it is

@@ -28,9 +28,9 @@ class PeerNodes:
     def n(self) -> int:
         return len(self.node_in)
 
-    def leg(self, m: FleetModel) -> np.ndarray:
-        """(N, N) metres charged from node i's exit to node j's entry (the model's `cost`)."""
-        return m.cost[self.node_out[:, None], self.node_in[None, :]]
+    def leg(self, m: FleetModel, v: int) -> np.ndarray:
+        """(N, N) metres charged vehicle v from node i's exit to node j's entry (`m.cost_of(v)`)."""
+        return m.cost_of(v)[self.node_out[:, None], self.node_in[None, :]]
 
 
 def peer_nodes(m: FleetModel) -> PeerNodes:

@@ -78,10 +78,10 @@ class PyVrpEngine:
         N = nodes.n
         tasks = node_task
         is_task = tasks >= 0
-        leg = nodes.leg(m)
         big = int(np.ceil(float(m.battery_wh.max()) * ENERGY_SCALE)) * 4 + 1
         durations, energies = [], []
         for v in range(V):
+            leg = nodes.leg(m, v)  # its PopUps at its class's speed
             svc_s = np.zeros(N)
             svc_wh = np.zeros(N)
             svc_s[is_task] = m.task_s[v, tasks[is_task]] + m.comm_s

@@ -127,7 +127,7 @@ def route_positions(model: FleetModel, v: int, route: list[int]) -> tuple[np.nda
     r = np.asarray(route, dtype=np.int64)
     prev = np.concatenate(([s], model.node_out[r]))
     nxt = np.concatenate((model.node_in[r], [d]))
-    return prev, nxt, model.cost[prev, nxt]
+    return prev, nxt, model.cost_of(v)[prev, nxt]
 
 
 def best_insertions(
@@ -141,7 +141,7 @@ def best_insertions(
     """For each task: (extra metres, position, node) of its cheapest insertion into v's route."""
     prev, nxt, base = route_positions(model, v, route)
     nodes = np.stack((2 * tasks, 2 * tasks + 1), axis=1).reshape(-1)  # (2K,)
-    dm = model.cost
+    dm = model.cost_of(v)
     delta = dm[prev[:, None], model.node_in[nodes][None, :]] + dm[model.node_out[nodes][None, :], nxt[:, None]]
     delta -= base[:, None]
     if blink > 0.0 and rng is not None and delta.shape[0] > 1:
@@ -272,7 +272,7 @@ def polish_route(model: FleetModel, v: int, route: list[int], max_passes: int = 
     n = len(r)
     if n == 0:
         return r, 0.0
-    D, nin, nout = model.D, model.node_in, model.node_out
+    D, nin, nout = model.D_of(v), model.node_in, model.node_out
     s, dpt = int(model.start[v]), int(model.depot[v])
     eps = 1e-9
     for _ in range(max_passes):
@@ -339,7 +339,7 @@ def polish_route_np(model: FleetModel, v: int, route: list[int], max_moves: int 
     n = len(r)
     if n == 0:
         return [], 0.0
-    D = model.cost
+    D = model.cost_of(v)
     s, dpt = int(model.start[v]), int(model.depot[v])
     eps = 1e-9
     for _ in range(max_moves):

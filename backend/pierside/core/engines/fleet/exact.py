@@ -34,7 +34,6 @@ def exact_makespan(model: FleetModel, time_limit_s: float = 60.0, workers: int =
 
     V, T = model.n_vehicles, model.n_tasks
     ok = model.usable()
-    D = model.cost
     cm = cp_model.CpModel()
     horizon = 0
     visit: dict[tuple[int, int], Any] = {}  # (v, node) -> literal
@@ -46,7 +45,7 @@ def exact_makespan(model: FleetModel, time_limit_s: float = 60.0, workers: int =
         if not nodes:
             continue
         nodes_of[v] = nodes
-        sp, wpm = float(model.speed[v]), float(model.wh_per_m[v])
+        sp, wpm, D = float(model.speed[v]), float(model.wh_per_m[v]), model.cost_of(v)
         s, dpt = int(model.start[v]), int(model.depot[v])
         arcs, tcost, ecost = [], [], []
         unused = cm.new_bool_var(f"unused{v}")

@@ -23,11 +23,13 @@ engine's plan) is in the model too, so a plan the engines call feasible stays so
 - a sample's loiter run-out and join, (radius + 2 m) / speed, is part of its `task_s` (and its
   payload energy, `task_wh`), held samples excepted (the data is on board: no loiter);
 - a move longer than `popup_after_m` that leads to a task ends with a PopUp (`popup_s` at the
-  vehicle's propulsion power). `cost` is `dist_high` plus that allowance in metres on such arcs, at
-  the fleet's fastest speed: one matrix serves every vehicle, exact for the fastest and a little
-  more than the PopUp for slower ones (never less: plans keep their batteries). The move home
-  ends with the communicates, so arcs into a depot carry none. `dist` stays the plain metres,
-  never too long (the lower bound reads it).
+  vehicle's propulsion power). A vehicle's `cost_of(v)` is `dist_high` plus that allowance in
+  metres on such arcs, `popup_s` times its speed class's speed: vehicles are grouped into at most
+  `MAX_SPEED_CLASSES` classes of speed (fewer when the matrices would not fit `CLASS_ENTRIES`), each
+  charged at its fastest member's speed, so the charge is exact for a vehicle alone in its class or
+  with others of its speed, and a little more than the PopUp for a slower one in a shared class
+  (never less: plans keep their batteries). The move home ends with the communicates, so arcs into
+  a depot carry none. `dist` stays the plain metres, never too long (the lower bound reads it).
 
 `from_instance` reads a compiled `Instance`; `from_up_problem` rebuilds the same model from the
 unified-planning problem `pierside.core.pddl_problem.encode` produces (its initial state), so the
@@ -52,6 +54,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 ENERGY_TOL_WH = 1e-6  # keep this much in hand: the checker fails a battery below -1e-6 Wh
 POPUP_MARGIN_M = 1.0
+# one cost matrix per speed class: a PopUp charged at another vehicle's speed is 49 s for it only
+# when the speeds agree (a 1.0 m/s LAUV charged at 1.6 m/s pays 78 s a PopUp); the classes' matrices
+# (numpy and nested lists, ~40 bytes an entry) are kept within CLASS_ENTRIES entries in all
+MAX_SPEED_CLASSES = 4
+CLASS_ENTRIES = 6_000_000
 
 
 @dataclass
@@ -85,8 +92,10 @@ class FleetModel:
     node_in: np.ndarray = field(init=False, repr=False)  # (2T,) location entered
     node_out: np.ndarray = field(init=False, repr=False)  # (2T,) location left
     popup: np.ndarray = field(init=False, repr=False)  # (L, L) bool: a move a -> b ends with a PopUp
-    cost: np.ndarray = field(init=False, repr=False)  # (L, L) metres charged for a move (asymmetric)
-    D: list[list[float]] = field(init=False, repr=False)  # cost as nested lists (fast scalar reads)
+    speed_class: np.ndarray = field(init=False, repr=False)  # (V,) the vehicle's class of speed
+    class_speed: np.ndarray = field(init=False, repr=False)  # (C,) the speed a class's PopUps are charged at
+    costs: list[np.ndarray] = field(init=False, repr=False)  # per class: (L, L) metres charged a move
+    _nested: list[list[list[float]] | None] = field(init=False, repr=False)  # costs as nested lists
 
     def __post_init__(self) -> None:
         V, T = len(self.vehicle_ids), len(self.task_ids)
@@ -130,9 +139,24 @@ class FleetModel:
         into = task_places | ~np.isin(np.arange(L), self.depot)
         self.popup = (self.dist_high > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
         np.fill_diagonal(self.popup, False)
-        fastest = float(self.speed.max()) if V else 0.0
-        self.cost = self.dist_high + self.popup * (self.popup_s * fastest)
-        self.D = self.cost.tolist()
+        n_classes = max(1, min(MAX_SPEED_CLASSES, CLASS_ENTRIES // max(1, L * L)))
+        self.speed_class, self.class_speed = speed_classes(self.speed, n_classes)
+        self.costs = [self.dist_high + self.popup * (self.popup_s * float(c)) for c in self.class_speed]
+        self._nested = [None] * len(self.costs)
+
+    # -- what a move costs ----------------------------------------------------------------------
+    def cost_of(self, v: int) -> np.ndarray:
+        """(L, L) metres charged vehicle v for a move, its PopUps included (asymmetric)."""
+        return self.costs[int(self.speed_class[v])]
+
+    def D_of(self, v: int) -> list[list[float]]:
+        """`cost_of(v)` as nested lists (fast scalar reads), made when first asked for: a class
+        whose vehicles have no route to polish never needs them (~32 bytes an entry)."""
+        c = int(self.speed_class[v])
+        nested = self._nested[c]
+        if nested is None:  # two threads may both build it: the same lists, one kept
+            nested = self._nested[c] = self.costs[c].tolist()
+        return nested
 
     # -- sizes ---------------------------------------------------------------------------------
     @property
@@ -148,7 +172,7 @@ class FleetModel:
         """Metres travelled (moves only) by vehicle v flying `nodes` from its start to its depot."""
         if not nodes:
             return 0.0
-        D, nin, nout = self.D, self.node_in, self.node_out
+        D, nin, nout = self.D_of(v), self.node_in, self.node_out
         d = D[int(self.start[v])][int(nin[nodes[0]])]
         for a, b in zip(nodes, nodes[1:], strict=False):
             d += D[int(nout[a])][int(nin[b])]
@@ -274,11 +298,13 @@ class FleetModel:
             return diffs
         for name in (
             "speed", "battery_wh", "wh_per_m", "start", "depot", "dist", "dist_high", "is_survey", "power_w",
-            "length_m", "sample_s", "capable", "task_s", "task_wh", "join_m", "cost",
+            "length_m", "sample_s", "capable", "task_s", "task_wh", "join_m", "speed_class", "class_speed",
         ):
             a, b = getattr(self, name), getattr(other, name)
             if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=atol):
                 diffs.append(f"{name} differs")
+        if not diffs and not all(np.allclose(a, b, rtol=rtol, atol=atol) for a, b in zip(self.costs, other.costs, strict=True)):
+            diffs.append("costs differ")
         if abs(self.comm_s - other.comm_s) > atol:
             diffs.append("comm_s differs")
         if self.blocked != other.blocked:
@@ -437,6 +463,43 @@ class FleetModel:
             popup_s=dune_timing.POPUP_S,
             popup_after_m=dune_timing.POPUP_AFTER_M,
         )
+
+
+def speed_classes(speed: np.ndarray, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """((V,) class of each vehicle, (C,) each class's speed): the fleet's speeds cut into at most
+    `n_classes` runs of neighbouring speeds, each charged at its fastest, the cut that overcharges
+    the fleet's PopUps least (sum over vehicles of class speed / own speed - 1, by dynamic
+    programming over the sorted distinct speeds; every distinct speed its own class when it can)."""
+    if speed.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(1)
+    u, count = np.unique(speed, return_counts=True)  # ascending
+    S = len(u)
+    k = min(n_classes, S)
+    if k == S:
+        return np.searchsorted(u, speed).astype(np.int64), u.astype(float)
+
+    def over(i: int, j: int) -> float:  # speeds u[i..j] charged at u[j]
+        return float(np.sum(count[i : j + 1] * (u[j] / u[i : j + 1] - 1.0)))
+
+    # best[c][j]: least overcharge of u[0..j] in c + 1 runs; cut[c][j]: where its last run starts
+    best = [[over(0, j) for j in range(S)]]
+    cut = [[0] * S]
+    for c in range(1, k):
+        row, at = [math.inf] * S, [0] * S
+        for j in range(c, S):
+            for i in range(c, j + 1):
+                x = best[c - 1][i - 1] + over(i, j)
+                if x < row[j]:
+                    row[j], at[j] = x, i
+        best.append(row)
+        cut.append(at)
+    tops, j = [], S - 1
+    for c in range(k - 1, -1, -1):
+        tops.append(j)
+        j = cut[c][j] - 1
+    tops.reverse()  # the index in u of each class's fastest speed
+    class_speed = u[tops].astype(float)
+    return np.searchsorted(class_speed, speed).astype(np.int64), class_speed
 
 
 def _join_m(is_survey: bool, payload: str) -> float:
