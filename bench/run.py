@@ -158,8 +158,6 @@ def targets(rows: list[dict[str, Any]], limit: float, bounds: dict[str, float]) 
 
 def scale_one(n_tasks: int, n_vehicles: int, seed: int, limit: float) -> dict[str, Any]:
     """Plan one large generated mission with the fleet engine in this (fresh) process: JSON-able figures."""
-    import resource
-
     mission = bench_missions.generate(n_tasks, n_vehicles, seed)
     t = time.perf_counter()
     out = plan_mission(Mission.model_validate(mission), engine="fleet", time_limit_s=limit, diagnose=False)
@@ -171,7 +169,21 @@ def scale_one(n_tasks: int, n_vehicles: int, seed: int, limit: float) -> dict[st
         valid = "yes" if check is None or not check(mission, doc)[0] else "NO"
     return {"status": doc["status"], "makespan": doc.get("makespan_s"), "first": doc.get("first_plan_s"),
             "bound": doc.get("lower_bound_s"), "bound_status": doc.get("bound_status"), "wall": wall, "valid": valid,
-            "timings": doc.get("timings_s"), "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "timings": doc.get("timings_s"), "max_rss_mb": peak_rss_mb()}
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory. VmHWM (of this process's own memory map), not
+    getrusage's ru_maxrss: on Linux that survives exec, so a scale row's fresh process spawned by a
+    bench that had grown to 676 MB reported 676 MB whatever it used itself."""
+    import resource
+
+    status = Path("/proc/self/status")
+    if status.exists():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def scale_rows() -> list[str]:

@@ -196,3 +196,31 @@ def test_forced_popups_raise_the_bound() -> None:
     assert dune >= plain + 2 * POPUP_S - 0.05, info
     best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=10)
     assert dune <= decoded_makespan(inst, m, best.routes) + 1e-3
+
+
+def test_an_exclusive_walk_is_no_longer_than_a_route_a_survey_carries() -> None:
+    # "cam" alone carries a camera, so its walk start -> contact -> depot (2 km) is in every plan's
+    # bound; but a survey on the way (which "far", 5 km off, could do too) carries it 800 m of the
+    # way as part of the survey's own time: its real travel is about 1.2 km, and the walk must not
+    # count those 800 m once more (a bench plan of t12v3 came in under such a bound)
+    box = [ll(100, -10), ll(900, -10), ll(900, 10), ll(100, 10), ll(100, -10)]
+    mission = {
+        "name": "carried",
+        "vehicles": [
+            {"id": "cam", "depot": ll(0, 0), "speed_mps": 1.0, "battery_wh": 2000.0, "payloads": ["camera", "sidescan"]},
+            {"id": "far", "depot": ll(0, 5000), "speed_mps": 1.0, "battery_wh": 2000.0, "payloads": ["sidescan"]},
+        ],
+        "tasks": [
+            {"id": "strip", "type": "survey", "payload": "sidescan", "area": {"type": "Polygon", "coordinates": [box]}},
+            {"id": "contact", "type": "sample", "payload": "camera", "point": ll(1000, 0)},
+        ],
+    }
+    inst = compile_mission(Mission.model_validate(mission))
+    m = FleetModel.from_instance(inst)
+    best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=20)
+    assert best.routes[0] and len(best.routes[0]) == 2  # "cam" does both
+    assert m.route_dist(0, best.routes[0]) < 1500.0  # carried along the strip
+    lb, info = compute_bound(m, 2.0)
+    assert lb <= best.makespan + 1e-6, info
+    dune, info = compute_bound(m, 2.0, dune=True)
+    assert dune <= decoded_makespan(inst, m, best.routes) + 1e-3, info

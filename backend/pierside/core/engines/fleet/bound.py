@@ -14,8 +14,12 @@ and the bounds below only under-estimate travel_v.
 
 2. Exclusive walks (`exclusive_tasks`, `path_bound`): the tasks only v can do (no other vehicle
    carries the payload, or can afford the round trip) are all on v's route. So v's travel is at
-   least the shortest walk start -> all of them -> depot, and adding more tasks never shortens a
-   walk (triangle inequality). The walk is a TSP path, solved exactly by CP-SAT (`add_circuit`,
+   least the shortest walk start -> all of them -> depot. Adding a sample never shortens a walk
+   (triangle inequality), but adding a survey may: it carries the vehicle from its entry to its
+   exit in the survey's own time, so the walk's legs may cross any other survey v can do for free
+   (`carried_distances`; until a bench plan of t12v3 came in 3.8 s under the bound, the legs were
+   straight, and the relaxation below counted a carried stretch twice: as the walk's travel and
+   as the survey's time). The walk is a TSP path, solved exactly by CP-SAT (`add_circuit`,
    a survey = two optional nodes, one per direction), or CP-SAT's proven bound when time runs
    out. makespan >= that walk / speed + the exclusive tasks' own time and communicates. In the
    generated missions this is often the binding bound: one vehicle is the only one with, say, a
@@ -85,6 +89,7 @@ from .model import FleetModel
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
+CARRY_MAX_LOCS = 700  # beyond this many places the surveys' free crossings are not worked out (~0.3 s)
 LAGRANGE_SHARE = 0.1  # of the bound's time, at most, for the fleet travel's subgradient steps
 OPTIMISE_SHARE = 0.3  # of the relaxation's time for CP-SAT's optimisation; the rest for probes on M
 PROBE_SHARE = 0.5  # of the time left, per probe
@@ -151,11 +156,14 @@ def exclusive_tasks(model: FleetModel) -> list[list[int]]:
 def path_bound(
     model: FleetModel, v: int, tasks: list[int], time_limit_s: float = 0.5, stop: threading.Event | None = None
 ) -> tuple[float, str]:
-    """A lower bound (metres) on the shortest walk start -> all of `tasks` -> depot for vehicle v.
+    """A lower bound (metres) on the travel of any route of vehicle v through all of `tasks`.
 
-    An exact TSP path by CP-SAT (`add_circuit`; a survey is two optional nodes, one per
-    direction, exactly one visited); when time runs out, CP-SAT's proven bound. Coefficients are
-    rounded down, so the result never exceeds the true optimum.
+    An exact TSP path start -> `tasks` -> depot by CP-SAT (`add_circuit`; a survey is two
+    optional nodes, one per direction, exactly one visited); when time runs out, CP-SAT's proven
+    bound. Coefficients are rounded down, so the result never exceeds the true optimum. The
+    route may do other tasks too: skipping a sample never lengthens it (triangle inequality), but
+    another survey carries the vehicle from its entry to its exit inside the survey's own time,
+    so the walk's legs are `carried_distances` (a survey may be crossed for free), not straight.
     """
     if not tasks:
         return 0.0, "empty"
@@ -163,16 +171,21 @@ def path_bound(
         from ortools.sat.python import cp_model
     except Exception as e:  # noqa: BLE001
         return 0.0, f"no CP-SAT: {e}"
-    D = model.dist
     s, d = int(model.start[v]), int(model.depot[v])
     nodes: list[int] = []  # model node ids; graph node k+1 is nodes[k], graph node 0 the terminal
     for t in tasks:
         nodes.extend((2 * t, 2 * t + 1) if model.is_survey[t] else (2 * t,))
     if len(nodes) > PATH_BOUND_MAX_NODES:
         return 0.0, "too large"
+    got = carried_distances(model, [v], tasks, [s, d, *(int(model.node_in[n]) for n in nodes),
+                                                *(int(model.node_out[n]) for n in nodes)])
+    if got is None:
+        return 0.0, "too large"
+    C, at = got
+    D = {a: {b: float(C[i, j]) for b, j in at.items()} for a, i in at.items()}
     if len(tasks) == 1:
         n0 = nodes
-        return min(float(D[s, model.node_in[n]] + D[model.node_out[n], d]) for n in n0), "OPTIMAL"
+        return min(D[s][int(model.node_in[n])] + D[int(model.node_out[n])][d] for n in n0), "OPTIMAL"
     cm = cp_model.CpModel()
     arcs = []
     cost = []
@@ -188,7 +201,7 @@ def path_bound(
             lit = cm.new_bool_var(f"a{i}_{j}")
             lits[i, j] = lit
             arcs.append((i, j, lit))
-            cost.append(int(math.floor(float(D[a, b]) * TIME_SCALE)))
+            cost.append(int(math.floor(D[a][b] * TIME_SCALE)))
     skip: dict[int, Any] = {}
     for k, n in enumerate(nodes, start=1):
         if model.is_survey[n >> 1]:
@@ -203,6 +216,48 @@ def path_bound(
     if status == "INFEASIBLE":
         return math.inf, status
     return max(0.0, bnd / TIME_SCALE), status
+
+
+def carried_distances(model: FleetModel, vehicles: list[int], tasks: list[int],
+                      locs: list[int]) -> tuple[np.ndarray, dict[int, int]] | None:
+    """Least travel (metres) between the locations `locs` on a route of one of `vehicles`, when
+    every survey one of them may do, other than `tasks`, can carry it from one of its ends to the
+    other for nothing: a survey on the way is survey time, not travel, so skipping it can make a
+    route longer (unlike a sample: triangle inequality). Floyd-Warshall through those surveys'
+    ends (direct distances already obey the triangle inequality). (matrix, location -> row), or
+    None when there are more than CARRY_MAX_LOCS locations in all (too slow to be worth it)."""
+    ok = model.usable()[vehicles].any(axis=0)
+    mine = set(tasks)
+    carriers = [(model.task_locs[t][0], model.task_locs[t][-1]) for t in range(model.n_tasks)
+                if ok[t] and model.is_survey[t] and t not in mine and model.task_locs[t][0] != model.task_locs[t][-1]]
+    R = sorted(set(locs) | {loc for ends in carriers for loc in ends})
+    if len(R) > CARRY_MAX_LOCS:
+        return None
+    at = {loc: i for i, loc in enumerate(R)}
+    C = model.dist[np.ix_(R, R)].copy()
+    for a, b in carriers:
+        C[at[a], at[b]] = C[at[b], at[a]] = 0.0
+    for k in sorted({at[loc] for ends in carriers for loc in ends}):
+        np.minimum(C, C[:, k : k + 1] + C[k : k + 1, :], out=C)
+    return C, at
+
+
+def group_gaps(model: FleetModel, vehicles: list[int], tasks: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """`task_gaps` for routes of `vehicles` through `tasks` when other tasks may be on them too:
+    (tasks x tasks) least travel between two of them, (tasks,) from the nearest home, other
+    surveys crossed for free (`carried_distances`); None when too large to work out."""
+    a = np.array([model.task_locs[t][0] for t in tasks], dtype=np.int64)
+    b = np.array([model.task_locs[t][-1] for t in tasks], dtype=np.int64)
+    homes = [int(x) for v in vehicles for x in (model.start[v], model.depot[v])]
+    got = carried_distances(model, vehicles, tasks, [*a.tolist(), *b.tolist(), *homes])
+    if got is None:
+        return None
+    C, at = got
+    ia, ib = np.array([at[x] for x in a]), np.array([at[x] for x in b])
+    ih = np.array([at[x] for x in homes])
+    td = np.minimum.reduce([C[ia][:, ia], C[ia][:, ib], C[ib][:, ia], C[ib][:, ib]])
+    root = np.minimum(C[ih][:, ia], C[ih][:, ib]).min(axis=0)
+    return td, root
 
 
 def _run(
@@ -367,8 +422,9 @@ def fleet_groups(model: FleetModel, ok: np.ndarray) -> list[tuple[list[int], lis
     """(vehicles, tasks) groups for the fleet travel bound: all tasks, and per payload.
 
     The tasks needing payload p can only be done by the vehicles that may do them, so those
-    vehicles' routes together visit them all (and, skipping the others, are no shorter than a
-    set of routes through those tasks alone).
+    vehicles' routes together visit them all; skipping the other tasks, they are no shorter than
+    a set of routes through those tasks alone whose legs may cross the other surveys for free
+    (`group_gaps`: a survey carries a vehicle in its own time).
     """
     T = model.n_tasks
     groups = [(list(range(model.n_vehicles)), list(range(T)))]
@@ -648,9 +704,13 @@ def compute_bound(
         td, homes = task_gaps(model)
         groups = fleet_groups(model, model.usable())
         for vehicles, tasks in groups:
-            root = homes[vehicles][:, tasks].min(axis=0)
             lag_s = LAGRANGE_SHARE * time_limit_s / len(groups)
-            travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
+            if len(tasks) == model.n_tasks:  # all of them: no other survey to carry a route
+                gaps: tuple[np.ndarray, np.ndarray] | None = td[np.ix_(tasks, tasks)], homes[vehicles][:, tasks].min(axis=0)
+            else:  # a payload's tasks: the others' surveys may be on the way
+                gaps = group_gaps(model, vehicles, tasks)
+            if gaps is not None:
+                travel.append((vehicles, tasks, routes_travel_bounds(gaps[0], gaps[1], len(vehicles), lag_s)))
         info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
         ab, status = assignment_bound(model, left, stop, paths, travel, info,
