@@ -13,15 +13,16 @@ and the bounds below only under-estimate travel_v.
    trip) of round_trip(v, t), for every t.
 
 2. Exclusive walks (`exclusive_tasks`, `path_bound`): the tasks only v can do (no other vehicle
-   carries the payload, or can afford the round trip) are all on v's route. So v's travel is at
-   least the shortest walk start -> all of them -> depot. Adding a sample never shortens a walk
-   (triangle inequality), but adding a survey may: it carries the vehicle from its entry to its
-   exit in the survey's own time, so the walk's legs may cross any other survey v can do for free
-   (`carried_distances`; until a bench plan of t12v3 came in 3.8 s under the bound, the legs were
-   straight, and the relaxation below counted a carried stretch twice: as the walk's travel and
-   as the survey's time). The walk is a TSP path, solved exactly by CP-SAT (`add_circuit`,
-   a survey = two optional nodes, one per direction), or CP-SAT's proven bound when time runs
-   out. makespan >= that walk / speed + the exclusive tasks' own time and communicates. In the
+   carries the payload, or can afford the round trip) are all on v's route. Adding a sample to a
+   walk never shortens it (triangle inequality); a survey s may, by at most the distance between
+   its ends, d_s (it carries the vehicle from its entry to its exit in its own time, which is at
+   least d_s / speed). So v's travel is at least the shortest walk W start -> all of them -> depot
+   less d_s for each other survey s it does. The walk is a TSP path, solved exactly by CP-SAT
+   (`add_circuit`, a survey = two optional nodes, one per direction), or CP-SAT's proven bound
+   when time runs out. makespan >= W / speed + the exclusive tasks' own time and communicates
+   (a survey's time pays for its d_s). Until a bench plan of t12v3 came in 3.8 s under the bound
+   the relaxation below took W whole whatever else v did: a carried stretch counted twice, as
+   the walk's travel and as the survey's time (`carry_credit`). In the
    generated missions this is often the binding bound: one vehicle is the only one with, say, a
    camera, and its walk through the camera contacts is the makespan.
 
@@ -37,7 +38,7 @@ and the bounds below only under-estimate travel_v.
        travel_v >= sum in[v,t] + dd[v]                  (incoming edges, plus the last leg)
        travel_v >= sum out[v,t] + ds[v]                 (outgoing edges, plus the first leg)
        travel_v >= sum io[v,t] + (ds[v] + dd[v]) / 2    (each edge split half/half between its ends)
-       travel_v >= exclusive walk of v                  (2.)
+       travel_v >= exclusive walk of v - sum of d_s x[v,s] over the other surveys s   (2.)
    Binary x[v,t] (v does t; only capable v whose round trip fits the battery), y[v] >= x[v,t],
    sum_v x[v,t] = 1, makespan M >= each travel bound / speed + sum x (task_s + communicate_s),
    M >= x[v,t] * round_trip(v,t), and energy: wh_per_m[v] * (each travel bound) + sum x task_wh
@@ -52,7 +53,8 @@ and the bounds below only under-estimate travel_v.
    tasks and per payload group, the total travel of exactly k routes through them is at least a
    Held-Karp style Lagrangian bound over spanning forests; u[v] (v does one of the group's tasks)
    counts the routes exactly (y[v] <= sum x[v, .]: a vehicle is used only if it does a task), and
-   the bound as a function of the count enters by the lines of its lower convex hull.
+   the bound as a function of the count enters by the lines of its lower convex hull, less d_s
+   for each survey outside a payload's group that one of the group's vehicles does.
 
    Solving: CP-SAT with linearization level 2 (its LP with the MIP's cuts) optimises for
    OPTIMISE_SHARE of the time (small missions close there); then probes: "is there a point with
@@ -89,7 +91,6 @@ from .model import FleetModel
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
 ENERGY_SCALE = 1000.0  # and in mWh
 PATH_BOUND_MAX_NODES = 80  # beyond this the circuit model (nodes^2 arcs) is not worth building
-CARRY_MAX_LOCS = 700  # beyond this many places the surveys' free crossings are not worked out (~0.3 s)
 LAGRANGE_SHARE = 0.1  # of the bound's time, at most, for the fleet travel's subgradient steps
 OPTIMISE_SHARE = 0.3  # of the relaxation's time for CP-SAT's optimisation; the rest for probes on M
 PROBE_SHARE = 0.5  # of the time left, per probe
@@ -107,6 +108,16 @@ def trivial_bound(model: FleetModel) -> float:
     secs, _ = model.round_trips()
     secs = np.where(model.usable(), secs, np.inf)
     return float(secs.min(axis=0).max()) if model.n_vehicles else math.inf
+
+
+def carry_credit(model: FleetModel) -> np.ndarray:
+    """(T,) metres a route can be shorter for doing task t: a survey carries the vehicle from its
+    entry to its exit in its own time, so leaving it out of a route lengthens the route by at most
+    the distance between its ends (triangle inequality; `dist_high`, never less than the real
+    distance); a sample, whose two ends are one point, by nothing."""
+    a = np.array([ls[0] for ls in model.task_locs], dtype=np.int64)
+    b = np.array([ls[-1] for ls in model.task_locs], dtype=np.int64)
+    return np.where(model.is_survey, model.dist_high[a, b], 0.0) if model.n_tasks else np.zeros(0)
 
 
 def edge_minima(model: FleetModel) -> dict[str, np.ndarray]:
@@ -156,14 +167,11 @@ def exclusive_tasks(model: FleetModel) -> list[list[int]]:
 def path_bound(
     model: FleetModel, v: int, tasks: list[int], time_limit_s: float = 0.5, stop: threading.Event | None = None
 ) -> tuple[float, str]:
-    """A lower bound (metres) on the travel of any route of vehicle v through all of `tasks`.
+    """A lower bound (metres) on the shortest walk start -> all of `tasks` -> depot for vehicle v.
 
-    An exact TSP path start -> `tasks` -> depot by CP-SAT (`add_circuit`; a survey is two
-    optional nodes, one per direction, exactly one visited); when time runs out, CP-SAT's proven
-    bound. Coefficients are rounded down, so the result never exceeds the true optimum. The
-    route may do other tasks too: skipping a sample never lengthens it (triangle inequality), but
-    another survey carries the vehicle from its entry to its exit inside the survey's own time,
-    so the walk's legs are `carried_distances` (a survey may be crossed for free), not straight.
+    An exact TSP path by CP-SAT (`add_circuit`; a survey is two optional nodes, one per
+    direction, exactly one visited); when time runs out, CP-SAT's proven bound. Coefficients are
+    rounded down, so the result never exceeds the true optimum.
     """
     if not tasks:
         return 0.0, "empty"
@@ -171,21 +179,16 @@ def path_bound(
         from ortools.sat.python import cp_model
     except Exception as e:  # noqa: BLE001
         return 0.0, f"no CP-SAT: {e}"
+    D = model.dist
     s, d = int(model.start[v]), int(model.depot[v])
     nodes: list[int] = []  # model node ids; graph node k+1 is nodes[k], graph node 0 the terminal
     for t in tasks:
         nodes.extend((2 * t, 2 * t + 1) if model.is_survey[t] else (2 * t,))
     if len(nodes) > PATH_BOUND_MAX_NODES:
         return 0.0, "too large"
-    got = carried_distances(model, [v], tasks, [s, d, *(int(model.node_in[n]) for n in nodes),
-                                                *(int(model.node_out[n]) for n in nodes)])
-    if got is None:
-        return 0.0, "too large"
-    C, at = got
-    D = {a: {b: float(C[i, j]) for b, j in at.items()} for a, i in at.items()}
     if len(tasks) == 1:
         n0 = nodes
-        return min(D[s][int(model.node_in[n])] + D[int(model.node_out[n])][d] for n in n0), "OPTIMAL"
+        return min(float(D[s, model.node_in[n]] + D[model.node_out[n], d]) for n in n0), "OPTIMAL"
     cm = cp_model.CpModel()
     arcs = []
     cost = []
@@ -201,7 +204,7 @@ def path_bound(
             lit = cm.new_bool_var(f"a{i}_{j}")
             lits[i, j] = lit
             arcs.append((i, j, lit))
-            cost.append(int(math.floor(D[a][b] * TIME_SCALE)))
+            cost.append(int(math.floor(float(D[a, b]) * TIME_SCALE)))
     skip: dict[int, Any] = {}
     for k, n in enumerate(nodes, start=1):
         if model.is_survey[n >> 1]:
@@ -216,48 +219,6 @@ def path_bound(
     if status == "INFEASIBLE":
         return math.inf, status
     return max(0.0, bnd / TIME_SCALE), status
-
-
-def carried_distances(model: FleetModel, vehicles: list[int], tasks: list[int],
-                      locs: list[int]) -> tuple[np.ndarray, dict[int, int]] | None:
-    """Least travel (metres) between the locations `locs` on a route of one of `vehicles`, when
-    every survey one of them may do, other than `tasks`, can carry it from one of its ends to the
-    other for nothing: a survey on the way is survey time, not travel, so skipping it can make a
-    route longer (unlike a sample: triangle inequality). Floyd-Warshall through those surveys'
-    ends (direct distances already obey the triangle inequality). (matrix, location -> row), or
-    None when there are more than CARRY_MAX_LOCS locations in all (too slow to be worth it)."""
-    ok = model.usable()[vehicles].any(axis=0)
-    mine = set(tasks)
-    carriers = [(model.task_locs[t][0], model.task_locs[t][-1]) for t in range(model.n_tasks)
-                if ok[t] and model.is_survey[t] and t not in mine and model.task_locs[t][0] != model.task_locs[t][-1]]
-    R = sorted(set(locs) | {loc for ends in carriers for loc in ends})
-    if len(R) > CARRY_MAX_LOCS:
-        return None
-    at = {loc: i for i, loc in enumerate(R)}
-    C = model.dist[np.ix_(R, R)].copy()
-    for a, b in carriers:
-        C[at[a], at[b]] = C[at[b], at[a]] = 0.0
-    for k in sorted({at[loc] for ends in carriers for loc in ends}):
-        np.minimum(C, C[:, k : k + 1] + C[k : k + 1, :], out=C)
-    return C, at
-
-
-def group_gaps(model: FleetModel, vehicles: list[int], tasks: list[int]) -> tuple[np.ndarray, np.ndarray] | None:
-    """`task_gaps` for routes of `vehicles` through `tasks` when other tasks may be on them too:
-    (tasks x tasks) least travel between two of them, (tasks,) from the nearest home, other
-    surveys crossed for free (`carried_distances`); None when too large to work out."""
-    a = np.array([model.task_locs[t][0] for t in tasks], dtype=np.int64)
-    b = np.array([model.task_locs[t][-1] for t in tasks], dtype=np.int64)
-    homes = [int(x) for v in vehicles for x in (model.start[v], model.depot[v])]
-    got = carried_distances(model, vehicles, tasks, [*a.tolist(), *b.tolist(), *homes])
-    if got is None:
-        return None
-    C, at = got
-    ia, ib = np.array([at[x] for x in a]), np.array([at[x] for x in b])
-    ih = np.array([at[x] for x in homes])
-    td = np.minimum.reduce([C[ia][:, ia], C[ia][:, ib], C[ib][:, ia], C[ib][:, ib]])
-    root = np.minimum(C[ih][:, ia], C[ih][:, ib]).min(axis=0)
-    return td, root
 
 
 def _run(
@@ -422,9 +383,8 @@ def fleet_groups(model: FleetModel, ok: np.ndarray) -> list[tuple[list[int], lis
     """(vehicles, tasks) groups for the fleet travel bound: all tasks, and per payload.
 
     The tasks needing payload p can only be done by the vehicles that may do them, so those
-    vehicles' routes together visit them all; skipping the other tasks, they are no shorter than
-    a set of routes through those tasks alone whose legs may cross the other surveys for free
-    (`group_gaps`: a survey carries a vehicle in its own time).
+    vehicles' routes together visit them all; skipping the others' samples never shortens them,
+    skipping a survey s by at most d_s (`carry_credit`: the relaxation takes that off).
     """
     T = model.n_tasks
     groups = [(list(range(model.n_vehicles)), list(range(T)))]
@@ -480,6 +440,8 @@ def assignment_bound(
     em = edge_minima(model)
     secs, _ = model.round_trips()
     radial = radial_travel(model)  # (V, T) metres: start -> t -> depot at least
+    carry = carry_credit(model)
+    excl = exclusive_tasks(model)
     cm = cp_model.CpModel()
     fl = math.floor
 
@@ -530,7 +492,9 @@ def assignment_bound(
             ({t: em["io"][v, t] for t in ts}, (em["ds"][v] + em["dd"][v]) / 2),
         ]
         if exclusive_paths is not None and exclusive_paths[v] > 0:
-            forms.append(({t: 0.0 for t in ts}, exclusive_paths[v]))
+            # the walk through v's exclusive tasks, less what each other survey it does may save
+            mine = set(excl[v])
+            forms.append(({t: (0.0 if t in mine else -float(carry[t])) for t in ts}, exclusive_paths[v]))
         cap = int(math.ceil(float(model.battery_wh[v]) * ENERGY_SCALE))
         for per_task, fixed in forms:
             cm.add(sum(tcoef(per_task[t] / sp) * x[v, t] for t in ts) + tcoef(fixed / sp) * y <= tr[v])
@@ -564,8 +528,17 @@ def assignment_bound(
         count = sum(u.values())
         # need[k-1] as a function of the count k, by the lines of its lower convex hull: each
         # line is below every point, so each is valid, and linear in u (no one-hot choice of k)
+        # less what the group's vehicles may save by the surveys outside it that they do
+        inside = set(members)
+        terms = [(int(math.ceil(float(carry[t]) * 1e4)), x[v, t]) for v in u for t in range(T)
+                 if (v, t) in x and t not in inside and carry[t] > 0]
+        credit: Any = 0
+        if terms:  # one variable, read by every hull line
+            credit = cm.new_int_var(0, sum(c for c, _ in terms), f"carry{id(bounds)}")
+            cm.add(credit == sum(c * lit for c, lit in terms))
         for alpha, beta in _hull_lines(need):
-            cm.add(sum(coef[v] * tr[v] for v in u) + slack >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
+            cm.add(sum(coef[v] * tr[v] for v in u) + slack + credit
+                   >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
     cm.minimize(M)
     floor = max(0, int(math.floor(floor_s * TIME_SCALE)))
     return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
@@ -704,13 +677,9 @@ def compute_bound(
         td, homes = task_gaps(model)
         groups = fleet_groups(model, model.usable())
         for vehicles, tasks in groups:
+            root = homes[vehicles][:, tasks].min(axis=0)
             lag_s = LAGRANGE_SHARE * time_limit_s / len(groups)
-            if len(tasks) == model.n_tasks:  # all of them: no other survey to carry a route
-                gaps: tuple[np.ndarray, np.ndarray] | None = td[np.ix_(tasks, tasks)], homes[vehicles][:, tasks].min(axis=0)
-            else:  # a payload's tasks: the others' surveys may be on the way
-                gaps = group_gaps(model, vehicles, tasks)
-            if gaps is not None:
-                travel.append((vehicles, tasks, routes_travel_bounds(gaps[0], gaps[1], len(vehicles), lag_s)))
+            travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
         info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
         ab, status = assignment_bound(model, left, stop, paths, travel, info,
