@@ -400,7 +400,7 @@ def assignment_bound(
     model: FleetModel,
     time_limit_s: float = 1.0,
     stop: threading.Event | None = None,
-    exclusive_paths: list[float] | None = None,
+    exclusive_walks: list[tuple[list[int], float]] | None = None,
     fleet_travel: list[tuple[list[int], list[int], np.ndarray]] | None = None,
     detail: dict[str, Any] | None = None,
     on_bound: Callable[[float], None] | None = None,
@@ -410,7 +410,7 @@ def assignment_bound(
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
     Each vehicle has a travel-time variable tr[v] (1/100 s), at least each of its edge forms,
-    its exclusive walk, and its least travel out to and back from each task it does
+    its exclusive walk (`exclusive_walks[v]`: its exclusive tasks and the walk's metres), and its least travel out to and back from each task it does
     (`radial_travel`); then M >= tr[v] + its tasks' and communicates' time. `fleet_travel`,
     when given, is (vehicles, tasks, bounds): bounds[k-1] lower-bounds the total travel (metres)
     of exactly k routes visiting those tasks (`routes_travel_bounds`), k the number of the
@@ -441,7 +441,6 @@ def assignment_bound(
     secs, _ = model.round_trips()
     radial = radial_travel(model)  # (V, T) metres: start -> t -> depot at least
     carry = carry_credit(model)
-    excl = exclusive_tasks(model)
     cm = cp_model.CpModel()
     fl = math.floor
 
@@ -451,8 +450,8 @@ def assignment_bound(
     # every per-task term is at most that task's round trip: one vehicle doing everything fits
     rt = np.where(ok, secs, 0.0)
     horizon = int(math.ceil((float(rt.max(axis=0).sum()) + float(rt.max())) * TIME_SCALE)) + 10
-    if exclusive_paths is not None:
-        horizon += int(math.ceil(max(p / float(model.speed[v]) for v, p in enumerate(exclusive_paths)) * TIME_SCALE))
+    if exclusive_walks is not None:
+        horizon += int(math.ceil(max(w / float(model.speed[v]) for v, (_, w) in enumerate(exclusive_walks)) * TIME_SCALE))
     M = cm.new_int_var(0, horizon, "M")
     x: dict[tuple[int, int], Any] = {}
     for v in range(V):
@@ -491,10 +490,10 @@ def assignment_bound(
             ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
             ({t: em["io"][v, t] for t in ts}, (em["ds"][v] + em["dd"][v]) / 2),
         ]
-        if exclusive_paths is not None and exclusive_paths[v] > 0:
+        if exclusive_walks is not None and exclusive_walks[v][1] > 0:
             # the walk through v's exclusive tasks, less what each other survey it does may save
-            mine = set(excl[v])
-            forms.append(({t: (0.0 if t in mine else -float(carry[t])) for t in ts}, exclusive_paths[v]))
+            mine, walk = set(exclusive_walks[v][0]), exclusive_walks[v][1]
+            forms.append(({t: (0.0 if t in mine else -float(carry[t])) for t in ts}, walk))
         cap = int(math.ceil(float(model.battery_wh[v]) * ENERGY_SCALE))
         for per_task, fixed in forms:
             cm.add(sum(tcoef(per_task[t] / sp) * x[v, t] for t in ts) + tcoef(fixed / sp) * y <= tr[v])
@@ -682,7 +681,7 @@ def compute_bound(
             travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
         info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
-        ab, status = assignment_bound(model, left, stop, paths, travel, info,
+        ab, status = assignment_bound(model, left, stop, list(zip(excl, paths, strict=True)), travel, info,
                                       on_bound=None if on_bound is None else lambda b: on_bound(max(lb, b)),
                                       dune=dune, floor_s=lb)
         info["assignment"], info["status"] = ab, status
