@@ -1,5 +1,7 @@
 """The fleet engine's lower bound, term by term: each is below what it bounds.
 
+- a pair's route (a vehicle doing both tasks) is at most every route through both, found by
+  brute force, and pairs raise the bound where one vehicle has two tasks far apart;
 - the fleet travel of exactly k routes (Held-Karp style Lagrangian over spanning forests) is at
   most the shortest k routes, found by brute force on tiny point sets;
 - the lines that carry it into the relaxation are below every point;
@@ -23,7 +25,14 @@ from conftest import ll, small_mission
 from pierside.core.decode import build_steps
 from pierside.core.dune_timing import POPUP_S
 from pierside.core.engines.fleet import bound as bound_mod
-from pierside.core.engines.fleet.bound import _hull_lines, compute_bound, routes_travel_bounds
+from pierside.core.engines.fleet.bound import (
+    _hull_lines,
+    compute_bound,
+    end_legs,
+    pair_travel,
+    routes_travel_bounds,
+    task_paths,
+)
 from pierside.core.engines.fleet.construct import construct
 from pierside.core.engines.fleet.exact import exact_makespan
 from pierside.core.engines.fleet.model import FleetModel
@@ -224,3 +233,84 @@ def test_an_exclusive_walk_is_no_longer_than_a_route_a_survey_carries() -> None:
     assert lb <= best.makespan + 1e-6, info
     dune, info = compute_bound(m, 2.0, dune=True)
     assert dune <= decoded_makespan(inst, m, best.routes) + 1e-3, info
+
+
+def plain_travel(m: FleetModel, v: int, nodes: list[int]) -> float:
+    """Metres vehicle v moves flying `nodes` (plain distances, no PopUps), start to depot."""
+    stops = [int(m.start[v])] + [x for n in nodes for x in (int(m.node_in[n]), int(m.node_out[n]))] + [int(m.depot[v])]
+    return float(sum(m.dist[a, b] for a, b in zip(stops[::2], stops[1::2], strict=True)))
+
+
+def carried_mission() -> dict:
+    """Two vehicles, a 800 m survey strip on the way to two contacts (the strip carries a route)."""
+    box = [ll(100, -10), ll(900, -10), ll(900, 10), ll(100, 10), ll(100, -10)]
+    return {
+        "name": "strip-and-contacts",
+        "vehicles": [
+            {"id": "a", "depot": ll(0, 0), "speed_mps": 1.0, "battery_wh": 2000.0, "payloads": ["camera", "sidescan"]},
+            {"id": "b", "depot": ll(0, 40), "position": ll(500, 300), "speed_mps": 1.5, "battery_wh": 2000.0,
+             "payloads": ["camera", "sidescan"]},
+        ],
+        "tasks": [
+            {"id": "strip", "type": "survey", "payload": "sidescan", "area": {"type": "Polygon", "coordinates": [box]}},
+            {"id": "c1", "type": "sample", "payload": "camera", "point": ll(1000, 0)},
+            {"id": "c2", "type": "sample", "payload": "camera", "point": ll(950, 200)},
+            {"id": "c3", "type": "sample", "payload": "camera", "point": ll(-300, 100)},
+        ],
+    }
+
+
+def assert_pairs_below_routes(m: FleetModel) -> None:
+    from_start, to_depot = end_legs(m)
+    G = task_paths(m)
+    ok = m.usable()
+    for v in range(m.n_vehicles):
+        P = pair_travel(from_start[v], to_depot[v], G)
+        tasks = [int(t) for t in np.flatnonzero(ok[v])]
+        for k in range(2, min(4, len(tasks)) + 1):
+            for seq in itertools.permutations(tasks, k):
+                for flips in itertools.product((0, 1), repeat=k):
+                    d = plain_travel(m, v, [2 * t + o for t, o in zip(seq, flips, strict=True)])
+                    for a, b in itertools.combinations(seq, 2):
+                        assert P[a, b] <= d + 1e-6, (v, seq, flips, a, b)
+
+
+@cfg(12)
+@given(st.tuples(st.integers(0, 10**6), st.integers(1, 3), st.integers(2, 6)))
+def test_a_pair_route_is_no_longer_than_any_route_through_both(case: tuple[int, int, int]) -> None:
+    assert_pairs_below_routes(FleetModel.from_instance(compile_mission(Mission.model_validate(small_mission(*case)))))
+
+
+def test_a_pair_route_lets_a_survey_carry_the_vehicle() -> None:
+    m = FleetModel.from_instance(compile_mission(Mission.model_validate(carried_mission())))
+    assert_pairs_below_routes(m)
+    # and it is more than the farther task's out-and-back: c1 east, c3 west
+    from_start, to_depot = end_legs(m)
+    P = pair_travel(from_start[0], to_depot[0], task_paths(m))
+    c1, c3 = m.task_ids.index("c1"), m.task_ids.index("c3")
+    assert P[c1, c3] > (from_start + to_depot)[0, c1] + 400.0
+
+
+def test_pairs_raise_the_bound_of_a_vehicle_between_two_far_tasks() -> None:
+    # "near" must do both contacts (1 km east and west of its pier): "far" could, but its round
+    # trip alone is above 20,000 s. Out-and-back and edge forms see 3 km of the 4 km it flies
+    mission = {
+        "name": "east-and-west",
+        "vehicles": [
+            {"id": "near", "depot": ll(0, 0), "speed_mps": 1.0, "battery_wh": 5000.0, "payloads": ["ctd"]},
+            {"id": "far", "depot": ll(0, 5000), "speed_mps": 0.5, "battery_wh": 5000.0, "payloads": ["ctd"]},
+        ],
+        "tasks": [{"id": "east", "type": "sample", "payload": "ctd", "point": ll(1000, 0)},
+                  {"id": "west", "type": "sample", "payload": "ctd", "point": ll(-1000, 0)}],
+    }
+    m = FleetModel.from_instance(compile_mission(Mission.model_validate(mission)))
+    best = Search(m, seed=1).run(construct(m, seed=1), time_limit_s=5.0, max_iters=10)
+    assert [len(r) for r in best.routes] == [2, 0]
+    service = m.service_s(0, best.routes[0])
+    lb, info = compute_bound(m, 2.0)
+    assert info["pairs"] >= 1
+    assert lb - service >= 4000.0 - 1.0 and lb <= best.makespan + 1e-6, info
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(bound_mod, "PAIR_BUDGET", 0)
+        without, _ = compute_bound(m, 2.0)
+    assert without - service < 3500.0

@@ -39,6 +39,15 @@ and the bounds below only under-estimate travel_v.
        travel_v >= sum out[v,t] + ds[v]                 (outgoing edges, plus the first leg)
        travel_v >= sum io[v,t] + (ds[v] + dd[v]) / 2    (each edge split half/half between its ends)
        travel_v >= exclusive walk of v - sum of d_s x[v,s] over the other surveys s   (2.)
+   and, for a pair of tasks i, j far apart (`pair_travel`: start -> one -> the other -> depot,
+   each leg a shortest path in the graph of tasks, where surveys on the way carry the vehicle),
+       travel_v >= pair(v, i, j) * (x[v,i] + x[v,j] - 1)
+   which the out-and-back terms miss: they see only the farther of the two. Only pairs whose
+   route is over 5 % longer than that, the 25 T with the most seconds over it (more rows slow the
+   probes down where the relaxation does not close). Measured (bench/run.py's bound, 20-30 s):
+   t10v3 4231.7 -> 4766.9 s (optimum 4958.4), t20v3-s2 6281.5 -> 6376.7, t20v3-s3 6256.1 ->
+   6404.0, t50v5-tight 5712.5 (the relaxation without them, solved) -> 6183-6194, t100v8-tight
+   7793.0 -> 7914.6; t50v5, t100v8 and t200v10 within the probes' noise (+-1 %).
    Binary x[v,t] (v does t; only capable v whose round trip fits the battery), y[v] >= x[v,t],
    sum_v x[v,t] = 1, makespan M >= each travel bound / speed + sum x (task_s + communicate_s),
    M >= x[v,t] * round_trip(v,t), and energy: wh_per_m[v] * (each travel bound) + sum x task_wh
@@ -97,7 +106,17 @@ PROBE_SHARE = 0.5  # of the time left, per probe
 PROBE_MIN_S = 0.5
 PROBE_LINEARIZATION = 1
 PROBE_GAP = 0.002  # stop probing when the interval or the step is this narrow (relative)
-PROBE_STEP = 0.02  # the first step above the proven bound (relative); doubled on each proof
+# the first step above the proven bound (relative), doubled on each proof: from 1 % rather than
+# 2 % the proofs come sooner and go further (30 s: t100v8 6465 against 6400 s, t200v10 8312
+# against 8271 s); it must stay above PROBE_GAP, or one timeout ends the probing
+PROBE_STEP = 0.01
+# pair terms (`pair_travel`): only pairs whose route is this much longer than the farther one's
+# out-and-back, the PAIR_BUDGET * T with the most seconds over it; none beyond PAIRS_MAX_TASKS
+# (more rows slowed the probes where the relaxation does not close: t100v8 6400 s with 2,500 rows,
+# 6288 s with 6,000, 6328 s with none, 30 s each)
+PAIR_GAIN = 0.05
+PAIR_BUDGET = 25
+PAIRS_MAX_TASKS = 250
 BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
@@ -348,22 +367,47 @@ def _mst(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return w, a, b
 
 
-def radial_travel(model: FleetModel) -> np.ndarray:
-    """(V, T) metres vehicle v travels at least on any route through task t, from start to depot.
+def end_legs(model: FleetModel) -> tuple[np.ndarray, np.ndarray]:
+    """(V, T) metres from each vehicle's start to each task and (V, T) from each task to its depot, at least.
 
-    Not start -> t -> depot directly: a survey on the way carries the vehicle from its entry to
-    its exit as part of the task, not as travel. So shortest paths in the graph of tasks as
-    single nodes (an edge: the least distance between two tasks' ends), from the start and to
-    the depot, one Dijkstra per vehicle and end, all vehicles at once.
+    Not the direct distances: a survey on the way carries the vehicle from its entry to its exit
+    as part of the task, not as travel. So shortest paths in the graph of tasks as single nodes
+    (an edge: the least distance between two tasks' ends), one Dijkstra per vehicle and end,
+    all vehicles at once.
     """
     td, _ = task_gaps(model)
     D = model.dist
     a = np.array([ls[0] for ls in model.task_locs], dtype=np.int64)
     b = np.array([ls[-1] for ls in model.task_locs], dtype=np.int64)
-    out = np.zeros((model.n_vehicles, model.n_tasks))
-    for ends in (model.start, model.depot):
-        out += _dijkstra(td, np.minimum(D[ends][:, a], D[ends][:, b]))
-    return out
+    return tuple(_dijkstra(td, np.minimum(D[ends][:, a], D[ends][:, b])) for ends in (model.start, model.depot))
+
+
+def radial_travel(model: FleetModel) -> np.ndarray:
+    """(V, T) metres vehicle v travels at least on any route through task t, from start to depot."""
+    from_start, to_depot = end_legs(model)
+    return from_start + to_depot
+
+
+def task_paths(model: FleetModel) -> np.ndarray:
+    """(T, T) metres at least between two tasks on any route: Floyd-Warshall in `end_legs`' graph."""
+    G, _ = task_gaps(model)
+    G = np.array(G, dtype=float)
+    np.fill_diagonal(G, 0.0)
+    for k in range(G.shape[0]):
+        np.minimum(G, G[:, k, None] + G[None, k, :], out=G)
+    return G
+
+
+def pair_travel(from_start: np.ndarray, to_depot: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """(T, T) metres a vehicle travels at least on a route through both tasks i and j.
+
+    The route goes start -> one of them -> the other -> depot, each leg no shorter than its
+    shortest path in the graph of tasks (`end_legs`, `task_paths`; surveys on the way carry
+    the vehicle, the tasks' own ends are points): the better order of the two. `from_start`,
+    `to_depot` are the vehicle's rows of `end_legs`.
+    """
+    one = from_start[:, None] + G + to_depot[None, :]  # i first, then j
+    return np.minimum(one, one.T)
 
 
 def _dijkstra(C: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -439,7 +483,10 @@ def assignment_bound(
         return math.inf, "INFEASIBLE"
     em = edge_minima(model)
     secs, _ = model.round_trips()
-    radial = radial_travel(model)  # (V, T) metres: start -> t -> depot at least
+    from_start, to_depot = end_legs(model)
+    radial = from_start + to_depot  # (V, T) metres: start -> t -> depot at least
+    G = task_paths(model) if T <= PAIRS_MAX_TASKS else None
+    pairs: list[tuple[np.ndarray, ...]] = []  # per vehicle: (seconds over radial, i, j, seconds)
     carry = carry_credit(model)
     cm = cp_model.CpModel()
     fl = math.floor
@@ -485,6 +532,13 @@ def assignment_bound(
                 cm.add(pop >= y)
             popups = tcoef(POPUP_S) * pop
         cm.add(tr[v] + sum(tcoef(svc[t]) * x[v, t] for t in ts) + popups <= M)
+        if G is not None:
+            idx = np.array(ts)
+            sub = pair_travel(from_start[v], to_depot[v], G)[np.ix_(idx, idx)]
+            i, j = np.triu_indices(len(ts), 1)
+            over = sub[i, j] - np.maximum(radial[v, idx[i]], radial[v, idx[j]])
+            keep = over > PAIR_GAIN * sub[i, j]
+            pairs.append((over[keep] / sp, np.full(int(keep.sum()), v), idx[i[keep]], idx[j[keep]], sub[i, j][keep] / sp))
         forms = [
             ({t: em["in"][v, t] for t in ts}, em["dd"][v]),
             ({t: em["out"][v, t] for t in ts}, em["ds"][v]),
@@ -538,6 +592,17 @@ def assignment_bound(
         for alpha, beta in _hull_lines(need):
             cm.add(sum(coef[v] * tr[v] for v in u) + slack + credit
                    >= int(fl(alpha * 1e4)) + int(fl(beta * 1e4)) * count)
+    if pairs:
+        # a vehicle doing both tasks of a pair travels at least their pair route: the
+        # out-and-back terms see only the farther task, however far apart the two are
+        over, pv, pi, pj, secs = (np.concatenate(c) for c in zip(*pairs, strict=True))
+        top = np.argsort(-over, kind="stable")[: PAIR_BUDGET * T]
+        for k in top:
+            c = tcoef(float(secs[k]))
+            v, i, j = int(pv[k]), int(pi[k]), int(pj[k])
+            cm.add(tr[v] >= c * x[v, i] + c * x[v, j] - c)
+        if detail is not None:
+            detail["pairs"] = int(top.size)
     cm.minimize(M)
     floor = max(0, int(math.floor(floor_s * TIME_SCALE)))
     return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
