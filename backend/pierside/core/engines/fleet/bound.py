@@ -78,7 +78,13 @@ and the bounds below only under-estimate travel_v.
    every far task between all vehicles, each paying a fifth of the trip out. And travel inside a
    vehicle's region beyond its farthest task (the detours) is seen only through the fleet total.
 
-`lower_bound` = the max of all three (the trivial one alone if OR-Tools is missing or fails).
+4. Covering (`cover.py`, up to COVER_MAX_TASKS): no vehicle's set of tasks may need more than M
+   of its farthest out-and-back plus their work, and the sets must cover every task; column
+   generation on that covering LP, each proof checked with exact knapsacks. It runs between the
+   relaxation's optimisation and its probes, from the bound proven by then, and the probes start
+   from what it proves. t100v8: 6831 s at 30 s, where the probes alone reach 6327-6465 s.
+
+`lower_bound` = the max of all four (the trivial one alone if OR-Tools is missing or fails).
 """
 
 from __future__ import annotations
@@ -95,6 +101,7 @@ from typing import Any
 import numpy as np
 
 from ...dune_timing import POPUP_AFTER_M, POPUP_S
+from .cover import cover_bound
 from .model import FleetModel
 
 TIME_SCALE = 100.0  # CP-SAT works in 1/100 s
@@ -117,6 +124,11 @@ PROBE_STEP = 0.01
 PAIR_GAIN = 0.05
 PAIR_BUDGET = 25
 PAIRS_MAX_TASKS = 250
+# the covering bound (`cover`), run between the relaxation's optimisation and its probes: its
+# share of the time left then (the probes, which start from it, get the rest), and where its LP
+# is not worth building
+COVER_SHARE = 0.7
+COVER_MAX_TASKS = 300
 BOUND_WORKERS = 1  # CP-SAT workers: one core beside the search (the bench may give it more)
 
 
@@ -450,6 +462,7 @@ def assignment_bound(
     on_bound: Callable[[float], None] | None = None,
     dune: bool = False,
     floor_s: float = 0.0,
+    lift: Callable[[float], float] | None = None,
 ) -> tuple[float, str]:
     """(bound, solver status) of the assignment relaxation; (0, reason) when it cannot run.
 
@@ -605,7 +618,7 @@ def assignment_bound(
             detail["pairs"] = int(top.size)
     cm.minimize(M)
     floor = max(0, int(math.floor(floor_s * TIME_SCALE)))
-    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor)
+    return _solve_relaxation(cm, time_limit_s, stop, {} if detail is None else detail, on_bound, floor, lift)
 
 
 def _hull_lines(values: np.ndarray) -> list[tuple[float, float]]:
@@ -638,8 +651,13 @@ def _solve_relaxation(
     detail: dict[str, Any],
     on_bound: Callable[[float], None] | None = None,
     floor: int = 0,
+    lift: Callable[[float], float] | None = None,
 ) -> tuple[float, str]:
     """CP-SAT's optimisation first (it proves infeasibility and closes small missions), then probes.
+
+    `lift`, between the two: given the bound proven so far (s), another proven bound at least as
+    high (the covering bound, which starts from it: the higher it starts, the fewer of its slow
+    tests far below the answer), where the probes then start.
 
     From 50 tasks CP-SAT's objective bound stalls (t50v5: ~4800 s after 5 s) while the decision
     question "is there a point with M <= m?" is answered INFEASIBLE in 0.4-3 s up to m = 5300 s
@@ -651,11 +669,17 @@ def _solve_relaxation(
     t0 = time.perf_counter()
     name, bnd, found = _run(cm, OPTIMISE_SHARE * time_limit_s, stop, linearization=2)
     detail["cpsat"] = (name, round(bnd / TIME_SCALE, 1))
-    if name in ("OPTIMAL", "INFEASIBLE") or (stop is not None and stop.is_set()):
-        return (math.inf if name == "INFEASIBLE" else max(0.0, bnd / TIME_SCALE)), name
+    if name == "INFEASIBLE":
+        return math.inf, name
+    lo = max(int(math.floor(bnd)), floor)  # M >= lo holds for every plan: proven by CP-SAT or given
+    if lift is not None and not (stop is not None and stop.is_set()):
+        lo = max(lo, int(math.floor(lift(lo / TIME_SCALE) * TIME_SCALE)))
+        if on_bound is not None:
+            on_bound(lo / TIME_SCALE)
+    if name == "OPTIMAL" or (stop is not None and stop.is_set()):
+        return max(0.0, max(bnd, lo) / TIME_SCALE), name
     proto = cm.Proto()
     m_index = proto.objective.vars[0]  # the objective is M alone
-    lo = max(int(math.floor(bnd)), floor)  # M >= lo holds for every plan: proven by CP-SAT or given
     top = list(proto.variables[m_index].domain)[-1]  # the repeated field: index it only as a list
     hi = int(min(found, top)) if math.isfinite(found) else int(top)
     probes = 0
@@ -746,9 +770,18 @@ def compute_bound(
             travel.append((vehicles, tasks, routes_travel_bounds(td[np.ix_(tasks, tasks)], root, len(vehicles), lag_s)))
         info["fleet_travel_m"] = [round(float(b[-1]), 1) for _, _, b in travel]
         left = max(0.05, time_limit_s - (time.perf_counter() - t0))
+        lift = None
+        if model.n_tasks <= COVER_MAX_TASKS:
+            radial = radial_travel(model)
+            t_lift = time.perf_counter() + (1.0 - OPTIMISE_SHARE) * left  # when the relaxation's probes must end
+
+            def lift(lo_s: float) -> float:
+                share = COVER_SHARE * (t_lift - time.perf_counter())
+                return cover_bound(model, radial, max(lb, lo_s), share, stop, on_bound, info)
+
         ab, status = assignment_bound(model, left, stop, list(zip(excl, paths, strict=True)), travel, info,
                                       on_bound=None if on_bound is None else lambda b: on_bound(max(lb, b)),
-                                      dune=dune, floor_s=lb)
+                                      dune=dune, floor_s=lb, lift=lift)
         info["assignment"], info["status"] = ab, status
         lb = max(lb, ab)
     except Exception as e:  # noqa: BLE001 - the bound is a bonus, never a failure
