@@ -773,10 +773,10 @@ def compute_bound(
         lift = None
         if model.n_tasks <= COVER_MAX_TASKS:
             radial = radial_travel(model)
-            t_lift = time.perf_counter() + (1.0 - OPTIMISE_SHARE) * left  # when the relaxation's probes must end
+            t_relaxed = time.perf_counter() + left  # when the relaxation (and its probes) must be done
 
             def lift(lo_s: float) -> float:
-                share = COVER_SHARE * (t_lift - time.perf_counter())
+                share = COVER_SHARE * (t_relaxed - time.perf_counter())
                 return cover_bound(model, radial, max(lb, lo_s), share, stop, on_bound, info)
 
         ab, status = assignment_bound(model, left, stop, list(zip(excl, paths, strict=True)), travel, info,

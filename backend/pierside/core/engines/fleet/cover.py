@@ -22,13 +22,16 @@ whose best sets enter as columns), whose duals give the inequality when no cover
 This is the set-covering (Dantzig-Wolfe) relaxation of the per-vehicle radial terms; where the
 assignment relaxation's LP lets every far task be split between all vehicles, each paying a
 fraction of the trip out, here a vehicle pays its whole trip out for any set. Measured on the
-bench missions (30 s, one core): t100v8 6828 s in 2.7 s, where the assignment relaxation's
-probes prove 6327-6465 s in 30 s; t200v10 8350 s in about 15 s (8271-8312 s); t50v5 5532 s in
-0.5 s (5574 s). It knows no edges, pairs or batteries (t50v5-tight 5665 s against 6190 s), so
+bench missions (30 s, one core, in `compute_bound`): t100v8 6831 s in 1.9 s, where the
+assignment relaxation's probes prove 6327-6465 s in 30 s; t200v10 8395 s in 14 s (8271-8312 s;
+its covering LP ends near 8400 s); t50v5 5523 s in 0.5 s (5574 s, and the probes starting from
+it 5688 s). Wentges' smoothing of the prices halved the rounds (t200v10 at 8312 s: 41 rounds,
+3.3 s, against 71 rounds, 7.8 s). It knows no edges, pairs or batteries (t50v5-tight 5665 s against 6190 s), so
 `compute_bound` takes the better of the two and hands this one to the relaxation as its floor.
 
 `cover_bound` searches m upwards from a proven bound: a proof raises it and doubles the step (up
-to MAX_STEP), a fractional cover found halves the interval, no answer in time ends it.
+to MAX_STEP), a fractional cover found halves the interval, no answer in a test's time (half the
+time left) halves the step; the columns found stay for the next test.
 """
 
 from __future__ import annotations
@@ -47,8 +50,11 @@ CELLS = 1500  # knapsack capacity cells per m: weights lose < m / CELLS each by 
 COLUMNS_PER_ROUND = 10  # per vehicle and round: the best sets for this many farthest tasks
 STEP = 0.005  # the first step above the proven bound (relative), doubled on each proof up to
 MAX_STEP = 0.08  # this: a test far above the answer is a slow "covered" (t200v10: 15 s lost)
-GAP = 0.002  # stop when the interval is this narrow (relative)
+GAP = 0.002  # stop when the interval or the step is this narrow (relative)
+TEST_SHARE = 0.7  # of the time left, at most, per test of an m (at least TEST_MIN_S)
+TEST_MIN_S = 0.5
 CERTIFY_TOL = 1e-6
+SMOOTHING = 0.5  # weight of the best prices so far in the prices the knapsacks are asked at
 
 
 class Knapsacks:
@@ -151,6 +157,8 @@ class CoverLP:
         for (v, tasks), load in self.pool.items():
             if load <= m + (len(tasks) + 1) * q:  # everything the rounded knapsacks admit at m
                 add(v, tasks)
+        centre: np.ndarray | None = None
+        best_gap = -math.inf
         while True:
             left = t_end - time.perf_counter()
             if left <= 0.0 or (stop is not None and stop.is_set()):
@@ -159,20 +167,33 @@ class CoverLP:
             if lp.Solve() != pywraplp.Solver.OPTIMAL:
                 return None
             self.rounds += 1
-            mu = np.array([max(0.0, c.dual_value()) for c in cover])
+            if lp.Objective().Value() <= 1e-9:  # covered by sets the rounded knapsacks admit: no proof
+                return False
+            mu_lp = np.array([max(0.0, c.dual_value()) for c in cover])
             pi = [c.dual_value() for c in once]
-            worth, added = 0.0, 0
-            for v in range(V):
-                top, sets = self.ks.best(v, mu, m, COLUMNS_PER_ROUND)
-                worth += top
-                for value, tasks in sets:
-                    if value > -pi[v] + 1e-7 and (v, tasks) not in self.pool:
+            # price at a point between the LP's duals and the best prices so far (Wentges'
+            # smoothing: the LP's duals jump about, and most of their columns are wasted)
+            tries = [mu_lp] if centre is None else [SMOOTHING * centre + (1.0 - SMOOTHING) * mu_lp, mu_lp]
+            for mu in tries:
+                worth, found = 0.0, []
+                for v in range(V):
+                    top, sets = self.ks.best(v, mu, m, COLUMNS_PER_ROUND)
+                    worth += top
+                    found.extend((v, tasks) for _, tasks in sets)
+                gap = float(mu.sum()) - worth  # > 0: a proof, whatever found these prices
+                if gap > CERTIFY_TOL:
+                    return True
+                if gap > best_gap:
+                    centre, best_gap = mu, gap
+                added = 0
+                for v, tasks in found:
+                    if float(mu_lp[list(tasks)].sum()) > -pi[v] + 1e-7 and (v, tasks) not in self.pool:
                         self.pool[v, tasks] = self.ks.load(v, tasks)
                         add(v, tasks)
                         added += 1
-            if float(mu.sum()) - worth > CERTIFY_TOL:
-                return True
-            if added == 0:  # the LP is optimal over every possible set: it covers
+                if added:
+                    break
+            else:  # not a column the LP lacks, at its own duals: it covers
                 return False
 
 
@@ -192,12 +213,15 @@ def cover_bound(
     lp = CoverLP(model, radial)
     lo, hi, step = max(lo_s, 1.0), math.inf, STEP
     proofs = 0
-    while hi - lo > GAP * lo:
-        m = lo * (1.0 + step) if math.isinf(hi) else 0.5 * (lo + hi)
-        answer = lp.proves_above(m, t_end, stop)
-        if answer is None:
+    while hi - lo > GAP * lo and step >= GAP:
+        left = t_end - time.perf_counter()
+        if left <= 0.05 or (stop is not None and stop.is_set()):
             break
-        if answer:
+        m = min(lo * (1.0 + step), 0.5 * (lo + hi))
+        answer = lp.proves_above(m, time.perf_counter() + max(min(left, TEST_MIN_S), TEST_SHARE * left), stop)
+        if answer is None:  # no answer in its time: a smaller step is quicker to prove (its columns stay)
+            step *= 0.5
+        elif answer:
             lo, step, proofs = m, min(MAX_STEP, 2.0 * step), proofs + 1
             if on_bound is not None:
                 on_bound(lo)
