@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from conftest import ll, small_mission
 from pierside.core.engines.fleet import cover as cover_mod
-from pierside.core.engines.fleet.bound import radial_travel, trivial_bound
+from pierside.core.engines.fleet.bound import compute_bound, radial_travel, trivial_bound
 from pierside.core.engines.fleet.cover import Knapsacks, cover_bound
 from pierside.core.engines.fleet.exact import exact_makespan
 from pierside.core.engines.fleet.model import FleetModel
@@ -89,3 +89,13 @@ def test_four_long_tasks_for_three_vehicles_put_two_on_one() -> None:
     assert two * (1 - 2 * cover_mod.GAP) <= lb, info
     best = exact_makespan(m, 10.0)
     assert lb <= best["makespan_s"] + 1e-6
+
+
+def test_compute_bound_runs_the_cover_between_optimisation_and_probes() -> None:
+    # t50v5-like sizes are slow for a unit test: a small random mission shows the wiring, the
+    # relaxation's probes start from what the cover proved and the bound keeps the better one
+    m = model_of(small_mission(7, 3, 8))
+    lb, info = compute_bound(m, 3.0)
+    assert "cover" in info, info
+    assert lb >= info["cover"][0] - 1e-6
+    assert lb <= exact_makespan(m, 20.0)["makespan_s"] + 1e-6
