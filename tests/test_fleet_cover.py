@@ -99,3 +99,13 @@ def test_compute_bound_runs_the_cover_between_optimisation_and_probes() -> None:
     assert "cover" in info, info
     assert lb >= info["cover"][0] - 1e-6
     assert lb <= exact_makespan(m, 20.0)["makespan_s"] + 1e-6
+
+
+def test_cover_bound_claims_nothing_it_did_not_prove() -> None:
+    # with no time it proves nothing, so it gives back what it was given, even a bound of 0 s
+    m = model_of(small_mission(3, 2, 4))
+    radial = radial_travel(m)
+    assert cover_bound(m, radial, 0.0, 0.0) == 0.0
+    assert cover_bound(m, radial, 0.5, 0.0) == 0.5
+    lb = cover_bound(m, radial, 0.0, 2.0)  # from 0 s it still climbs, by steps of at least 1 s
+    assert trivial_bound(m) * 0.5 < lb <= exact_makespan(m, 20.0)["makespan_s"] + 1e-6

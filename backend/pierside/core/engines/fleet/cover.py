@@ -211,13 +211,13 @@ def cover_bound(
         return lo_s
     t_end = time.perf_counter() + max(0.0, time_limit_s)
     lp = CoverLP(model, radial)
-    lo, hi, step = max(lo_s, 1.0), math.inf, STEP
+    lo, hi, step = lo_s, math.inf, STEP  # lo only ever a proven bound
     proofs = 0
     while hi - lo > GAP * lo and step >= GAP:
         left = t_end - time.perf_counter()
         if left <= 0.05 or (stop is not None and stop.is_set()):
             break
-        m = min(lo * (1.0 + step), 0.5 * (lo + hi))
+        m = min(lo + step * max(lo, 1.0), 0.5 * (lo + hi))  # steps of at least 1 s from a bound near 0
         answer = lp.proves_above(m, time.perf_counter() + max(min(left, TEST_MIN_S), TEST_SHARE * left), stop)
         if answer is None:  # no answer in its time: a smaller step is quicker to prove (its columns stay)
             step *= 0.5
