@@ -10,16 +10,20 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 
+import numpy as np
 from shapely.geometry import LineString, Point
 
 from ..models.mission import Mission, SampleTask, SurveyTask
 from ..models.plan import CheckReport, PlanDocument, PlanStep
+from .chart import Chart
 from .geo import LocalFrame, distance_m, path_length_m
 
 EPS_T = 1e-3
 NEAR_M = 2.0
 SAME_PLACE_M = 1.0
 MIN_COVERAGE = 0.99
+DEPTH_STEP_M = 5.0  # the chart's depth rule is read every this many metres along a path
+DEPTH_TOL_M = 0.1
 
 
 def survey_coverage(frame: LocalFrame, task: SurveyTask, path: list[tuple[float, float]], swath_m: float) -> float:
@@ -34,6 +38,8 @@ class _Checker:
         self.problems: list[str] = []
         self.catalogue = mission.catalogue()
         self.frame = LocalFrame.around(v.depot for v in mission.vehicles)
+        chart = Chart.of(mission, self.frame) if (mission.keep_out or (mission.depth and mission.depth.soundings)) else None
+        self.chart = None if chart is None or chart.empty else chart
 
     def err(self, msg: str) -> None:
         self.problems.append(msg)
@@ -44,6 +50,12 @@ class _Checker:
             return [f"plan status is {plan.status}, not solved"]
         vehicles = {v.id: v for v in m.vehicles}
         tasks = {t.id: t for t in m.tasks}
+        if self.chart is not None:
+            for v in m.vehicles:
+                for what, where in (("depot", v.depot), ("position", v.position)):
+                    zone = None if where is None else self.chart.zone_at(self.frame.to_xy(where))
+                    if zone is not None:
+                        self.err(f"vehicle {v.id}: its {what} is inside keep-out area {zone.id!r}")
         clock = {v.id: 0.0 for v in m.vehicles}
         where = {v.id: tuple(v.start) for v in m.vehicles}
         battery = {v.id: float(v.battery_wh) for v in m.vehicles}
@@ -107,6 +119,8 @@ class _Checker:
             if s.duration_s < need * 0.99 - EPS_T:
                 self.err(f"{tag}: lasts {s.duration_s:.1f} s, its path needs {need:.1f} s")
             wh = v.move_w * s.duration_s / 3600.0
+            if self.chart is not None:
+                self._on_chart(tag, list(path), v.min_depth_m)
             if s.action == "move":
                 return wh
             t = tasks.get(s.task or "")
@@ -116,9 +130,12 @@ class _Checker:
             spec = self.catalogue[t.payload]
             if t.payload not in v.payloads:
                 self.err(f"{tag}: vehicle does not carry {t.payload}")
-            cov = survey_coverage(self.frame, t, list(path), spec.swath_m)
+            if self.chart is not None:
+                cov, what = self._workable_coverage(t, list(path), spec.swath_m, v.min_depth_m), "the area it may work in"
+            else:
+                cov, what = survey_coverage(self.frame, t, list(path), spec.swath_m), "the area"
             if cov < MIN_COVERAGE:
-                self.err(f"{tag}: path covers {cov:.1%} of the area, needs {MIN_COVERAGE:.0%}")
+                self.err(f"{tag}: path covers {cov:.1%} of {what}, needs {MIN_COVERAGE:.0%}")
             for other, t0, t1 in surveying[t.id]:
                 if other != v.id and t0 < s.end_s - EPS_T and s.start_s < t1 - EPS_T:
                     self.err(f"{tag}: {other} surveys the same area at the same time")
@@ -140,6 +157,9 @@ class _Checker:
                 return None
             if distance_m(a, t.point) > NEAR_M:
                 self.err(f"{tag}: {distance_m(a, t.point):.1f} m from the task's point")
+            zone = None if self.chart is None else self.chart.zone_at(self.frame.to_xy(a))
+            if zone is not None:
+                self.err(f"{tag}: samples inside keep-out area {zone.id!r}")
             if t.payload not in v.payloads:
                 self.err(f"{tag}: vehicle does not carry {t.payload}")
             if t.held_by is not None and t.held_by != v.id:
@@ -159,6 +179,42 @@ class _Checker:
         else:
             delivered.add(t.id)
         return 0.0
+
+    def _on_chart(self, tag: str, path: list, min_depth: float) -> None:
+        """The chart's rules for a path: out of every keep-out area (shrunk by 1 m), and never in
+        water known to be shallower than the vehicle's min_depth_m (every 5 m, 0.1 m tolerance)."""
+        chart = self.chart
+        assert chart is not None
+        xy = [self.frame.to_xy(p) for p in path]
+        line = LineString(xy) if len(xy) > 1 else None
+        if line is None or line.length == 0:
+            return
+        for z in chart.zones:
+            inside = line.intersection(z.inner).length if not z.inner.is_empty else 0.0
+            if inside > 0:
+                self.err(f"{tag}: path enters keep-out area {z.id!r} ({inside:.1f} m inside)")
+        if min_depth > 0 and chart.knows_depth:
+            n = max(2, int(line.length / DEPTH_STEP_M) + 1)
+            pts = np.array([line.interpolate(d).coords[0] for d in np.linspace(0.0, line.length, n)])
+            depth = chart.depth_at(pts)
+            low = depth < min_depth - DEPTH_TOL_M
+            if low.any():
+                self.err(f"{tag}: path runs through {np.nanmin(depth):.1f} m of water, the vehicle needs {min_depth:g} m")
+
+    def _workable_coverage(self, t: SurveyTask, path: list, swath_m: float, min_depth: float) -> float:
+        chart = self.chart
+        assert chart is not None
+        area = self.frame.geom_to_xy(t.area.to_shapely())
+        rest = area.difference(chart.keep_out) if chart.zones else area
+        if min_depth > 0:
+            sh = chart.shallow(min_depth)
+            if not sh.is_empty:
+                rest = rest.difference(sh)
+        if rest.area <= 1e-6:
+            return 1.0
+        xy = [self.frame.to_xy(p) for p in path]
+        geom = LineString(xy) if len(xy) > 1 else Point(xy[0])
+        return float(geom.buffer(swath_m / 2.0, cap_style="flat").intersection(rest).area / rest.area)
 
     def _collisions(self, stays: dict[str, list[tuple[str, float, float]]]) -> None:
         locs = self.plan.locations

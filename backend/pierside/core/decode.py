@@ -127,7 +127,7 @@ def _add_dune_time(inst: Instance, seq: list[_Step]) -> None:
         r = st.raw
         if r.action == "move":
             nxt = seq[k + 1].raw.action if k + 1 < len(seq) else None
-            if dune_timing.needs_popup(inst.dist(r.frm, r.to), nxt):
+            if dune_timing.needs_popup(inst.move_m(r.vehicle, r.frm, r.to), nxt):
                 st.popup_s = dune_timing.POPUP_S
         elif r.action == "sample" and not _held(inst, r.task):
             # a held task's sample is instantaneous bookkeeping: the vehicle does not loiter for it
@@ -143,7 +143,7 @@ def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
         path = None
         if r.action == "move":
             energy = veh.move_w * st.duration / 3600.0
-            path = [inst.lonlat(r.frm), inst.lonlat(r.to)]
+            path = inst.move_path(r.vehicle, r.frm, r.to)
         elif r.action == "survey":
             task = inst.tasks[r.task or ""]
             energy = (veh.move_w + task.power_w) * st.duration / 3600.0

@@ -27,7 +27,43 @@ def _carried(inst: Instance) -> set[str]:
     return {p for v in inst.vehicles.values() if v.available for p in v.payloads if not p.startswith("held-")}
 
 
+def _chart_diagnosis(inst: Instance) -> Diagnosis | None:
+    """What the chart forbids (contract v1.2): named by task or vehicle and by area or depth."""
+    if not inst.chart_issues:
+        return None
+    issues: list[DiagnosisIssue] = []
+    relax: list[Relaxation] = []
+    for ci in inst.chart_issues:
+        issues.append(DiagnosisIssue(kind=ci.kind, task=ci.task, vehicle=ci.vehicle, area=ci.area,  # type: ignore[arg-type]
+                                     depth_m=ci.depth_m, need_m=ci.need_m, message=ci.message))
+        if ci.kind == "too_shallow" and ci.depth_m is not None:
+            lower = math.floor(max(0.0, ci.depth_m) * 10) / 10
+            who = [ci.vehicle] if ci.vehicle else [v.id for v in inst.vehicles.values() if v.available
+                                                    and v.min_depth > lower and ci.task in _payload_tasks(inst, v.id)]
+            for vid in who[:3]:
+                relax.append(Relaxation(kind="lower_min_depth", vehicle=vid, min_depth_m=lower, task=ci.task,
+                                        message=f"Lower {vid}'s min_depth_m to {lower:g} m"))
+        if ci.kind == "in_keep_out" and ci.vehicle:
+            relax.append(Relaxation(kind="move_point", vehicle=ci.vehicle,
+                                    message=f"Move {ci.vehicle}'s depot or position out of {ci.area!r}"))
+        if ci.task:
+            if ci.kind == "in_keep_out":
+                relax.append(Relaxation(kind="move_point", task=ci.task,
+                                        message=f"Move {ci.task} out of keep-out area {ci.area!r}"))
+            relax.append(Relaxation(kind="drop_task", task=ci.task, message=f"Drop task {ci.task}"))
+    bad = sorted({ci.task for ci in inst.chart_issues if ci.task})
+    return Diagnosis(summary=_summary(issues), issues=issues, relaxations=relax, infeasible_tasks=bad)
+
+
+def _payload_tasks(inst: Instance, vid: str) -> set[str]:
+    payloads = inst.mission.vehicle(vid).payloads
+    return {t.id for t in inst.mission.tasks if t.payload in payloads}
+
+
 def pre_diagnose(inst: Instance) -> Diagnosis | None:
+    chart = _chart_diagnosis(inst)
+    if chart is not None:
+        return chart
     issues: list[DiagnosisIssue] = []
     relax: list[Relaxation] = []
     bad: list[str] = []

@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
+import shapely
+
 from ..models.mission import Mission, SampleTask, SurveyTask
+from .chart import Chart
+from .chart_survey import describe_cut, survey_on_chart
 from .coverage import CoveragePlan, plan_coverage
 from .geo import LocalFrame, LonLat, distance_m
+from .sea_paths import SeaPaths
 
 SAME_PLACE_M = 1.0  # the contract's checker treats locations closer than this as one place
 # the payload a held task's data stands for (only its holder carries it): see compile_mission
@@ -37,6 +42,8 @@ class VehicleInfo:
     depot: str
     start: str
     available: bool
+    min_depth: float = 0.0  # the least water it moves in, where the chart knows the depth
+
 
     @property
     def move_wh_per_m(self) -> float:
@@ -60,6 +67,19 @@ class TaskInfo:
         return self.type == "survey"
 
 
+@dataclass(frozen=True)
+class ChartIssue:
+    """Something on the chart that makes the mission unsolvable as stated."""
+
+    kind: str  # "in_keep_out" | "too_shallow" | "no_workable_water" | "unreachable"
+    message: str
+    task: str | None = None
+    vehicle: str | None = None
+    area: str | None = None  # the keep-out area's id
+    depth_m: float | None = None  # the depth found there
+    need_m: float | None = None  # the least depth a vehicle needs
+
+
 @dataclass
 class Instance:
     mission: Mission
@@ -68,12 +88,19 @@ class Instance:
     vehicles: dict[str, VehicleInfo]
     tasks: dict[str, TaskInfo]
     communicate_s: float
+    chart: Chart | None = None
+    sea: SeaPaths | None = None  # the ways round the chart, per depth class (None: straight lines)
+    chart_issues: list[ChartIssue] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the chart made the plan leave out
     _dist: dict[tuple[str, str], float] = field(default_factory=dict, repr=False)
 
     # -- geometry -------------------------------------------------------------------------------
     def dist(self, a: str, b: str) -> float:
+        """Metres between two places: the geodesic, or on a chart the longest of the classes' ways."""
         if a == b:
             return 0.0
+        if self.sea is not None:
+            return self.sea.common(a, b)
         key = (a, b) if a < b else (b, a)
         d = self._dist.get(key)
         if d is None:
@@ -84,9 +111,25 @@ class Instance:
     def lonlat(self, loc: str) -> LonLat:
         return self.locations[loc].lonlat
 
+    def move_m(self, v: str, a: str, b: str) -> float:
+        """Metres vehicle v travels from a to b (round the chart for its depth)."""
+        if a == b:
+            return 0.0
+        if self.sea is None:
+            return self.dist(a, b)
+        return self.sea.m(self.sea.klass(self.vehicles[v].min_depth), a, b)
+
+    def move_path(self, v: str, a: str, b: str) -> list[LonLat]:
+        """The polyline vehicle v follows from a to b."""
+        if self.sea is not None and a != b:
+            way = self.sea.way(self.sea.klass(self.vehicles[v].min_depth), a, b)
+            if way is not None:
+                return [self.lonlat(a), *way[1:-1], self.lonlat(b)]
+        return [self.lonlat(a), self.lonlat(b)]
+
     # -- durations and energies (the contract's energy model) ----------------------------------
     def move_s(self, v: str, a: str, b: str) -> float:
-        return self.dist(a, b) / self.vehicles[v].speed
+        return self.move_m(v, a, b) / self.vehicles[v].speed
 
     def move_wh(self, v: str, a: str, b: str) -> float:
         return self.vehicles[v].move_w * self.move_s(v, a, b) / 3600.0
@@ -168,6 +211,9 @@ def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
     frame = LocalFrame.around(v.depot for v in mission.vehicles)
     catalogue = mission.catalogue()
     book = _LocationBook()
+    chart = Chart.of(mission, frame) if (mission.keep_out or (mission.depth and mission.depth.soundings)) else None
+    if chart is not None and chart.empty:
+        chart = None
     # data already on board (replanning): a payload of its own that only the holder carries
     # keeps every engine, the PDDL encoding and the diagnosis honest without special cases
     held_payload = {t.id: f"{HELD_PAYLOAD_PREFIX}{t.id}" for t in mission.tasks if isinstance(t, SampleTask) and t.held_by}
@@ -191,9 +237,11 @@ def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
             depot=depot,
             start=start,
             available=v.available,
+            min_depth=float(v.min_depth_m) if chart is not None and chart.knows_depth else 0.0,
         )
     hint = _depot_centre(mission, frame)
     tasks: dict[str, TaskInfo] = {}
+    charted = _Charted(chart, mission, vehicles, frame) if chart is not None else None
     for t in mission.tasks:
         spec = catalogue[t.payload]
         if stop_at is not None and isinstance(t, SurveyTask) and time.perf_counter() > stop_at:
@@ -208,9 +256,13 @@ def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
                 locs=(loc,),
                 sample_s=float(t.duration_s or mission.settings.sample_s),
             )
+            if charted is not None and not t.held_by:
+                charted.sample(t)
+        elif charted is not None:
+            tasks[t.id] = charted.survey(t, spec.swath_m, spec.power_w, hint, book)
         else:
             tasks[t.id] = _compile_survey(t, spec.swath_m, spec.power_w, frame, hint, book)
-    return Instance(
+    inst = Instance(
         mission=mission,
         frame=frame,
         locations=book.locations,
@@ -218,6 +270,139 @@ def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
         tasks=tasks,
         communicate_s=float(mission.settings.communicate_s),
     )
+    if charted is not None:
+        charted.finish(inst)
+    return inst
+
+
+class _Charted:
+    """What the chart adds to compiling: the checks of places, surveys cut to the workable water,
+    the ways round, and who may do each task (a task some capable vehicles may not do gets a
+    payload of its own that only the others carry: every engine, the PDDL encoding and the
+    diagnosis then agree without knowing of the chart, as with held data)."""
+
+    def __init__(self, chart: Chart, mission: Mission, vehicles: dict[str, VehicleInfo], frame: LocalFrame) -> None:
+        self.chart, self.mission, self.vehicles, self.frame = chart, mission, vehicles, frame
+        self.issues: list[ChartIssue] = []
+        self.notes: list[str] = []
+        self.allowed: dict[str, set[str]] = {}  # task -> vehicles the chart lets do it
+        self.reasons = {z.id: z.reason for z in chart.zones}
+        for v in mission.vehicles:
+            info = vehicles[v.id]
+            for what, where in (("depot", v.depot), ("position", v.position)):
+                if where is None or (what == "position" and info.start == info.depot):
+                    continue
+                xy = frame.to_xy(where)
+                zone = chart.zone_at(xy)
+                if zone is not None:
+                    self.issues.append(ChartIssue(
+                        "in_keep_out", f"{v.id}'s {what} is inside keep-out area {zone.id!r} ({zone.reason or 'keep-out'}).",
+                        vehicle=v.id, area=zone.id))
+                depth = chart.too_shallow(xy, info.min_depth)
+                if depth is not None:
+                    self.issues.append(ChartIssue(
+                        "too_shallow", f"{v.id}'s {what} is in {depth:.1f} m of water; {v.id} needs {info.min_depth:g} m.",
+                        vehicle=v.id, depth_m=round(depth, 2), need_m=info.min_depth))
+
+    def _capable(self, payload: str) -> list[VehicleInfo]:
+        return [v for v in self.vehicles.values() if v.available and payload in v.payloads]
+
+    def sample(self, t: SampleTask) -> None:
+        xy = self.frame.to_xy(t.point)
+        zone = self.chart.zone_at(xy)
+        if zone is not None:
+            self.issues.append(ChartIssue(
+                "in_keep_out", f"Task {t.id}'s point is inside keep-out area {zone.id!r} ({zone.reason or 'keep-out'}).",
+                task=t.id, area=zone.id))
+            return
+        capable = self._capable(t.payload)
+        ok = {v.id for v in capable if self.chart.too_shallow(xy, v.min_depth) is None}
+        if capable and not ok:
+            depth = float(self.chart.depth_at([xy])[0])
+            need = min(v.min_depth for v in capable)
+            self.issues.append(ChartIssue(
+                "too_shallow", f"Task {t.id}'s point is in {depth:.1f} m of water; the vehicles with {t.payload} need "
+                f"at least {need:g} m.", task=t.id, depth_m=round(depth, 2), need_m=need))
+        self.allowed[t.id] = ok
+
+    def survey(self, t: SurveyTask, swath_m: float, power_w: float, hint: tuple[float, float],
+               book: _LocationBook) -> TaskInfo:
+        area = self.frame.geom_to_xy(t.area.to_shapely())
+        capable = self._capable(t.payload)
+        res = survey_on_chart(self.chart, area, swath_m, {v.id: v.min_depth for v in capable}, hint)  # type: ignore[arg-type]
+        self.allowed[t.id] = res.vehicles
+        who = ", ".join(sorted(res.vehicles)) or "its vehicles"
+        note = describe_cut(t.id, res.cut, res.area_m2, res.depth_m, who, self.reasons)
+        if note:
+            self.notes.append(note)
+        if res.path is None:
+            parts = [f"{100 * m2 / res.area_m2:.0f} % {'shallow' if k == 'shallow' else 'in ' + repr(k)}"
+                     for k, m2 in res.cut.items() if k != "unknown"]
+            self.issues.append(ChartIssue(
+                "no_workable_water", f"Survey {t.id} has nothing left to work in ({', '.join(parts) or 'no water'}).",
+                task=t.id, area=next((k for k in res.cut if k not in ("shallow", "unknown")), None),
+                need_m=res.depth_m or None))
+            res.path = [tuple(area.representative_point().coords[0])] * 2  # type: ignore[list-item]
+        path = tuple(self.frame.path_to_lonlat(res.path))
+        entry = book.add(f"{t.id}-entry", path[0])
+        exit_ = book.add(f"{t.id}-exit", path[-1])
+        if entry == exit_:
+            exit_ = book.add(f"{t.id}-exit", path[-1], merge=False)
+        length = sum(distance_m(path[i], path[i + 1]) for i in range(len(path) - 1))
+        return TaskInfo(id=t.id, type="survey", payload=t.payload, power_w=power_w, locs=(entry, exit_),
+                        path=path, length_m=length)
+
+    def finish(self, inst: Instance) -> None:
+        depths = [v.min_depth for v in inst.vehicles.values() if v.available] or [0.0]
+        inst.chart = self.chart
+        inst.sea = SeaPaths.build(self.chart, self.frame, {n: loc.lonlat for n, loc in inst.locations.items()}, depths)
+        sea = inst.sea
+        for tid, task in inst.tasks.items():
+            allowed = self.allowed.get(tid)
+            if allowed is None:
+                continue
+            reach = set()
+            for vid in allowed:
+                v = inst.vehicles[vid]
+                k = sea.klass(v.min_depth)
+                if all(sea.reachable(k, v.start, loc) and sea.reachable(k, loc, v.depot) for loc in task.locs):
+                    reach.add(vid)
+            if allowed and not reach and not any(i.task == tid for i in self.issues):
+                self.issues.append(ChartIssue(
+                    "unreachable", f"Task {tid} cannot be reached: no way round the keep-out areas and shallow water "
+                    f"from the depot of {', '.join(sorted(allowed))}.", task=tid))
+            self.allowed[tid] = reach
+        _restrict(inst, self.allowed)
+        if self.chart.knows_depth:
+            unknown = [n for n, loc in inst.locations.items()
+                       if not self.chart.hull.contains(shapely.Point(self.frame.to_xy(loc.lonlat)))]
+            if unknown:
+                self.notes.append(f"No depth is known at {len(unknown)} of the plan's {len(inst.locations)} places "
+                                  f"(outside the soundings): there the plan cannot tell how deep the water is.")
+        elif any(v.min_depth_m > 0 for v in self.mission.vehicles):
+            self.notes.append("The mission has no depth data: no vehicle's min_depth_m could be checked.")
+        inst.chart_issues = self.issues
+        inst.notes = self.notes
+
+
+def _restrict(inst: Instance, allowed: dict[str, set[str]]) -> None:
+    """Give each task that only some of its capable vehicles may do a payload of its own."""
+    keys: dict[tuple[str, frozenset[str]], str] = {}
+    extra: dict[str, set[str]] = {}
+    for tid, task in list(inst.tasks.items()):
+        ok = allowed.get(tid)
+        if ok is None:
+            continue
+        capable = {v for v, info in inst.vehicles.items() if info.available and task.payload in info.payloads}
+        if ok >= capable:
+            continue
+        key = (task.payload, frozenset(ok))
+        name = keys.setdefault(key, f"{task.payload}~chart{len(keys) + 1}")
+        inst.tasks[tid] = replace(task, payload=name)
+        for v in ok:
+            extra.setdefault(v, set()).add(name)
+    for v, names in extra.items():
+        inst.vehicles[v] = replace(inst.vehicles[v], payloads=inst.vehicles[v].payloads | frozenset(names))
 
 
 def _depot_centre(mission: Mission, frame: LocalFrame) -> tuple[float, float]:

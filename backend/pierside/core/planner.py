@@ -214,7 +214,7 @@ def _plan(
             return finish("error", name, "the engine's plan breaks the rules: " + "; ".join(report.problems[:5]),
                           check=report, **common)
         return finish("solved", name, result.message, makespan_s=doc.makespan_s, steps=steps, check=report,
-                      notes=working_z_notes(mission, steps), **common)
+                      notes=[*inst.notes, *working_z_notes(mission, steps)], **common)
 
     diag = _diagnose_failure(mission, inst, result, due) if diagnose else None
     lap("diagnosis_s")

@@ -19,6 +19,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from shapely.geometry import MultiPolygon as ShapelyMultiPolygon
 from shapely.geometry import Polygon as ShapelyPolygon
 from shapely.validation import explain_validity
 
@@ -85,6 +86,11 @@ class Vehicle(_Strict):
             "an altitude (sidescan, multibeam, edgetech, camera) work at 3 m depth instead, and the plan's "
             "notes say so"
         ),
+    )
+    # additive field (contract v1.2: the chart)
+    min_depth_m: float = Field(
+        0.0, ge=0, le=1000,
+        description="The least water (metres, at chart datum) this vehicle may move or survey in; 0: no limit",
     )
     entities: dict[str, str | None] | None = Field(
         None,
@@ -205,9 +211,91 @@ class SampleTask(_Strict):
 Task = Annotated[SurveyTask | SampleTask, Field(discriminator="type")]
 
 
+class MultiPolygonGeometry(_Strict):
+    type: Literal["MultiPolygon"]
+    coordinates: list[list[Annotated[list[Position], Field(min_length=4, max_length=2000)]]] = Field(
+        min_length=1, max_length=200, description="Polygons, each a list of closed linear rings (shell, then holes)")
+
+    @field_validator("coordinates", mode="before")
+    @classmethod
+    def _polygons(cls, v: object) -> object:
+        if not isinstance(v, list) or not v:
+            raise ValueError("coordinates is a list of polygons")
+        return [PolygonGeometry._rings(p) for p in v]
+
+    @model_validator(mode="after")
+    def _valid_shape(self) -> MultiPolygonGeometry:
+        for i, rings in enumerate(self.coordinates):
+            try:
+                PolygonGeometry(type="Polygon", coordinates=rings)
+            except ValueError as e:  # pydantic's error names the part
+                raise ValueError(f"polygon {i}: {e}") from None
+        return self
+
+    def to_shapely(self) -> ShapelyMultiPolygon:
+        return ShapelyMultiPolygon([ShapelyPolygon(shell, holes) for shell, *holes in self.coordinates])
+
+
+Area = Annotated[PolygonGeometry | MultiPolygonGeometry, Field(discriminator="type")]
+
+
+class KeepOutArea(_Strict):
+    """An area no vehicle may enter (contract v1.2): land, a breakwater, a pier, a lane, a diver's zone."""
+
+    id: Identifier
+    reason: str = Field("", max_length=200, description="Why the area is closed, in words (free text)")
+    area: Area
+
+
+Sounding = Annotated[
+    tuple[float, float, float],
+    Field(description="[lon, lat, depth_m]: metres of water at chart datum, positive down"),
+]
+
+
+class Depth(_Strict):
+    """What the mission knows of the water's depth (contract v1.2)."""
+
+    soundings: list[Sounding] = Field(
+        default_factory=list,
+        max_length=200_000,
+        description=(
+            "[lon, lat, depth_m] points; between them depth is linear over their Delaunay triangulation, "
+            "outside their hull it is unknown"
+        ),
+    )
+    source: str | None = Field(None, max_length=500, description="Where the soundings come from, and their licence")
+
+    @field_validator("soundings", mode="before")
+    @classmethod
+    def _soundings(cls, v: object) -> object:
+        if not isinstance(v, list):
+            raise ValueError("soundings is a list of [lon, lat, depth_m]")
+        out = []
+        for i, p in enumerate(v):
+            if not isinstance(p, list | tuple) or len(p) != 3:
+                raise ValueError(f"soundings[{i}]: a sounding is [lon, lat, depth_m]")
+            if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in p):
+                raise ValueError(f"soundings[{i}]: a sounding is three numbers")
+            try:
+                lon, lat = _check_lonlat(p[:2])
+            except ValueError as e:
+                raise ValueError(f"soundings[{i}]: {e}") from None
+            d = float(p[2])
+            if not (math.isfinite(d) and -1000.0 <= d <= 12_000.0):
+                raise ValueError(f"soundings[{i}]: depth {p[2]!r} is not a number of metres in [-1000, 12000]")
+            out.append((lon, lat, d))
+        return out
+
+
 class Settings(_Strict):
     communicate_s: float = Field(60.0, gt=0, le=3600)
     sample_s: float = Field(60.0, gt=0, le=86_400)
+    # additive field (contract v1.2)
+    keep_out_margin_m: float = Field(
+        10.0, ge=0, le=500,
+        description="How far transits keep from keep-out areas and shallow water, metres (surveys work up to 1 m)",
+    )
 
 
 class Mission(_Strict):
@@ -219,6 +307,21 @@ class Mission(_Strict):
     vehicles: list[Vehicle] = Field(min_length=1, max_length=64)
     tasks: list[Task] = Field(default_factory=list, max_length=1000)
     settings: Settings = Field(default_factory=Settings)
+    # additive fields (contract v1.2: the chart)
+    keep_out: list[KeepOutArea] | None = Field(
+        None, max_length=500, description="Areas no vehicle may enter, each with its reason"
+    )
+    depth: Depth | None = Field(None, description="The water's depth: soundings [lon, lat, depth_m]")
+
+    @field_validator("keep_out")
+    @classmethod
+    def _keep_out_ids(cls, v: list[KeepOutArea] | None) -> list[KeepOutArea] | None:
+        seen: set[str] = set()
+        for i, z in enumerate(v or []):
+            if z.id.lower() in seen:
+                raise ValueError(f"keep_out[{i}].id: duplicate id {z.id!r}")
+            seen.add(z.id.lower())
+        return v
 
     @field_validator("payloads")
     @classmethod

@@ -57,22 +57,32 @@ class DiagnosisIssue(BaseModel):
         "jointly_infeasible",
         "engine_failure",
         "no_plan_found",
+        # the chart (contract v1.2)
+        "in_keep_out",
+        "too_shallow",
+        "no_workable_water",
+        "unreachable",
     ]
     task: str | None = None
     vehicle: str | None = None
     message: str
     need_wh: float | None = Field(None, description="Energy the task needs on its best vehicle, Wh")
     have_wh: float | None = Field(None, description="Energy that vehicle has, Wh")
+    area: str | None = Field(None, description="The keep-out area concerned (its id)")
+    depth_m: float | None = Field(None, description="The known depth there, m")
+    need_m: float | None = Field(None, description="The least depth the vehicle needs, m")
 
 
 class Relaxation(BaseModel):
     """A change to the mission that makes it solvable (or more likely so), one click away."""
 
-    kind: Literal["drop_task", "change_payload", "raise_battery", "enable_vehicle", "add_payload"]
+    kind: Literal["drop_task", "change_payload", "raise_battery", "enable_vehicle", "add_payload", "lower_min_depth",
+                  "move_point", "other_vehicle"]
     task: str | None = None
     vehicle: str | None = None
     payload: str | None = None
     battery_wh: float | None = Field(None, description="raise_battery: the battery to set, Wh")
+    min_depth_m: float | None = Field(None, description="lower_min_depth: the vehicle's min_depth_m to set, m")
     message: str
     verified: bool = Field(False, description="True when the relaxed mission was planned and solved")
 

@@ -85,6 +85,10 @@ class FleetModel:
     popup_s: float = 0.0  # a PopUp's seconds after a long move into a task
     popup_after_m: float = math.inf  # moves longer than this into a task end with a PopUp
     dist_high: np.ndarray | None = None  # (L, L) never less than the geodesic distance (None: dist)
+    # the chart: one `dist_high` per depth class of vehicles (None: one class, `dist_high`), and
+    # each vehicle's class; `dist` is then the shortest of the classes and `dist_high` the longest
+    class_dist_high: list[np.ndarray] | None = None
+    depth_class: np.ndarray | None = None  # (V,)
     # derived in __post_init__
     capable: np.ndarray = field(init=False, repr=False)  # (V, T) bool
     task_s: np.ndarray = field(init=False, repr=False)  # (V, T) seconds doing the task
@@ -95,6 +99,8 @@ class FleetModel:
     speed_class: np.ndarray = field(init=False, repr=False)  # (V,) the vehicle's class of speed
     class_speed: np.ndarray = field(init=False, repr=False)  # (C,) the speed a class's PopUps are charged at
     costs: list[np.ndarray] = field(init=False, repr=False)  # per class: (L, L) metres charged a move
+    cost_class: np.ndarray = field(init=False, repr=False)  # (V,) index into costs
+    popups: list[np.ndarray] = field(init=False, repr=False)  # per depth class: `popup`
     _nested: list[list[list[float]] | None] = field(init=False, repr=False)  # costs as nested lists
 
     def __post_init__(self) -> None:
@@ -137,22 +143,46 @@ class FleetModel:
         for locs in self.task_locs:
             task_places[list(locs)] = True
         into = task_places | ~np.isin(np.arange(L), self.depot)
-        self.popup = (self.dist_high > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
-        np.fill_diagonal(self.popup, False)
-        n_classes = max(1, min(MAX_SPEED_CLASSES, CLASS_ENTRIES // max(1, L * L)))
+        if self.class_dist_high is None:
+            highs = [self.dist_high]
+            self.depth_class = np.zeros(V, dtype=np.int64)
+        else:
+            highs = [np.asarray(h, dtype=float).reshape(L, L) for h in self.class_dist_high]
+            self.depth_class = np.asarray(self.depth_class, dtype=np.int64).reshape(V)
+        self.class_dist_high = highs
+        self.popups = []
+        for h in highs:
+            pop = (h > self.popup_after_m - POPUP_MARGIN_M) & into[None, :]
+            np.fill_diagonal(pop, False)
+            self.popups.append(pop)
+        self.popup = self.popups[0]
+        n_depth = len(highs)
+        n_classes = max(1, min(MAX_SPEED_CLASSES, CLASS_ENTRIES // max(1, L * L * n_depth)))
         self.speed_class, self.class_speed = speed_classes(self.speed, n_classes)
-        self.costs = [self.dist_high + self.popup * (self.popup_s * float(c)) for c in self.class_speed]
+        # a vehicle's cost matrix: its class of speed (PopUps) and of depth (the ways it may take)
+        pairs = sorted({(int(a), int(b)) for a, b in zip(self.speed_class, self.depth_class, strict=True)})
+        which = {p: i for i, p in enumerate(pairs)}
+        self.cost_class = np.array([which[(int(a), int(b))] for a, b in zip(self.speed_class, self.depth_class,
+                                                                             strict=True)], dtype=np.int64)
+        self.costs = [highs[d] + self.popups[d] * (self.popup_s * float(self.class_speed[c])) for c, d in pairs]
         self._nested = [None] * len(self.costs)
 
     # -- what a move costs ----------------------------------------------------------------------
     def cost_of(self, v: int) -> np.ndarray:
         """(L, L) metres charged vehicle v for a move, its PopUps included (asymmetric)."""
-        return self.costs[int(self.speed_class[v])]
+        return self.costs[int(self.cost_class[v])]
+
+    def high_of(self, v: int) -> np.ndarray:
+        """(L, L) metres of vehicle v's ways (never less than what it flies), PopUps aside."""
+        return self.class_dist_high[int(self.depth_class[v])]  # type: ignore[index]
+
+    def popup_of(self, v: int) -> np.ndarray:
+        return self.popups[int(self.depth_class[v])]
 
     def D_of(self, v: int) -> list[list[float]]:
         """`cost_of(v)` as nested lists (fast scalar reads), made when first asked for: a class
         whose vehicles have no route to polish never needs them (~32 bytes an entry)."""
-        c = int(self.speed_class[v])
+        c = int(self.cost_class[v])
         nested = self._nested[c]
         if nested is None:  # two threads may both build it: the same lists, one kept
             nested = self._nested[c] = self.costs[c].tolist()
@@ -332,7 +362,7 @@ class FleetModel:
             depot=np.array([index[v.depot] for v in vs], dtype=np.int64),
             payloads=[frozenset(v.payloads) for v in vs],
             loc_names=loc_names,
-            **_distances(inst, loc_names, stop_at),
+            **(_sea_distances(inst, loc_names, vids) if inst.sea is not None else _distances(inst, loc_names, stop_at)),
             task_ids=[t.id for t in tasks],
             is_survey=np.array([t.is_survey for t in tasks], dtype=bool),
             task_payload=[t.payload for t in tasks],
@@ -530,6 +560,24 @@ def _distances(inst: Instance, names: list[str], stop_at: float | None) -> dict[
         return {"dist": low, "dist_high": high}
     exact = _distance_matrix(lonlat, stop_at)
     return {"dist": exact, "dist_high": exact}
+
+
+def _sea_distances(inst: Instance, names: list[str], vids: list[str]) -> dict[str, Any]:
+    """The chart's ways: per depth class, metres (a little more, as the plane's distances above);
+    `dist`, the shortest of the classes, for the bound; `dist_high` the longest, for what knows no
+    classes."""
+    sea = inst.sea
+    assert sea is not None
+    highs = [sea.matrix(k, names) * (1.0 + PLANAR_REL) + PLANAR_ABS_M for k in range(len(sea.depths))]
+    for h in highs:
+        np.fill_diagonal(h, 0.0)
+    low = np.minimum.reduce([sea.matrix(k, names) for k in range(len(sea.depths))]) * (1.0 - PLANAR_REL)
+    return {
+        "dist": low,
+        "dist_high": np.maximum.reduce(highs),
+        "class_dist_high": highs,
+        "depth_class": np.array([sea.klass(inst.vehicles[v].min_depth) for v in vids], dtype=np.int64),
+    }
 
 
 PAIRS_PER_THREAD = 50_000  # below this many pairs a second thread costs more than it saves

@@ -8,9 +8,9 @@ from ..base import RawStep
 from .model import FleetModel
 
 
-def move_s(model: FleetModel, a: int, b: int, speed: float) -> float:
+def move_s(model: FleetModel, v: int, a: int, b: int) -> float:
     """A move's seconds as the decoder times it (never less): transit, and the PopUp at its end if any."""
-    return float(model.dist_high[a, b]) / speed + model.popup_s * bool(model.popup[a, b])
+    return float(model.high_of(v)[a, b]) / float(model.speed[v]) + model.popup_s * bool(model.popup_of(v)[a, b])
 
 
 def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]:
@@ -25,11 +25,10 @@ def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]
         if not route:
             continue
         vid = model.vehicle_ids[v]
-        sp = float(model.speed[v])
         here, t = int(model.start[v]), 0.0
 
-        def move(a: int, b: int, t: float, vid: str = vid, sp: float = sp) -> float:
-            d = move_s(model, a, b, sp)
+        def move(a: int, b: int, t: float, vid: str = vid, v: int = v) -> float:
+            d = move_s(model, v, a, b)
             out.append(RawStep(vid, "move", None, names[a], names[b], t, d))
             return t + d
 
@@ -89,19 +88,18 @@ def schedule(model: FleetModel, routes: list[list[int]], gap: float = 0.0) -> li
     for v, route in enumerate(routes):
         seq: list[Timed] = []
         if route:
-            sp = float(model.speed[v])
             here = int(model.start[v])
             for node in route:
                 task = node >> 1
                 a, b = int(model.node_in[node]), int(model.node_out[node])
                 if here != a:
-                    seq.append(Timed(v, "move", -1, here, a, move_s(model, here, a, sp)))
+                    seq.append(Timed(v, "move", -1, here, a, move_s(model, v, here, a)))
                 kind = "survey" if model.is_survey[task] else "sample"
                 seq.append(Timed(v, kind, task, a, b, float(model.task_s[v, task])))
                 here = b
             depot = int(model.depot[v])
             if here != depot:
-                seq.append(Timed(v, "move", -1, here, depot, move_s(model, here, depot, sp)))
+                seq.append(Timed(v, "move", -1, here, depot, move_s(model, v, here, depot)))
             seq.extend(Timed(v, "communicate", n >> 1, depot, depot, model.comm_s) for n in route)
         t = 0.0
         for st in seq:
