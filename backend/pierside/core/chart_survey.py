@@ -89,7 +89,9 @@ def survey_on_chart(
 
 def clear_path(path: list[XY], graph: SeaGraph) -> list[XY] | None:
     """The path with what crosses the hard region cut out and the gaps flown round on `graph`."""
-    hard = graph.hard_test
+    # cut at the hard region itself: the cut points then lie a few centimetres outside what the
+    # graph's legs are tested against (`hard_test`), so a way out of them exists
+    hard = graph.hard
     if hard.is_empty:
         return list(path)
     pts = np.asarray(path, dtype=float)
