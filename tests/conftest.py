@@ -164,11 +164,18 @@ def small_mission(seed: int, n_vehicles: int, n_tasks: int, battery: float = 200
 
 
 # -- a Leixões mission mixing phase-1 surveys and phase-2 contacts, for execution tests ------------
-def mixed_mission() -> dict[str, Any]:
+def mixed_mission(chart: bool = False) -> dict[str, Any]:
+    """Tasks of both Leixões examples; without the examples' chart (keep-out areas, soundings,
+    min_depth_m) unless `chart`: the tests that use it read maneuvers and timing, not the chart."""
     p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
     m = json.loads(json.dumps(p1))
     m["name"] = "leixoes-mixed"
     m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
+    if not chart:
+        m.pop("keep_out", None)
+        m.pop("depth", None)
+        for v in m["vehicles"]:
+            v.pop("min_depth_m", None)
     return m
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 
@@ -10,28 +9,13 @@ import imcpy
 import pytest
 from requirements import require
 
-from conftest import load_example
 from pierside.core.geo import LocalFrame, distance_m
-from pierside.core.planner import plan_mission
 from pierside.execution import imc_export
 from pierside.execution import maneuvers as mv
-from pierside.models.mission import Mission
 from pierside.models.plan import PlanDocument
 
 IMC_TYPE = {"Goto": "Goto", "ScheduledGoto": "ScheduledGoto", "FollowPath": "FollowPath", "Loiter": "Loiter",
             "StationKeeping": "StationKeeping", "PopUp": "PopUp"}
-
-
-@pytest.fixture(scope="module")
-def solved() -> tuple[PlanDocument, Mission]:
-    p1, p2 = load_example("leixoes-phase1.json"), load_example("leixoes-phase2.json")
-    m = copy.deepcopy(p1)
-    m["name"] = "leixoes-mixed"
-    m["tasks"] = p1["tasks"][:3] + p2["tasks"][:5]
-    mission = Mission.model_validate(m)
-    plan = plan_mission(mission, engine="fleet", time_limit_s=1.0, mission_id="m-imc").plan
-    assert plan.status == "solved", plan.message
-    return plan, mission
 
 
 def _busy_vehicles(plan: PlanDocument) -> list[str]:

@@ -262,3 +262,33 @@ def test_entity_labels_default_overridden_or_none():
     assert mv.payload_entity("edgetech") == "Sidescan"  # the Edgetech 2205's label on a LAUV
     with pytest.raises(ValueError, match="entities"):
         _small_mission(entities={"sidescan": ""})
+
+
+def test_with_soundings_no_step_asks_for_more_water_than_there_is():
+    """The Leixões examples carry the APDL soundings: an altitude held only where the water is
+    deeper than it (plus the margin), a depth never within a metre of the shallowest bottom."""
+    from conftest import mixed_mission
+    from pierside.core import working_z as wz
+    from pierside.core.planner import plan_mission
+
+    mission = Mission.model_validate(mixed_mission(chart=True))
+    plan = plan_mission(mission, engine="fleet", time_limit_s=5.0, mission_id="m-chart").plan
+    assert plan.status == "solved", plan.message
+    chart = wz.mission_chart(mission)
+    assert chart is not None
+    shallow_work = 0
+    for v in mission.vehicles:
+        for m in mv.vehicle_maneuvers(plan, mission, v.id):
+            s = plan.steps[m.step]
+            where = s.path if s.action in ("move", "survey") else [m.lonlat]
+            water = wz.least_water(chart, where)
+            if water is None or s.action == "communicate" or m.role != "step":
+                continue
+            if m.z_units == "ALTITUDE":
+                assert water >= m.z + wz.ALTITUDE_MARGIN_M, (s.action, s.task, water, m.z)
+            else:
+                assert m.z <= max(wz.MIN_WORK_DEPTH_M, water - wz.BOTTOM_CLEARANCE_M) + 1e-9, (s.action, water, m.z)
+            if s.action == "survey" and m.z_units == "DEPTH":
+                shallow_work += 1
+                assert any(n.startswith(f"{s.task}: the water under {v.id}") for n in plan.notes), plan.notes
+    assert shallow_work > 0  # the harbour's own areas are shallower than a sidescan's 5 m altitude

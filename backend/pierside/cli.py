@@ -5,6 +5,9 @@
     pierside engines
     pierside imc PLAN.json MISSION.json VEHICLE -o OUT.imc [--timed --padding S --dispatch-at T]
     pierside split MISSION.json --max-survey-s 1800 -o SPLIT.json
+    pierside chart import-depth FILE [--format dune|xyz|grid] [-o DEPTH.json]
+    pierside chart import-keep-out FILE [--layer NAME] [--clip W,S,E,N] [-o KEEP_OUT.json]
+    pierside chart attach MISSION.json [--depth FILE] [--keep-out FILE] [--min-depth [VEHICLE=]M] -o OUT.json
     pierside serve
     pierside systems [--server URL]
     pierside dispatch PLAN_ID --bind noptilus-1=lauv-noptilus-1 ... [--time-scale 5] [--server URL] [--token T]
@@ -34,6 +37,30 @@ def _load_mission(path: str) -> Mission:
     except ValidationError as e:
         lines = [f"  {'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors()]
         raise SystemExit(f"pierside: {path} is not a valid mission:\n" + "\n".join(lines)) from None
+
+
+def mission_json(doc: dict) -> str:
+    """A mission (or a part of one) as JSON text: indented, with the chart's bulk on single lines
+    (the soundings, compact; each keep-out area's geometry)."""
+    doc = dict(doc)
+    bulk: dict[str, str] = {}
+
+    def hold(value: object, compact: bool) -> str:
+        key = f"@@bulk-{len(bulk)}@@"
+        bulk[f'"{key}"'] = json.dumps(value, separators=(",", ":") if compact else None, ensure_ascii=False)
+        return key
+
+    if isinstance(doc.get("depth"), dict) and isinstance(doc["depth"].get("soundings"), list):
+        doc["depth"] = {**doc["depth"], "soundings": hold(doc["depth"]["soundings"], True)}
+    if isinstance(doc.get("soundings"), list):  # a depth on its own
+        doc["soundings"] = hold(doc["soundings"], True)
+    if isinstance(doc.get("keep_out"), list):
+        doc["keep_out"] = [{**z, "area": hold(z["area"], False)} if isinstance(z, dict) and "area" in z else z
+                           for z in doc["keep_out"]]
+    text = json.dumps(doc, indent=1, ensure_ascii=False)
+    for key, value in bulk.items():
+        text = text.replace(key, value, 1)
+    return text + "\n"
 
 
 def summary(plan: PlanDocument, mission: Mission) -> str:
@@ -148,10 +175,184 @@ def cmd_split(a: argparse.Namespace) -> int:
     from .core.split import split_long_surveys
 
     mission, parts = split_long_surveys(_load_mission(a.mission), a.max_survey_s)
-    Path(a.output).write_text(json.dumps(mission.model_dump(mode="json", exclude_none=True), indent=1) + "\n")
+    Path(a.output).write_text(mission_json(mission.model_dump(mode="json", exclude_none=True)), encoding="utf-8")
     for orig, ids in parts.items():
         print(f"{orig} -> {', '.join(ids)}")
     print(f"wrote {a.output}: {len(mission.tasks)} tasks")
+    return 0
+
+
+DEPTH_FORMATS = ("dune", "xyz", "grid")
+_GRID_SUFFIXES = (".tif", ".tiff", ".nc", ".nc4", ".netcdf")
+
+
+def _read_depth(path: str, fmt: str | None = None, values: str | None = None, source: str | None = None) -> dict:
+    """{"soundings", "source"} of a depth file: DUNE bathymetry, XYZ / CSV, a grid, or what
+    `pierside chart import-depth` wrote."""
+    from .core.depth_import import DepthFormatError, dune_bathymetry, grid_soundings, xyz_soundings
+    from .models.mission import Depth
+
+    p = Path(path)
+    if not p.is_file():
+        raise SystemExit(f"pierside: no such file: {path}")
+    name = p.name
+    try:
+        if fmt is None and p.suffix.lower() == ".json":
+            try:
+                doc = json.loads(p.read_bytes())
+                if isinstance(doc, dict) and isinstance(doc.get("depth"), dict):
+                    doc = doc["depth"]  # a mission's depth
+                out = Depth.model_validate(doc).model_dump(mode="json", exclude_none=True)
+            except (ValueError, ValidationError) as e:
+                raise SystemExit(f"pierside: {path} is not depth (soundings) JSON: {e}") from None
+            if source:
+                out["source"] = source
+            return out
+        if fmt is None:
+            suffix = p.suffix.lower()
+            fmt = "grid" if suffix in _GRID_SUFFIXES else "dune" if suffix == ".ini" else None
+        if fmt == "grid":
+            pts = grid_soundings(str(p), negative_down=(values or "elevation") == "elevation")
+            default = f"grid {name}"
+        else:
+            text = p.read_text(encoding="utf-8", errors="replace")
+            if fmt is None:
+                fmt = "dune" if "[Bathymetry]" in text else "xyz"
+            if fmt == "dune":
+                pts = dune_bathymetry(text)
+                default = f"DUNE bathymetry {name}"
+            else:
+                pts = xyz_soundings(text, negative_down=values == "elevation")
+                default = f"soundings of {name}"
+    except DepthFormatError as e:
+        raise SystemExit(f"pierside: {path}: {e}") from None
+    return {"soundings": [list(x) for x in pts], "source": (source or default)[:500]}
+
+
+def _read_keep_out(path: str, layers: list[str] | None = None, clip: str | None = None) -> tuple[list[dict], str]:
+    """The keep-out areas of a file (GeoJSON, Shapefile, GeoPackage, S-57, or what `pierside chart
+    import-keep-out` wrote), and a line saying what was read."""
+    from .core.keepout_import import KeepOutFormatError, file_keep_out, geojson_keep_out
+
+    p = Path(path)
+    if not p.is_file():
+        raise SystemExit(f"pierside: no such file: {path}")
+    box = None
+    if clip:
+        try:
+            box = tuple(float(x) for x in clip.split(","))
+        except ValueError:
+            raise SystemExit(f"pierside: --clip {clip!r}: expected W,S,E,N in degrees") from None
+    try:
+        if p.suffix.lower() in (".json", ".geojson") and not layers:
+            try:
+                doc = json.loads(p.read_bytes())
+            except ValueError as e:
+                raise SystemExit(f"pierside: {path} is not JSON: {e}") from None
+            if isinstance(doc, dict) and isinstance(doc.get("keep_out"), list):  # import-keep-out's, a mission's
+                if box is None:
+                    return doc["keep_out"], f"{len(doc['keep_out'])} keep-out area(s)"
+                doc = {"type": "FeatureCollection", "features": [
+                    {"type": "Feature", "id": z.get("id"), "properties": {"reason": z.get("reason", "")},
+                     "geometry": z.get("area")} for z in doc["keep_out"] if isinstance(z, dict)]}
+            got = geojson_keep_out(doc, clip=box)  # type: ignore[arg-type]
+        else:
+            got = file_keep_out(p, layers=layers, clip=box)  # type: ignore[arg-type]
+    except KeepOutFormatError as e:
+        raise SystemExit(f"pierside: {path}: {e}") from None
+    return got.keep_out, got.summary() + (f" from layers {', '.join(got.layers)}" if got.layers else "")
+
+
+def _depth_line(depth: dict) -> str:
+    pts = depth["soundings"]
+    if not pts:
+        return "0 soundings"
+    d = [x[2] for x in pts]
+    lon, lat = [x[0] for x in pts], [x[1] for x in pts]
+    return (f"{len(pts)} soundings, {min(d):.1f}-{max(d):.1f} m, lon {min(lon):.5f}..{max(lon):.5f}, "
+            f"lat {min(lat):.5f}..{max(lat):.5f}")
+
+
+def _write_or_print(text: str, output: str | None, line: str) -> None:
+    if output:
+        Path(output).write_text(text, encoding="utf-8")
+        print(f"wrote {output}: {line}")
+    else:
+        sys.stdout.write(text)
+        print(line, file=sys.stderr)
+
+
+def cmd_chart_import_depth(a: argparse.Namespace) -> int:
+    depth = _read_depth(a.file, a.format, a.values, a.source)
+    _write_or_print(mission_json(depth), a.output, _depth_line(depth))
+    return 0
+
+
+def cmd_chart_import_keep_out(a: argparse.Namespace) -> int:
+    areas, line = _read_keep_out(a.file, a.layer or None, a.clip)
+    _write_or_print(mission_json({"keep_out": areas}), a.output, line)
+    return 0
+
+
+def _min_depths(specs: list[str], vehicles: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for spec in specs:
+        vid, sep, value = spec.rpartition("=")
+        try:
+            m = float(value)
+        except ValueError:
+            raise SystemExit(f"pierside: --min-depth {spec!r}: expected [VEHICLE=]METRES") from None
+        if sep and vid not in vehicles:
+            raise SystemExit(f"pierside: --min-depth {spec!r}: no vehicle {vid!r} in the mission")
+        out.update({vid: m} if sep else dict.fromkeys(vehicles, m))
+    return out
+
+
+def cmd_chart_attach(a: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .core.chart import Chart
+    from .core.geo import LocalFrame
+
+    if not (a.depth or a.keep_out or a.min_depth):
+        raise SystemExit("pierside: chart attach: give --depth, --keep-out or --min-depth")
+    base = _load_mission(a.mission)  # a valid mission to start from
+    doc = json.loads(Path(a.mission).read_bytes())
+    lines = []
+    if a.depth:
+        doc["depth"] = _read_depth(a.depth)
+        lines.append(_depth_line(doc["depth"]))
+    if a.keep_out:
+        doc["keep_out"], line = _read_keep_out(a.keep_out, a.layer or None, a.clip)
+        lines.append(line)
+    for vid, m in _min_depths(a.min_depth, [v.id for v in base.vehicles]).items():
+        next(v for v in doc["vehicles"] if v["id"] == vid)["min_depth_m"] = m
+    try:
+        mission = Mission.model_validate(doc)
+    except ValidationError as e:
+        errs = [f"  {'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors()[:10]]
+        raise SystemExit("pierside: the mission with this chart is not valid:\n" + "\n".join(errs)) from None
+    # what would make the mission unsolvable, said before anyone plans it
+    frame = LocalFrame.around(v.depot for v in mission.vehicles)
+    chart = Chart.of(mission, frame)
+    places = [(f"vehicle {v.id}'s depot", v.depot, v.min_depth_m) for v in mission.vehicles]
+    places += [(f"vehicle {v.id}'s position", v.position, v.min_depth_m) for v in mission.vehicles
+               if v.position is not None]
+    places += [(f"task {t.id}'s point", t.point,
+                min((v.min_depth_m for v in mission.vehicles if t.payload in v.payloads), default=0.0))
+               for t in mission.tasks if t.type == "sample"]
+    for what, lonlat, need in places:
+        xy = frame.to_xy(lonlat)
+        zone = chart.zone_at(xy)
+        if zone is not None:
+            print(f"warning: {what} is inside keep-out area {zone.id} ({zone.reason})", file=sys.stderr)
+        d = float(chart.depth_at(np.array([xy]))[0])
+        if need > 0 and np.isfinite(d) and d < need:
+            print(f"warning: {what} is in {d:.1f} m of water, less than {need:g} m", file=sys.stderr)
+    if chart.knows_depth and not any(v.min_depth_m > 0 for v in mission.vehicles):
+        print("note: no vehicle has a min_depth_m: the soundings forbid nothing (--min-depth M)", file=sys.stderr)
+    Path(a.output).write_text(mission_json(doc), encoding="utf-8")
+    print(f"wrote {a.output}: " + "; ".join(lines or ["min_depth_m set"]))
     return 0
 
 
@@ -242,6 +443,32 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--max-survey-s", type=float, default=1800.0)
     sp.add_argument("-o", "--output", required=True)
     sp.set_defaults(fn=cmd_split)
+    ch = sub.add_parser("chart", help="import depth and keep-out areas, attach them to a mission")
+    chs = ch.add_subparsers(dest="chart_cmd", required=True)
+    cd = chs.add_parser("import-depth", help="soundings of a DUNE bathymetry ini, an XYZ / CSV file or a grid")
+    cd.add_argument("file")
+    cd.add_argument("--format", choices=DEPTH_FORMATS, help="default: by the file's name and content")
+    cd.add_argument("--values", choices=("depth", "elevation"),
+                    help="the file's numbers: depth (positive down; XYZ's default) or elevation (a grid's default)")
+    cd.add_argument("--source", help="where the soundings come from, and their licence")
+    cd.add_argument("-o", "--output")
+    cd.set_defaults(fn=cmd_chart_import_depth)
+    ck = chs.add_parser("import-keep-out", help="keep-out areas of GeoJSON, Shapefile, GeoPackage or S-57")
+    ck.add_argument("file")
+    ck.add_argument("--layer", action="append", help="read this layer only (repeat for several)")
+    ck.add_argument("--clip", metavar="W,S,E,N", help="keep only what lies in this box (degrees; --clip=-8.73,...)")
+    ck.add_argument("-o", "--output")
+    ck.set_defaults(fn=cmd_chart_import_keep_out)
+    ca = chs.add_parser("attach", help="write a mission with depth and keep-out areas (replacing its own)")
+    ca.add_argument("mission")
+    ca.add_argument("--depth", help="a depth file (as import-depth reads, or its output)")
+    ca.add_argument("--keep-out", help="a keep-out file (as import-keep-out reads, or its output)")
+    ca.add_argument("--layer", action="append", help="with --keep-out: read this layer only")
+    ca.add_argument("--clip", metavar="W,S,E,N", help="with --keep-out: keep only what lies in this box")
+    ca.add_argument("--min-depth", action="append", default=[], metavar="[VEHICLE=]M",
+                    help="set vehicles' min_depth_m (all of them, or VEHICLE's; repeat)")
+    ca.add_argument("-o", "--output", required=True)
+    ca.set_defaults(fn=cmd_chart_attach)
     sub.add_parser("serve", help="serve the console and the API").set_defaults(fn=cmd_serve)
     sy = sub.add_parser("systems", help="the IMC systems (real vehicles) a running server hears")
     sy.add_argument("--server", default=DEFAULT_SERVER)

@@ -19,6 +19,7 @@ from functools import cached_property
 
 import numpy as np
 import shapely
+from scipy.spatial import Delaunay, QhullError
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
@@ -33,6 +34,7 @@ DEPTH_TOL_M = 0.05
 # surveys work up to this close to what is forbidden (the swath reaches the rest)
 SURVEY_CLEARANCE_M = 1.5
 EMPTY = shapely.Polygon()
+SLIVER_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,6 @@ class Chart:
     def _tri(self):  # scipy.spatial.Delaunay | None
         if len(self.sounding_xy) < 3:
             return None
-        from scipy.spatial import Delaunay, QhullError
-
         try:
             return Delaunay(self.sounding_xy)
         except QhullError:  # all soundings on a line: no triangle, no known depth
@@ -228,9 +228,16 @@ def _below(tri, depth: np.ndarray, level: float) -> BaseGeometry:
             pieces.extend(np.stack([a, pp[:, 1], pp[:, 2], b], axis=1))
     if not pieces:
         return EMPTY
-    polys = [Polygon(p) for p in pieces]
-    polys = [p for p in polys if p.area > 1e-6]
-    if not polys:
+    polys = np.array([Polygon(p) for p in pieces], dtype=object)
+    # slivers (the hull's edge has triangles of nearly collinear soundings, 100 m long and
+    # millimetres wide) would vanish in the snapped union, yet the interpolation reads their
+    # shallow depths: they are grown to SLIVER_M wide
+    area, length = shapely.area(polys), shapely.length(polys)
+    thin = 2.0 * area / np.maximum(length, 1e-12) < SLIVER_M
+    if thin.any():
+        polys[thin] = shapely.buffer(polys[thin], SLIVER_M / 2, quad_segs=1)
+    polys = polys[shapely.area(polys) > 1e-9]
+    if not len(polys):
         return EMPTY
     # the pieces tile the region (shared edges): a unary union, snapped to a millimetre grid so the
     # crossings two neighbours computed from opposite sides meet

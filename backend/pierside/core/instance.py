@@ -20,6 +20,7 @@ from .chart_survey import describe_cut, survey_on_chart
 from .coverage import CoveragePlan, plan_coverage
 from .geo import LocalFrame, LonLat, distance_m
 from .sea_paths import SeaPaths
+from .seagraph import RoutesTimeout
 
 SAME_PLACE_M = 1.0  # the contract's checker treats locations closer than this as one place
 # the payload a held task's data stands for (only its holder carries it): see compile_mission
@@ -271,7 +272,10 @@ def compile_mission(mission: Mission, stop_at: float | None = None) -> Instance:
         communicate_s=float(mission.settings.communicate_s),
     )
     if charted is not None:
-        charted.finish(inst)
+        try:
+            charted.finish(inst, stop_at)
+        except RoutesTimeout as e:
+            raise CompileTimeout(str(e)) from e
     return inst
 
 
@@ -352,10 +356,11 @@ class _Charted:
         return TaskInfo(id=t.id, type="survey", payload=t.payload, power_w=power_w, locs=(entry, exit_),
                         path=path, length_m=length)
 
-    def finish(self, inst: Instance) -> None:
+    def finish(self, inst: Instance, stop_at: float | None) -> None:
         depths = [v.min_depth for v in inst.vehicles.values() if v.available] or [0.0]
         inst.chart = self.chart
-        inst.sea = SeaPaths.build(self.chart, self.frame, {n: loc.lonlat for n, loc in inst.locations.items()}, depths)
+        inst.sea = SeaPaths.build(self.chart, self.frame, {n: loc.lonlat for n, loc in inst.locations.items()}, depths,
+                                  stop_at)
         sea = inst.sea
         for tid, task in inst.tasks.items():
             allowed = self.allowed.get(tid)

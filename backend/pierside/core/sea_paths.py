@@ -36,12 +36,14 @@ class SeaPaths:
         self._xy = np.zeros((len(self.names), 2))
 
     @classmethod
-    def build(cls, chart: Chart, frame: LocalFrame, places: dict[str, LonLat], depths: list[float]) -> SeaPaths:
+    def build(cls, chart: Chart, frame: LocalFrame, places: dict[str, LonLat], depths: list[float],
+              stop_at: float | None = None) -> SeaPaths:
+        """Raises `seagraph.RoutesTimeout` once past `stop_at` (time.perf_counter())."""
         sp = cls(chart, frame, list(places), sorted(set(depths)) or [0.0])
         sp._xy = frame.to_xy_array([places[n] for n in sp.names])
         for d in sp.depths:
             graph = chart.graph(d, chart.margin_m)
-            sp.routes.append(graph.all_pairs(sp._xy))
+            sp.routes.append(graph.all_pairs(sp._xy, stop_at))
         return sp
 
     def klass(self, min_depth: float) -> int:

@@ -19,6 +19,7 @@ water itself): the way out of the margin is the one straight leg.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,10 @@ SIMPLIFY_FRAC = 0.2
 SOFT_FRAC = 0.75
 TILE_M = 250.0  # obstacles are cut into tiles this size, so the bounding-box filter works
 CHUNK_ENTRIES = 4_000_000  # the min-plus product works in chunks of this many entries (32 MB)
+
+
+class RoutesTimeout(TimeoutError):
+    """The ways were not found by the deadline."""
 
 
 def _tiles(g: BaseGeometry) -> np.ndarray:
@@ -89,18 +94,26 @@ class SeaGraph:
     forbidden: BaseGeometry
     hard: BaseGeometry
     margin_m: float
-    corners: np.ndarray = field(init=False)
+    corners: np.ndarray = field(init=False, repr=False)
     hard_test: BaseGeometry = field(init=False, repr=False)
     _soft_tiles: np.ndarray = field(init=False, repr=False)
     _hard_tiles: np.ndarray = field(init=False, repr=False)
     _cd: np.ndarray = field(init=False, repr=False)  # (K, K) corner-to-corner shortest metres
     _cpred: np.ndarray = field(init=False, repr=False)  # (K, K) predecessors
+    _built: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        reach = max(self.margin_m, MIN_CORNER_M)
         # a leg may touch the hard region's edge (a survey cut back to it starts there): tested
         # against the region shrunk by a few centimetres
         self.hard_test = self.hard.buffer(-HARD_EDGE_M) if not self.hard.is_empty else self.hard
+
+    def _build(self) -> None:
+        """The corners and their shortest paths, made when first needed (a survey's graph is only
+        asked for a way when its lines cross a shoal)."""
+        if self._built:
+            return
+        self._built = True
+        reach = max(self.margin_m, MIN_CORNER_M)
         if self.forbidden.is_empty:
             self.corners = np.zeros((0, 2))
             self._soft_tiles = self._hard_tiles = np.array([], dtype=object)
@@ -133,6 +146,7 @@ class SeaGraph:
 
     # -- legs -----------------------------------------------------------------------------------
     def in_margin(self, xy: np.ndarray) -> np.ndarray:
+        self._build()
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         if self.forbidden.is_empty or not len(xy):
             return np.zeros(len(xy), dtype=bool)
@@ -140,6 +154,7 @@ class SeaGraph:
 
     def clear(self, p: np.ndarray, q: np.ndarray, p_in: np.ndarray, q_in: np.ndarray) -> np.ndarray:
         """(N,) bool: the legs p[i] -> q[i] may be flown straight."""
+        self._build()
         p, q = np.asarray(p, float).reshape(-1, 2), np.asarray(q, float).reshape(-1, 2)
         out = np.ones(len(p), dtype=bool)
         if self.forbidden.is_empty or not len(p):
@@ -163,8 +178,15 @@ class SeaGraph:
         return out
 
     # -- all pairs --------------------------------------------------------------------------------
-    def all_pairs(self, xy: np.ndarray) -> Routes:
-        """Shortest metres between every two of the points (P, 2), and how to rebuild each way."""
+    def all_pairs(self, xy: np.ndarray, stop_at: float | None = None) -> Routes:
+        """Shortest metres between every two of the points (P, 2), and how to rebuild each way.
+        `stop_at` (time.perf_counter()): given up then, with `RoutesTimeout`."""
+
+        def in_time() -> None:
+            if stop_at is not None and time.perf_counter() > stop_at:
+                raise RoutesTimeout(f"the ways between {len(xy)} places were not found in time")
+
+        self._build()
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         P = len(xy)
         dist = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
@@ -173,11 +195,14 @@ class SeaGraph:
             return Routes(self, xy, dist, via, np.zeros((P, 0), dtype=np.int32))
         inside = self.in_margin(xy)
         i, j = np.triu_indices(P, 1)
+        in_time()
         blocked = ~self.clear(xy[i], xy[j], inside[i], inside[j])
+        in_time()
         bi, bj = i[blocked], j[blocked]
         first = np.zeros((P, len(self.corners)), dtype=np.int32)
         if bi.size:
             pc = self._to_corners(xy, inside)  # (P, K)
+            in_time()
             K = len(self.corners)
             if K:
                 # G[i, b] = min_a pc[i, a] + cd[a, b]: from place i to corner b through the corners

@@ -60,7 +60,7 @@ from typing import Literal
 from ..core import dune_timing
 from ..core.dune_timing import LOITER_RADIUS_M, POPUP_AFTER_M
 from ..core.geo import distance_m, path_length_m
-from ..core.working_z import TRANSIT_DEPTH_M, ZUnits, working_z
+from ..core.working_z import TRANSIT_DEPTH_M, ZUnits, least_water, mission_chart, step_z
 from ..models.mission import Mission, SampleTask, SurveyTask, Vehicle
 from ..models.plan import PlanDocument, PlanStep
 
@@ -301,6 +301,7 @@ def vehicle_maneuvers(
         return f"{n:03d}-s{i}-{what}"
 
     prev_z: tuple[float, ZUnits] = (0.0, "DEPTH")
+    chart = mission_chart(mission)  # where the soundings say the water is too shallow for a z
     for k, (i, s) in enumerate(steps):
         t0 = schedule[i] if (timed and schedule is not None) else float(s.start_s)
         dur = float(s.duration_s)
@@ -319,24 +320,25 @@ def vehicle_maneuvers(
             nxt = steps[k + 1][1] if k + 1 < len(steps) else None
             popup = _popup_s(s, path, nxt, popup_after_m)
             transit = max(0.0, dur - popup)
+            tz, _ = step_z(mission, veh, None, least_water(chart, path), transit=True)
             if len(path) > 2:
                 out.append(FollowPath(man_id=mid(i, "move"), lon=path[0][0], lat=path[0][1],
-                                      z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed,
+                                      z=tz, z_units="DEPTH", speed_mps=speed,
                                       points=path, expected_s=transit, **common))
             else:
-                out.append(Goto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1], z=TRANSIT_DEPTH_M,
+                out.append(Goto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1], z=tz,
                                 z_units="DEPTH", speed_mps=speed, expected_s=transit, **common))
-            prev_z = (TRANSIT_DEPTH_M, "DEPTH")
+            prev_z = (tz, "DEPTH")
             if popup > 0:
                 out.append(PopUp(man_id=mid(i, "popup"), role="popup", lon=end_ll[0], lat=end_ll[1],
-                                 z=TRANSIT_DEPTH_M, z_units="DEPTH", speed_mps=speed, expected_s=popup,
+                                 z=tz, z_units="DEPTH", speed_mps=speed, expected_s=popup,
                                  **common))
         elif s.action == "survey":
             task = tasks.get(s.task or "")
             payload = task.payload if isinstance(task, SurveyTask) else None
-            z, zu = working_z(mission, veh, payload)
-            on, off = _payload_on(payload, veh)
             path = [(float(p[0]), float(p[1])) for p in (s.path or [start_ll, end_ll])]
+            z, zu = step_z(mission, veh, payload, least_water(chart, path))
+            on, off = _payload_on(payload, veh)
             out.append(FollowPath(man_id=mid(i, "survey"), lon=path[0][0], lat=path[0][1], z=z, z_units=zu,
                                   speed_mps=speed, points=path, payload=payload, start_settings=on,
                                   end_settings=off, expected_s=dur, **common))
@@ -345,7 +347,7 @@ def vehicle_maneuvers(
             task = tasks.get(s.task or "")
             payload = task.payload if isinstance(task, SampleTask) else None
             point = tuple(task.point) if isinstance(task, SampleTask) else start_ll
-            z, zu = working_z(mission, veh, payload)
+            z, zu = step_z(mission, veh, payload, least_water(chart, [point]))
             on, off = _payload_on(payload, veh)
             join = float(s.loiter_join_s or 0.0)
             chunks = _chunks(max(0.0, dur - join))
