@@ -47,6 +47,7 @@ bench: $(VENV)/.installed frontend/dist/index.html
 	$(PY) bench/run.py --out docs/benchmarks.md
 	$(PY) bench/console_draw.py --into docs/benchmarks.md
 	$(PY) bench/walltime.py --out docs/benchmarks-walltime.md
+	$(PY) bench/chart_bench.py --into docs/benchmarks.md
 	$(PY) bench/simulator_speed.py
 
 bench-quick: $(VENV)/.installed

@@ -44,7 +44,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import missions as bench_missions  # noqa: E402
-from local import LocalServer  # noqa: E402
+from local import LocalServer, write_section  # noqa: E402
 
 DIST = ROOT / "frontend" / "dist"
 CHROMIUM = "/usr/bin/chromium"
@@ -306,19 +306,6 @@ FINDINGS = [
 ]
 
 
-def write_section(path: Path, body: list[str]) -> None:
-    """Replaces (or appends) this benchmark's section of a markdown file."""
-    text = path.read_text() if path.exists() else ""
-    block = "\n".join([SECTION, "", *body, ""]) + "\n"
-    start = text.find(SECTION)
-    if start < 0:
-        text = text.rstrip("\n") + "\n\n" + block
-    else:
-        nxt = text.find("\n## ", start + len(SECTION))
-        text = text[:start] + block + (text[nxt + 1:] if nxt >= 0 else "")
-    path.write_text(text)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", default=",".join(MISSIONS), help="comma-separated: " + ", ".join(MISSIONS))
@@ -379,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         Path(args.out).write_text(text)
     if args.into:
-        write_section(Path(args.into), body)
+        write_section(Path(args.into), SECTION, body)
     missed = any(max(r["show"], r["open"]) >= TARGET_MS for _, rs in results for r in rs)
     return 1 if args.strict and missed else 0
 

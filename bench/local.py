@@ -20,6 +20,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def write_section(path: Path, section: str, body: list[str]) -> None:
+    """Replaces (or appends) a benchmark's section (a '## ' heading and what follows) of a markdown file."""
+    text = path.read_text() if path.exists() else ""
+    block = "\n".join([section, "", *body, ""]) + "\n"
+    start = text.find(section)
+    if start < 0:
+        text = text.rstrip("\n") + "\n\n" + block
+    else:
+        nxt = text.find("\n## ", start + len(section))
+        text = text[:start] + block + (text[nxt + 1:] if nxt >= 0 else "")
+    path.write_text(text)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

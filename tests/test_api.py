@@ -136,7 +136,7 @@ def test_missions_crud(tmp_path, db_url):
         got = c.get(f"/api/missions/{mid}").json()
         assert got["id"] == mid and got["mission"]["name"] == PAPER["name"]
         assert [v["id"] for v in got["mission"]["vehicles"]] == ["auv-1", "auv-2"]
-        assert got["mission"]["settings"] == {"communicate_s": 60.0, "sample_s": 60.0}  # defaults filled in
+        assert got["mission"]["settings"] == {"communicate_s": 60.0, "sample_s": 60.0, "keep_out_margin_m": 10.0}  # defaults filled in
         other = create(c, {**PAPER, "name": "second"})
         listed = {m["id"]: m for m in c.get("/api/missions").json()}
         assert set(listed) == {mid, other}

@@ -229,3 +229,20 @@ def test_leixoes_with_the_apdl_soundings_and_a_wall(oracle):
     assert oracle(doc, dump(p)) == []
     wall = shape(doc["keep_out"][-1]["area"])
     assert not any(LineString(s.path).intersects(wall) for s in p.steps if s.path)
+
+
+def test_a_plan_whose_chart_changed_since_planning_is_refused_by_the_chart_check():
+    from pierside.core.checker import chart_problems
+
+    doc = base()
+    p = plan(doc)
+    assert p.status == "solved"
+    mission = Mission.model_validate(doc)
+    assert chart_problems(mission, p) == []  # no chart, nothing to refuse
+    doc["keep_out"] = [{"id": "wall", "reason": "breakwater", "area": {"type": "Polygon", "coordinates": [WALL]}}]
+    later = Mission.model_validate(doc)
+    problems = chart_problems(later, p)
+    assert problems and all("'wall'" in x for x in problems), problems
+    assert any("enters keep-out area 'wall'" in x for x in problems)
+    replanned = plan(doc)
+    assert chart_problems(later, replanned) == []

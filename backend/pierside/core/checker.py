@@ -240,6 +240,34 @@ class _Checker:
                         self.err(f"collision: {v1} and {v2} are both at {name} ({max(a1, a2):.1f} s)")
 
 
+def chart_problems(mission: Mission, plan: PlanDocument) -> list[str]:
+    """Only the chart's rules (contract v1.2), for a plan about to be dispatched under `mission`
+    (its chart may have changed since planning): no path into a keep-out area or water too
+    shallow for its vehicle, no depot, position or sample point in a keep-out area."""
+    c = _Checker(mission, plan)
+    if c.chart is None:
+        return []
+    vehicles = {v.id: v for v in mission.vehicles}
+    for v in mission.vehicles:
+        for what, where in (("depot", v.depot), ("position", v.position)):
+            zone = None if where is None else c.chart.zone_at(c.frame.to_xy(where))
+            if zone is not None:
+                c.err(f"vehicle {v.id}: its {what} is inside keep-out area {zone.id!r}")
+    for i, s in enumerate(plan.steps):
+        v = vehicles.get(s.vehicle)
+        if v is None:
+            continue
+        tag = f"step {i} ({s.vehicle} {s.action} {s.task or ''})".replace(" )", ")")
+        if s.action in ("move", "survey") and s.path:
+            c._on_chart(tag, list(s.path), v.min_depth_m)
+        elif s.action == "sample":
+            a = plan.locations.get(s.from_)
+            zone = None if a is None else c.chart.zone_at(c.frame.to_xy(a))
+            if zone is not None:
+                c.err(f"{tag}: samples inside keep-out area {zone.id!r}")
+    return c.problems
+
+
 def check_plan(mission: Mission, plan: PlanDocument) -> CheckReport:
     problems = _Checker(mission, plan).run()
     return CheckReport(valid=not problems, problems=problems[:50])
