@@ -7,6 +7,7 @@ them back to the mission's ids for decoding.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -61,10 +62,17 @@ class Encoding:
         return w.get_domain(), w.get_problem()
 
 
+PDDL_MAX = 1e12  # what stands for a number too large to write (a rate of a near-zero speed: inf)
+
+
 def _num(x: float) -> Fraction:
     # planners read decimals, and UP's writer prints 10 significant digits: round to what it can
-    # write exactly (a rate like 1/360 has no finite decimal at all)
-    return Fraction(f"{float(x):.10g}")
+    # write exactly (a rate like 1/360 has no finite decimal at all); a valid mission can still
+    # make a rate overflow (speed_mps 1e-310 gives move-wh-per-m = inf): clamped, never a 500
+    v = float(x)
+    if not math.isfinite(v):
+        v = PDDL_MAX if v > 0 or math.isnan(v) else -PDDL_MAX
+    return Fraction(f"{max(-PDDL_MAX, min(PDDL_MAX, v)):.10g}")
 
 
 class _Namer:
