@@ -1,9 +1,11 @@
-// Files in and out: mission JSON, tasks as GeoJSON, PDDL texts, per-vehicle IMC plans.
+// Files in and out: mission JSON, tasks as GeoJSON, keep-out areas (GeoJSON) and depth (a DUNE
+// bathymetry ini, XYZ soundings) read by the server, PDDL texts, per-vehicle IMC plans.
 import { api } from './api/client';
 import type { PlanDocument } from './api/models';
+import { depthFormatOf, mergeKeepOut } from './lib/chart';
 import { featuresToTasks, fleetPayloads, missionFromJson, tasksToFeatureCollection, usedIds } from './lib/geo';
 import { store } from './state';
-import { download, h, pickFile, reportError, toast } from './ui';
+import { download, h, pickFile, pickLocalFile, reportError, toast } from './ui';
 
 function safeName(s: string): string {
   return s.replace(/[^A-Za-z0-9_.-]+/g, '_').slice(0, 80) || 'mission';
@@ -49,6 +51,38 @@ export async function importTasks(): Promise<void> {
     toast(`Imported ${tasks.length} task(s) from ${f.name}${skipped.length ? `; skipped ${skipped.length}: ${skipped.slice(0, 2).join('; ')}` : ''}.`, skipped.length ? 'warn' : 'ok');
   } catch (e) {
     reportError(e, `Importing ${f.name}`);
+  }
+}
+
+/** Keep-out areas from a GeoJSON file (its polygons; the server reads it, nothing is stored). */
+export async function importKeepOut(): Promise<void> {
+  if (store.readOnly) return void toast('Read-only: log in with the operator token to import.', 'warn');
+  const f = await pickLocalFile('.geojson,.json,application/geo+json,application/json', 'import-keepout-file');
+  if (!f) return;
+  try {
+    const r = await api.importKeepOut(f.name, f);
+    const n = r.keep_out.length;
+    if (!store.editMission(`import ${n} keep-out area(s)`, (m) => (m.keep_out = mergeKeepOut(m.keep_out, r.keep_out)))) return;
+    toast(`Imported ${n} keep-out area(s) from ${f.name}${r.skipped.length ? `; skipped ${r.skipped.slice(0, 3).join(', ')}` : ''}.`, r.skipped.length ? 'warn' : 'ok');
+  } catch (e) {
+    reportError(e, `Importing keep-out areas from ${f.name}`);
+  }
+}
+
+/** The mission's depth from a file: a DUNE bathymetry ini, XYZ / CSV soundings (lon lat depth), or a
+ * grid when the server reads them. It replaces the depth the mission had (Ctrl+Z brings it back). */
+export async function importDepth(): Promise<void> {
+  if (store.readOnly) return void toast('Read-only: log in with the operator token to import.', 'warn');
+  const f = await pickLocalFile('.ini,.xyz,.csv,.txt,.dat,.tif,.tiff,.nc', 'import-depth-file');
+  if (!f) return;
+  const format = depthFormatOf(f.name);
+  if (!format) return void toast(`${f.name}: depth is a DUNE bathymetry (.ini), XYZ soundings (.xyz, .csv, .txt) or a grid (.tif).`, 'warn', 7000);
+  try {
+    const r = await api.importDepth(format, f.name, f);
+    if (!store.editMission(`import depth from ${f.name}`, (m) => (m.depth = { soundings: r.soundings, source: r.source }))) return;
+    toast(`Depth from ${f.name}: ${r.count.toLocaleString('en')} soundings, ${r.min_m}–${r.max_m} m.`, 'ok');
+  } catch (e) {
+    reportError(e, `Importing depth from ${f.name}`);
   }
 }
 

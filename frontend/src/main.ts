@@ -3,9 +3,11 @@ import type L from 'leaflet';
 import './style.css';
 import { api } from './api/client';
 import { initAuth } from './auth';
+import { chart } from './chart';
 import { CoverageLayer } from './coverage';
 import { resumeStored } from './execution';
 import { addBasemap } from './map/basemap';
+import { DepthLayer, KeepOutLayer, WarningLayer, installDepthReadout } from './map/chart';
 import { DepotLayer } from './map/depots';
 import { DrawingLayer, deleteSelected } from './map/drawing';
 import { HOME, HOME_ZOOM, createMap } from './map/mapview';
@@ -40,12 +42,17 @@ function boot(): void {
   };
   addBasemap(map, landStatus);
   const charts = new ChartOverlays(map);
+  const depth = new DepthLayer(map);
+  const keepOut = new KeepOutLayer(map);
   const drawing = new DrawingLayer(map);
   const depots = new DepotLayer(map);
   const coverageLayer = new CoverageLayer(map);
   const routes = new RouteLayer(map);
   const vehicles = new VehicleLayer(map);
   new SystemLayer(map);
+  new WarningLayer(map);
+  installDepthReadout(map);
+  chart.refresh();
 
   const fitTasks = () => {
     drawing.fitAll();
@@ -62,7 +69,7 @@ function boot(): void {
 
   const left = $('#left');
   const right = $('#right');
-  initMissionPanel(left, { importChart: () => void charts.importFile() });
+  initMissionPanel(left, { importChart: () => void charts.importFile(), zoomToKeepOut: (id) => keepOut.zoomTo(id) });
   initFleetPanel(left, {
     mapCenter: () => {
       const c = map.getCenter();
@@ -77,6 +84,8 @@ function boot(): void {
       'layers',
       'Chart layers',
       chartPanel(charts, [
+        { label: 'depth (when the mission has soundings)', testid: 'toggle-depth', checked: true, onChange: (v) => depth.setVisible(v) },
+        { label: 'keep-out areas', testid: 'toggle-keepout', checked: true, onChange: (v) => keepOut.setVisible(v) },
         { label: 'plan routes', testid: 'toggle-routes', checked: true, onChange: (v) => routes.setVisible(v) },
         { label: 'coverage lines', testid: 'toggle-coverage', checked: true, onChange: (v) => coverageLayer.setVisible(v) },
       ]),
@@ -105,6 +114,7 @@ function boot(): void {
     drawArea: () => drawing.setMode('polygon'),
     drawRect: () => drawing.setMode('rectangle'),
     drawPoint: () => drawing.setMode('point'),
+    drawKeepOut: () => drawing.setMode('keepout'),
     editMode: () => drawing.setMode('edit'),
     dragMode: () => drawing.setMode('drag'),
     removeMode: () => drawing.setMode('remove'),

@@ -226,6 +226,13 @@ export async function applyRelaxation(r: Relaxation, opts: PlanOptions): Promise
     toast('Read-only: log in with the operator token.', 'warn');
     return;
   }
+  if (r.kind === 'move_point' || r.kind === 'other_vehicle') {
+    // the operator's to do on the map or in the fleet: the console cannot guess where, or which
+    const id = r.task ?? r.vehicle ?? null;
+    if (id) store.select(id);
+    toast(`${r.message || r.kind}${r.kind === 'move_point' ? ' Move it on the map (Move, M), then plan again.' : ''}`, 'info', 7000);
+    return;
+  }
   if (plan && plan.mission_id !== store.missionId) {
     try {
       const sm = await api.getMission(plan.mission_id);
@@ -253,6 +260,11 @@ export async function applyRelaxation(r: Relaxation, opts: PlanOptions): Promise
       case 'enable_vehicle': {
         const v = m.vehicles.find((x) => x.id === r.vehicle);
         if (v) v.available = true;
+        break;
+      }
+      case 'lower_min_depth': {
+        const v = m.vehicles.find((x) => x.id === r.vehicle);
+        if (v && r.min_depth_m != null) v.min_depth_m = Math.max(0, r.min_depth_m);
         break;
       }
       case 'add_payload': {

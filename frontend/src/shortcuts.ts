@@ -6,6 +6,7 @@ export interface ShortcutActions {
   drawArea: () => void;
   drawRect: () => void;
   drawPoint: () => void;
+  drawKeepOut: () => void;
   editMode: () => void;
   dragMode: () => void;
   removeMode: () => void;
@@ -26,6 +27,7 @@ export const SHORTCUTS: [string, string][] = [
   ['D', 'Draw a survey area (polygon): click the corners, click the first one to close'],
   ['R', 'Draw a rectangular survey area: click one corner, then the opposite corner'],
   ['C', 'Drop a contact (sample point), also a phase-2 contact during execution'],
+  ['K', 'Draw a keep-out area (no vehicle may enter it): click the corners, click the first one to close, then say why'],
   ['E', 'Edit shapes: drag corners, click a midpoint to add one, right-click a corner to remove it'],
   ['M', 'Move shapes and contacts'],
   ['X', 'Delete mode: click shapes to delete them'],
@@ -130,6 +132,10 @@ export function installShortcuts(a: ShortcutActions): void {
       case 'c':
       case 'C':
         a.drawPoint();
+        break;
+      case 'k':
+      case 'K':
+        a.drawKeepOut();
         break;
       case 'e':
       case 'E':

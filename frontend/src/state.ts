@@ -3,7 +3,8 @@
 // ask for changes through its methods; none changes its state in place. Every change is
 // announced on `events`, with a typed cause (never a display string).
 import type { ExecutionMessage, ReplanProposal, StepEvent, SystemView } from './api/messages';
-import type { Catalogue, EngineList, ExecutionView, Mission, PlanDocument, PlanSummary, Role } from './api/models';
+import type { Catalogue, ChartView, EngineList, ExecutionView, Mission, PlanDocument, PlanSummary, Role } from './api/models';
+import { planChanges, planningKey } from './lib/chart';
 import { type Alert, type Applied, type ExecState, type Effect, applyMessage, applyView } from './lib/execstate';
 import { Emitter } from './lib/emitter';
 import { defaultMission } from './lib/geo';
@@ -35,6 +36,10 @@ export interface StoreEvents extends Record<string, unknown> {
   saved: string;
   busy: { what: string; on: boolean };
   drawMode: string | null;
+  /** the chart's answer for the mission (depth layer, warnings); null: none yet, or no chart */
+  chart: ChartView | null;
+  /** the shown plan became stale (true) or fresh again (false) */
+  planStale: boolean;
 }
 
 const BINDINGS_KEY = 'pierside.bindings';
@@ -53,6 +58,20 @@ function clone<T>(x: T): T {
   return JSON.parse(JSON.stringify(x)) as T;
 }
 
+/** A copy of a mission whose depth (up to 200,000 soundings) is shared, not copied: an edit replaces
+ * `depth` whole, never changes it in place, so the undo stack holds one copy of it, not one a step. */
+function cloneMission(m: Mission): Mission {
+  const { depth, ...rest } = m;
+  const c = clone(rest) as Mission;
+  if (depth !== undefined) c.depth = depth;
+  return c;
+}
+
+function sameMission(a: Mission, b: Mission): boolean {
+  if (a.depth !== b.depth) return JSON.stringify(a) === JSON.stringify(b);
+  return JSON.stringify({ ...a, depth: null }) === JSON.stringify({ ...b, depth: null });
+}
+
 class Store {
   readonly events = new Emitter<StoreEvents>();
   readonly undo = new UndoStack<Mission>();
@@ -69,6 +88,12 @@ class Store {
   plan: PlanDocument | null = null;
   /** the mission document the shown plan was made for (batteries, task geometry) */
   planMission: Mission | null = null;
+  private planKey: string | null = null;
+  /** whether the mission changed since the shown plan was made for it (a task, the fleet, a keep-out
+   * area, the depth): the plan no longer fits it, the operator plans again */
+  planStale = false;
+  /** the chart's answer for the mission being edited (POST /api/tools/chart) */
+  chart: ChartView | null = null;
   comparePlan: PlanDocument | null = null;
   plans: PlanSummary[] = [];
   exec: ExecState | null = null;
@@ -82,6 +107,31 @@ class Store {
   systemsError: string | null = null;
   /** plan vehicle -> the system it is to be dispatched to (kept in this browser across reloads) */
   bindings: Readonly<Record<string, string>> = readBindings();
+
+  /** What changed since the shown plan was made, in words ([]: nothing, or no plan of this mission). */
+  planChanges(): string[] {
+    return this.planStale && this.planMission ? planChanges(this.planMission, this.mission) : [];
+  }
+
+  private checkStale(): void {
+    // a plan of another mission (a replan's, one being compared) is not this mission's to go stale
+    const mine = !!this.plan && !!this.planMission && this.plan.mission_id === this.missionId;
+    const stale = mine && this.planKey !== null && planningKey(this.mission) !== this.planKey;
+    if (stale !== this.planStale) {
+      this.planStale = stale;
+      this.events.emit('planStale', stale);
+    }
+  }
+
+  private missionChanged(change: MissionChange, label: string): void {
+    this.checkStale();
+    this.events.emit('mission', { change, label });
+  }
+
+  setChart(c: ChartView | null): void {
+    this.chart = c;
+    this.events.emit('chart', c);
+  }
 
   get readOnly(): boolean {
     return this.role !== 'operator';
@@ -126,26 +176,26 @@ class Store {
       toast('Read-only: log in with the operator token to edit the mission.', 'warn');
       return false;
     }
-    const before = clone(this.mission);
-    const next = clone(this.mission);
+    const before = cloneMission(this.mission);
+    const next = cloneMission(this.mission);
     fn(next);
-    if (JSON.stringify(next) === JSON.stringify(before)) return true;
+    if (sameMission(next, before)) return true;
     this.undo.push(before, label);
     this.mission = next;
     if (this.selected && !next.tasks.some((t) => t.id === this.selected) && !next.vehicles.some((v) => v.id === this.selected)) this.selected = null;
-    this.events.emit('mission', { change: 'edit', label });
+    this.missionChanged('edit', label);
     return true;
   }
 
   /** Replaces the mission (load, import, new, replan). `saved` marks it as identical to the stored one. */
   setMission(m: Mission, id: string | null, opts: { saved: boolean; label: string; keepUndo?: boolean }): void {
     if (!opts.keepUndo) this.undo.clear();
-    else this.undo.push(clone(this.mission), opts.label);
-    this.mission = clone(m);
+    else this.undo.push(cloneMission(this.mission), opts.label);
+    this.mission = cloneMission(m);
     this.missionId = id;
     this.savedJson = opts.saved ? JSON.stringify(this.mission) : null;
     this.selected = null;
-    this.events.emit('mission', { change: 'replaced', label: opts.label });
+    this.missionChanged('replaced', opts.label);
   }
 
   /** The mission was stored as `id`; `same` when the editor still holds what was sent. */
@@ -153,31 +203,31 @@ class Store {
     this.missionId = id;
     if (same) this.savedJson = JSON.stringify(this.mission);
     this.events.emit('saved', id);
-    if (same) this.events.emit('mission', { change: 'saved', label: 'saved' });
+    if (same) this.missionChanged('saved', 'saved');
   }
 
   /** The stored mission is gone (deleted on the server): the editor keeps it, unsaved. */
   forgetMissionId(): void {
     this.missionId = null;
     this.savedJson = null;
-    this.events.emit('mission', { change: 'forgotten', label: 'deleted on server' });
+    this.missionChanged('forgotten', 'deleted on server');
   }
 
   undoEdit(): void {
     if (this.readOnly) return;
-    const r = this.undo.undo(clone(this.mission));
+    const r = this.undo.undo(cloneMission(this.mission));
     if (!r) return toast('Nothing to undo.', 'info', 1500);
     this.mission = r.value;
-    this.events.emit('mission', { change: 'undo', label: r.label });
+    this.missionChanged('undo', r.label);
     toast(`Undone: ${r.label}`, 'info', 1500);
   }
 
   redoEdit(): void {
     if (this.readOnly) return;
-    const r = this.undo.redo(clone(this.mission));
+    const r = this.undo.redo(cloneMission(this.mission));
     if (!r) return toast('Nothing to redo.', 'info', 1500);
     this.mission = r.value;
-    this.events.emit('mission', { change: 'redo', label: r.label });
+    this.missionChanged('redo', r.label);
     toast(`Redone: ${r.label}`, 'info', 1500);
   }
 
@@ -196,7 +246,10 @@ class Store {
   setPlan(plan: PlanDocument | null, planMission: Mission | null): void {
     this.plan = plan;
     this.planMission = planMission;
+    this.planKey = planMission ? planningKey(planMission) : null;
     if (this.comparePlan && plan && this.comparePlan.id === plan.id) this.comparePlan = null;
+    // stale before the plan is announced, so that what draws it knows
+    this.checkStale();
     this.events.emit('plan', plan);
   }
 
@@ -331,6 +384,14 @@ export function installTestHook(): void {
     },
     get planning(): boolean {
       return store.planning;
+    },
+    /** whether the shown plan was made for the mission as it was before an edit */
+    get planStale(): boolean {
+      return store.planStale;
+    },
+    /** the chart's answer for the mission (depth bands, warnings) */
+    get chart(): ChartView | null {
+      return store.chart ? clone(store.chart) : null;
     },
     get systems(): SystemView[] {
       return clone([...store.systems]);

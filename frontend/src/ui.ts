@@ -183,3 +183,45 @@ export function confirmDialog(message: string | Node, okLabel = 'OK', danger = f
     ok.focus();
   });
 }
+
+/** An in-page question with a text answer, in the confirmation's style: resolves with the text, or
+ * null when cancelled (Esc, Cancel, a click beside it). */
+export function promptDialog(message: string, opts: { value?: string; okLabel?: string; label?: string; maxLength?: number } = {}): Promise<string | null> {
+  return new Promise((resolve) => {
+    const input = h('input', { type: 'text', class: 'prompt-input', value: opts.value ?? '', maxlength: opts.maxLength ?? 200, 'data-testid': 'prompt-input', spellcheck: 'false', 'aria-label': opts.label ?? message }) as HTMLInputElement;
+    const ok = h('button', { class: 'btn btn-primary', 'data-testid': 'prompt-ok', type: 'button' }, opts.okLabel ?? 'OK');
+    const cancel = h('button', { class: 'btn', 'data-testid': 'prompt-cancel', type: 'button' }, 'Cancel');
+    const box = h(
+      'div',
+      { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'prompt-dialog' },
+      h('p', {}, message),
+      h('label', { class: 'block' }, opts.label ?? '', input),
+      h('div', { class: 'modal-buttons' }, cancel, ok),
+    );
+    const backdrop = h('div', { class: 'modal-backdrop' }, box);
+    const done = (v: string | null) => {
+      backdrop.remove();
+      document.removeEventListener('keydown', onKey, true);
+      resolve(v);
+    };
+    const onKey = (e: KeyboardEvent) => {
+      if (e.key === 'Escape') {
+        e.stopPropagation();
+        done(null);
+      } else if (e.key === 'Enter') {
+        e.stopPropagation();
+        e.preventDefault();
+        done(input.value);
+      }
+    };
+    ok.addEventListener('click', () => done(input.value));
+    cancel.addEventListener('click', () => done(null));
+    backdrop.addEventListener('click', (e) => {
+      if (e.target === backdrop) done(null);
+    });
+    document.addEventListener('keydown', onKey, true);
+    document.body.append(backdrop);
+    input.focus();
+    input.select();
+  });
+}

@@ -129,7 +129,7 @@ describe('mission documents', () => {
     const a = missionFromJson(doc);
     expect(a.id).toBeNull();
     expect(a.mission.vehicles[0].available).toBe(true);
-    expect(a.mission.settings).toEqual({ communicate_s: 60, sample_s: 60 });
+    expect(a.mission.settings).toEqual({ communicate_s: 60, sample_s: 60, keep_out_margin_m: 10 });
     const b = missionFromJson({ id: 'm-1', mission: doc, created_at: 'x' });
     expect(b.id).toBe('m-1');
     expect(b.mission.name).toBe('leixoes-phase-1');
@@ -140,8 +140,8 @@ describe('mission documents', () => {
     const m: Mission = {
       name: 'm',
       vehicles: [
-        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'], available: true, altimeter: true },
-        { id: 'b', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['camera'], available: false, altimeter: false },
+        { id: 'a', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['sidescan'], available: true, altimeter: true, min_depth_m: 0 },
+        { id: 'b', depot: [0, 0], speed_mps: 1, battery_wh: 1, move_w: 1, payloads: ['camera'], available: false, altimeter: false, min_depth_m: 0 },
       ],
       tasks: [
         { id: 't1', type: 'survey', payload: 'sidescan', area: { type: 'Polygon', coordinates: [square] } },

@@ -28,7 +28,7 @@ from .bus import EventBus
 from .deps import AppState, Reader
 from .openapi import with_message_schemas
 from .planning import PoolPlanner
-from .routes import executions, missions, plans, system, systems, tools
+from .routes import chart, executions, missions, plans, system, systems, tools
 from .solver_pool import SolverPool, warm_up
 
 log = logging.getLogger("pierside")
@@ -183,7 +183,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # system's routes choose their own guard (health and whoami stay open); the rest need a reader off loopback
     app.include_router(system.router)
-    for r in (missions.router, plans.router, tools.router, executions.router, systems.router):
+    for r in (missions.router, plans.router, tools.router, chart.router, executions.router, systems.router):
         app.include_router(r, dependencies=[Reader])
     with_message_schemas(app)
     _mount_console(app, settings.frontend_dist)

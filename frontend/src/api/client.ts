@@ -3,14 +3,21 @@
 import type { FleetDispatchRequest, StoredExecutionMessage, SystemView } from './messages';
 import type {
   Catalogue,
+  ChartRequest,
+  ChartView,
   CoverageRequest,
   CoverageResult,
+  DepthAnswer,
+  DepthFormat,
+  DepthImport,
+  DepthRequest,
   DispatchRequest,
   EngineList,
   Evaluation,
   ExecutionSummary,
   ExecutionView,
   Health,
+  KeepOutImport,
   Mission,
   MissionSummary,
   PddlTexts,
@@ -80,6 +87,8 @@ export function setTokenProvider(p: TokenProvider): void {
 
 export interface RequestOptions {
   body?: unknown;
+  /** a body sent as it is (a file's text), with its content type */
+  raw?: { data: Blob | string; type: string };
   token?: string | null;
   signal?: AbortSignal;
 }
@@ -88,8 +97,11 @@ async function request<T>(method: string, path: string, opts: RequestOptions = {
   const headers: Record<string, string> = { Accept: 'application/json' };
   const token = opts.token !== undefined ? opts.token : tokenProvider();
   if (token) headers.Authorization = `Bearer ${token}`;
-  let body: string | undefined;
-  if (opts.body !== undefined) {
+  let body: BodyInit | undefined;
+  if (opts.raw !== undefined) {
+    headers['Content-Type'] = opts.raw.type;
+    body = opts.raw.data;
+  } else if (opts.body !== undefined) {
     headers['Content-Type'] = 'application/json';
     body = JSON.stringify(opts.body);
   }
@@ -159,6 +171,17 @@ export const api = {
 
   coverage: (req: CoverageRequest, signal?: AbortSignal) =>
     request<CoverageResult>('POST', 'api/coverage', { body: req, signal }),
+
+  /** the depth layer and the chart's warnings for a mission (nothing stored) */
+  chart: (req: ChartRequest, signal?: AbortSignal) => request<ChartView>('POST', 'api/tools/chart', { body: req, signal }),
+  /** the depth at points (null: unknown there) */
+  depth: (req: DepthRequest, signal?: AbortSignal) => request<DepthAnswer>('POST', 'api/tools/depth', { body: req, signal }),
+  /** soundings read from a depth file (DUNE bathymetry ini, XYZ, a grid), sent as it is */
+  importDepth: (format: DepthFormat, filename: string, data: Blob | string) =>
+    request<DepthImport>('POST', `api/tools/import-depth?format=${enc(format)}&filename=${enc(filename)}`, { raw: { data, type: 'application/octet-stream' } }),
+  /** keep-out areas read from a GeoJSON file, sent as it is */
+  importKeepOut: (filename: string, data: Blob | string) =>
+    request<KeepOutImport>('POST', `api/tools/import-keep-out?filename=${enc(filename)}`, { raw: { data, type: 'application/geo+json' } }),
 
   dispatch: (planId: string, body: DispatchRequest) =>
     request<ExecutionView>('POST', `api/plans/${enc(planId)}/executions`, { body }),

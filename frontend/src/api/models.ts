@@ -2,7 +2,7 @@
 // generated from the server's OpenAPI document (schema.d.ts, `make api-types`): nothing is
 // mirrored by hand. The few console-only types (Role, LonLat, the WebSocket messages in
 // messages.ts) say so.
-import type { components } from './schema';
+import type { components, operations } from './schema';
 
 type S = components['schemas'];
 
@@ -16,6 +16,7 @@ export type LonLat = [number, number];
 export type PayloadSpec = S['PayloadSpec'];
 export type Catalogue = Record<string, PayloadSpec>;
 export type PolygonGeometry = S['PolygonGeometry'];
+export type MultiPolygonGeometry = S['MultiPolygonGeometry'];
 export type SurveyTask = S['SurveyTask'];
 export type SampleTask = S['SampleTask'];
 export type Task = SurveyTask | SampleTask;
@@ -48,6 +49,20 @@ export type CoverageResult = S['CoverageOut'];
 export type Health = S['HealthOut'];
 export type WhoAmI = S['WhoAmI'];
 export type ValidationDetail = S['ValidationError'];
+
+// the chart (contract v1.2): keep-out areas and depth in the mission, and the chart tools' answers
+export type KeepOutArea = S['KeepOutArea'];
+export type Depth = S['Depth'];
+export type Sounding = NonNullable<Depth['soundings']>[number];
+export type ChartRequest = S['ChartIn'];
+export type ChartView = S['ChartOut'];
+export type DepthBand = S['DepthBand'];
+export type ChartWarning = S['ChartWarning'];
+export type DepthRequest = S['DepthIn'];
+export type DepthAnswer = S['DepthOut'];
+export type DepthImport = S['DepthImportOut'];
+export type DepthFormat = NonNullable<operations['import_depth_api_tools_import_depth_post']['parameters']['query']>['format'];
+export type KeepOutImport = S['KeepOutImportOut'];
 
 export type DispatchRequest = Partial<S['ExecutionRequest']>;
 export type SeaState = S['ExecutionRequest']['sea'];

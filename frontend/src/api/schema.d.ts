@@ -218,6 +218,91 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/tools/chart": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Chart Layer
+         * @description The depth layer (bands between depth levels) and what the chart forbids that planning will
+         *     meet: depots, positions and sample points in keep-out areas or too shallow water, survey areas
+         *     mostly out of reach.
+         */
+        post: operations["chart_layer_api_tools_chart_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/tools/depth": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Depth At
+         * @description The depth at each point (the mission's soundings, linear between them), null where unknown.
+         */
+        post: operations["depth_at_api_tools_depth_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/tools/import-depth": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Import Depth
+         * @description Soundings `[lon, lat, depth_m]` from a depth file (the body, as it is), for a mission's `depth`.
+         */
+        post: operations["import_depth_api_tools_import_depth_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/tools/import-keep-out": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Import Keep Out
+         * @description Keep-out areas from a GeoJSON FeatureCollection, Feature or geometry (the body, as it is):
+         *     every Polygon and MultiPolygon, its id from the feature's id or name, its reason from
+         *     `properties.reason` (or its kind and name). Other geometries are skipped and counted. With
+         *     pyogrio on the server, other vector files too (GeoPackage, KML, S-57 charts).
+         */
+        post: operations["import_keep_out_api_tools_import_keep_out_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/plans/{plan_id}/executions": {
         parameters: {
             query?: never;
@@ -469,6 +554,92 @@ export interface components {
              */
             type: "alert";
         };
+        /** ChartIn */
+        ChartIn: {
+            mission: components["schemas"]["Mission"];
+            /**
+             * Levels
+             * @description Depths (m) the bands lie between; default 0, 2, 4, 6, 8, 10, 15, 20, 30, 50 (clipped to the data)
+             */
+            levels?: number[] | null;
+        };
+        /** ChartOut */
+        ChartOut: {
+            /**
+             * Known
+             * @description Whether the mission knows depth anywhere (three soundings or more, not on a line)
+             */
+            known: boolean;
+            /** @description Where depth is known (the soundings' hull); null when nowhere */
+            hull: components["schemas"]["GeoPolygon"] | null;
+            /**
+             * Bands
+             * @description Depth bands between the levels, shallow first
+             */
+            bands: components["schemas"]["DepthBand"][];
+            /**
+             * Min M
+             * @description The least sounding, m
+             */
+            min_m: number | null;
+            /**
+             * Max M
+             * @description The greatest sounding, m
+             */
+            max_m: number | null;
+            /**
+             * Source
+             * @description Where the soundings come from (the mission's depth.source)
+             */
+            source: string | null;
+            /**
+             * Soundings
+             * @description How many soundings the mission has
+             */
+            soundings: number;
+            /**
+             * Warnings
+             * @description What makes planning fail or leave work out: depots, positions and sample points inside keep-out areas or in too shallow water, survey areas mostly out of reach
+             */
+            warnings: components["schemas"]["ChartWarning"][];
+        };
+        /** ChartWarning */
+        ChartWarning: {
+            /**
+             * Kind
+             * @description keep_out: a place inside a keep-out area; shallow: in water too shallow for the vehicles; survey: an area mostly out of reach
+             * @enum {string}
+             */
+            kind: "keep_out" | "shallow" | "survey";
+            /**
+             * Task
+             * @description The task it is about
+             */
+            task: string | null;
+            /**
+             * Vehicle
+             * @description The vehicle it is about
+             */
+            vehicle: string | null;
+            /**
+             * Area
+             * @description The keep-out area concerned, by id
+             */
+            area: string | null;
+            /**
+             * At
+             * @description Where, [lon, lat]
+             */
+            at: [
+                number,
+                number
+            ] | null;
+            /**
+             * Message
+             * @description In words an operator reads
+             */
+            message: string;
+        };
         /** CheckReport */
         CheckReport: {
             /** Valid */
@@ -531,6 +702,84 @@ export interface components {
             /** Updated At */
             updated_at: string;
         };
+        /**
+         * Depth
+         * @description What the mission knows of the water's depth (contract v1.2).
+         */
+        Depth: {
+            /**
+             * Soundings
+             * @description [lon, lat, depth_m] points; between them depth is linear over their Delaunay triangulation, outside their hull it is unknown
+             */
+            soundings?: [
+                number,
+                number,
+                number
+            ][];
+            /**
+             * Source
+             * @description Where the soundings come from, and their licence
+             */
+            source?: string | null;
+        };
+        /** DepthBand */
+        DepthBand: {
+            /**
+             * From M
+             * @description The band's shallow edge, metres (included)
+             */
+            from_m: number;
+            /**
+             * To M
+             * @description The band's deep edge, metres (excluded)
+             */
+            to_m: number;
+            /** @description Where the known depth is in [from_m, to_m), simplified to about 2 m */
+            area: components["schemas"]["GeoMultiPolygon"];
+        };
+        /** DepthImportOut */
+        DepthImportOut: {
+            /**
+             * Soundings
+             * @description [lon, lat, depth_m], for mission.depth.soundings
+             */
+            soundings: [
+                number,
+                number,
+                number
+            ][];
+            /** Count */
+            count: number;
+            /**
+             * Source
+             * @description What the file was, for mission.depth.source
+             */
+            source: string;
+            /** Min M */
+            min_m: number;
+            /** Max M */
+            max_m: number;
+        };
+        /** DepthIn */
+        DepthIn: {
+            mission: components["schemas"]["Mission"];
+            /**
+             * Points
+             * @description Where to read the depth, [lon, lat]
+             */
+            points: [
+                number,
+                number
+            ][];
+        };
+        /** DepthOut */
+        DepthOut: {
+            /**
+             * Depths
+             * @description Depth (m) at each point, null where it is unknown
+             */
+            depths: (number | null)[];
+        };
         /** Diagnosis */
         Diagnosis: {
             /** Summary */
@@ -551,7 +800,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "no_vehicle_with_payload" | "not_enough_energy" | "vehicle_unavailable" | "shared_start" | "too_large_for_engine" | "jointly_infeasible" | "engine_failure" | "no_plan_found";
+            kind: "no_vehicle_with_payload" | "not_enough_energy" | "vehicle_unavailable" | "shared_start" | "too_large_for_engine" | "jointly_infeasible" | "engine_failure" | "no_plan_found" | "in_keep_out" | "too_shallow" | "no_workable_water" | "unreachable";
             /** Task */
             task?: string | null;
             /** Vehicle */
@@ -568,6 +817,21 @@ export interface components {
              * @description Energy that vehicle has, Wh
              */
             have_wh?: number | null;
+            /**
+             * Area
+             * @description The keep-out area concerned (its id)
+             */
+            area?: string | null;
+            /**
+             * Depth M
+             * @description The known depth there, m
+             */
+            depth_m?: number | null;
+            /**
+             * Need M
+             * @description The least depth the vehicle needs, m
+             */
+            need_m?: number | null;
         };
         /**
          * DiscrepancyRow
@@ -942,6 +1206,38 @@ export interface components {
             /** Available */
             available: boolean;
         };
+        /** GeoMultiPolygon */
+        GeoMultiPolygon: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "MultiPolygon";
+            /**
+             * Coordinates
+             * @description Polygons, each its rings of [lon, lat]
+             */
+            coordinates: [
+                number,
+                number
+            ][][][];
+        };
+        /** GeoPolygon */
+        GeoPolygon: {
+            /**
+             * Type
+             * @constant
+             */
+            type: "Polygon";
+            /**
+             * Coordinates
+             * @description Linear rings of [lon, lat]: shell, then holes
+             */
+            coordinates: [
+                number,
+                number
+            ][][];
+        };
         /** HTTPValidationError */
         HTTPValidationError: {
             /** Detail */
@@ -1058,6 +1354,38 @@ export interface components {
              */
             commanded: boolean;
         };
+        /**
+         * KeepOutArea
+         * @description An area no vehicle may enter (contract v1.2): land, a breakwater, a pier, a lane, a diver's zone.
+         */
+        KeepOutArea: {
+            /**
+             * Id
+             * @description Letters, digits, '_', '.', '-'; starts with a letter or digit.
+             */
+            id: string;
+            /**
+             * Reason
+             * @description Why the area is closed, in words (free text)
+             * @default
+             */
+            reason: string;
+            /** Area */
+            area: components["schemas"]["PolygonGeometry"] | components["schemas"]["MultiPolygonGeometry"];
+        };
+        /** KeepOutImportOut */
+        KeepOutImportOut: {
+            /**
+             * Keep Out
+             * @description The file's polygons as keep-out areas, for mission.keep_out
+             */
+            keep_out: components["schemas"]["KeepOutArea"][];
+            /**
+             * Skipped
+             * @description Features that are not polygons, and what was done to others, in words
+             */
+            skipped: string[];
+        };
         /** Mission */
         Mission: {
             /** Name */
@@ -1074,6 +1402,13 @@ export interface components {
             /** Tasks */
             tasks?: (components["schemas"]["SurveyTask"] | components["schemas"]["SampleTask"])[];
             settings?: components["schemas"]["Settings"];
+            /**
+             * Keep Out
+             * @description Areas no vehicle may enter, each with its reason
+             */
+            keep_out?: components["schemas"]["KeepOutArea"][] | null;
+            /** @description The water's depth: soundings [lon, lat, depth_m] */
+            depth?: components["schemas"]["Depth"] | null;
         };
         /** MissionOut */
         MissionOut: {
@@ -1099,6 +1434,22 @@ export interface components {
             created_at: string;
             /** Updated At */
             updated_at: string;
+        };
+        /** MultiPolygonGeometry */
+        MultiPolygonGeometry: {
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "MultiPolygon";
+            /**
+             * Coordinates
+             * @description Polygons, each a list of closed linear rings (shell, then holes)
+             */
+            coordinates: [
+                number,
+                number
+            ][][][];
         };
         /** PayloadSpec */
         PayloadSpec: {
@@ -1341,8 +1692,8 @@ export interface components {
         /** PolygonGeometry */
         PolygonGeometry: {
             /**
-             * Type
-             * @constant
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
              */
             type: "Polygon";
             /**
@@ -1429,7 +1780,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "drop_task" | "change_payload" | "raise_battery" | "enable_vehicle" | "add_payload";
+            kind: "drop_task" | "change_payload" | "raise_battery" | "enable_vehicle" | "add_payload" | "lower_min_depth" | "move_point" | "other_vehicle";
             /** Task */
             task?: string | null;
             /** Vehicle */
@@ -1441,6 +1792,11 @@ export interface components {
              * @description raise_battery: the battery to set, Wh
              */
             battery_wh?: number | null;
+            /**
+             * Min Depth M
+             * @description lower_min_depth: the vehicle's min_depth_m to set, m
+             */
+            min_depth_m?: number | null;
             /** Message */
             message: string;
             /**
@@ -1544,6 +1900,12 @@ export interface components {
              * @default 60
              */
             sample_s: number;
+            /**
+             * Keep Out Margin M
+             * @description How far transits keep from keep-out areas and shallow water, metres (surveys work up to 1 m)
+             * @default 10
+             */
+            keep_out_margin_m: number;
         };
         /** Solving */
         Solving: {
@@ -1736,6 +2098,12 @@ export interface components {
              * @default true
              */
             altimeter: boolean;
+            /**
+             * Min Depth M
+             * @description The least water (metres, at chart datum) this vehicle may move or survey in; 0: no limit
+             * @default 0
+             */
+            min_depth_m: number;
             /**
              * Entities
              * @description The vehicle's own entity labels (as its IMC EntityList names them) of its payloads, {payload: label}, over the defaults (sidescan: Sidescan, multibeam: Multibeam, edgetech: Sidescan, camera: Camera, ctd: CTD); null: the vehicle has no such entity, the plan does not switch the payload
@@ -2521,6 +2889,146 @@ export interface operations {
                 };
             };
             /** @description invalid mission, or an area that cannot be split */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    chart_layer_api_tools_chart_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ChartIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ChartOut"];
+                };
+            };
+            /** @description invalid mission or levels; the error names the field */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    depth_at_api_tools_depth_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["DepthIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DepthOut"];
+                };
+            };
+            /** @description invalid mission, or more than 1000 points */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    import_depth_api_tools_import_depth_post: {
+        parameters: {
+            query: {
+                /** @description dune: a DUNE bathymetry ini ([Bathymetry]); xyz: lon lat depth a line (or CSV); grid: a GeoTIFF of elevation (needs rasterio on the server) */
+                format: "dune" | "xyz" | "grid";
+                /** @description The file's name, for the source */
+                filename?: string | null;
+                /** @description Whether the file's depths are negative down (elevations); default: xyz no, grid yes */
+                negative_down?: boolean | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "text/plain": string;
+                "application/octet-stream": string;
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DepthImportOut"];
+                };
+            };
+            /** @description not depth in that format; the error says where */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    import_keep_out_api_tools_import_keep_out_post: {
+        parameters: {
+            query?: {
+                /** @description The file's name (its suffix: the format) */
+                filename?: string | null;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/geo+json": {
+                    [key: string]: unknown;
+                };
+                "application/json": {
+                    [key: string]: unknown;
+                };
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["KeepOutImportOut"];
+                };
+            };
+            /** @description not polygons in a form this server reads; the error names the feature */
             422: {
                 headers: {
                     [name: string]: unknown;

@@ -1,5 +1,5 @@
 // Pure geometry and GeoJSON helpers (no Leaflet, no DOM): unit-tested in tests/geo.test.ts.
-import type { LonLat, Mission, PolygonGeometry, SampleTask, SurveyTask, Task, Vehicle } from '../api/models';
+import type { Depth, KeepOutArea, LonLat, Mission, PolygonGeometry, SampleTask, SurveyTask, Task, Vehicle } from '../api/models';
 
 const R = 6371008.8; // mean Earth radius, m
 
@@ -234,10 +234,10 @@ export function featuresToTasks(raw: unknown, used: Set<string>, defaultPayload:
 
 // ---- mission documents ----
 
-export const DEFAULT_SETTINGS = { communicate_s: 60, sample_s: 60 };
+export const DEFAULT_SETTINGS = { communicate_s: 60, sample_s: 60, keep_out_margin_m: 10 };
 
 export function defaultVehicle(id: string, at: LonLat): Vehicle {
-  return { id, depot: [at[0], at[1]], speed_mps: 1.0, battery_wh: 700, move_w: 14, payloads: ['sidescan', 'multibeam', 'camera', 'ctd'], available: true, altimeter: true };
+  return { id, depot: [at[0], at[1]], speed_mps: 1.0, battery_wh: 700, move_w: 14, payloads: ['sidescan', 'multibeam', 'camera', 'ctd'], available: true, altimeter: true, min_depth_m: 0 };
 }
 
 export function defaultMission(): Mission {
@@ -275,6 +275,7 @@ export function missionFromJson(raw: unknown): { mission: Mission; id: string | 
       payloads: Array.isArray(v.payloads) ? v.payloads.map(String) : [],
       available: v.available === undefined ? true : Boolean(v.available),
       altimeter: v.altimeter === undefined ? true : Boolean(v.altimeter),
+      min_depth_m: v.min_depth_m === undefined ? 0 : Number(v.min_depth_m),
     };
     if (isLonLat(v.position)) out.position = [v.position[0], v.position[1]];
     if (v.entities && typeof v.entities === 'object' && !Array.isArray(v.entities)) {
@@ -304,7 +305,11 @@ export function missionFromJson(raw: unknown): { mission: Mission; id: string | 
   m.settings = {
     communicate_s: Number(st?.communicate_s ?? DEFAULT_SETTINGS.communicate_s),
     sample_s: Number(st?.sample_s ?? DEFAULT_SETTINGS.sample_s),
+    keep_out_margin_m: Number(st?.keep_out_margin_m ?? DEFAULT_SETTINGS.keep_out_margin_m),
   };
+  // the chart (contract v1.2) is kept as it is: the server checks it when the mission is saved
+  if (Array.isArray(o.keep_out)) m.keep_out = o.keep_out as KeepOutArea[];
+  if (o.depth && typeof o.depth === 'object' && !Array.isArray(o.depth)) m.depth = o.depth as Depth;
   return { mission: m, id };
 }
 

@@ -6,9 +6,9 @@ import { store } from '../state';
 import { toast } from '../ui';
 import L from './leaflet';
 
-function depotIcon(id: string, color: string): L.DivIcon {
+function depotIcon(id: string, color: string, warned = false): L.DivIcon {
   return L.divIcon({
-    className: 'depot-marker',
+    className: `depot-marker${warned ? ' warned' : ''}`,
     html: `<div class="depot-box" data-testid="depot-marker-${id}" style="background:${color}">D</div><div class="depot-label">${id}</div>`,
     iconSize: [24, 24],
     iconAnchor: [12, 12],
@@ -22,6 +22,8 @@ export class DepotLayer {
   constructor(private readonly map: L.Map) {
     store.events.on('mission', () => this.sync());
     store.events.on('role', () => this.sync());
+    // a depot or start the chart warns about (in a keep-out area, too shallow) is outlined
+    store.events.on('chart', () => this.sync());
     map.on('click', (e: L.LeafletMouseEvent) => {
       if (!this.placing) return;
       const id = this.placing;
@@ -58,6 +60,7 @@ export class DepotLayer {
   private sync(): void {
     const order = store.mission.vehicles.map((v) => v.id);
     const seen = new Set<string>();
+    const warned = new Set((store.chart?.warnings ?? []).filter((w) => w.vehicle && !w.task).map((w) => w.vehicle));
     for (const v of store.mission.vehicles) {
       seen.add(v.id);
       const color = vehicleColor(v.id, order);
@@ -65,7 +68,7 @@ export class DepotLayer {
       const ll = L.latLng(v.depot[1], v.depot[0]);
       if (!mk) {
         const id = v.id;
-        mk = L.marker(ll, { icon: depotIcon(v.id, color), pane: 'depots', draggable: !store.readOnly, keyboard: false, autoPan: true, title: `${v.id} depot` });
+        mk = L.marker(ll, { icon: depotIcon(v.id, color, warned.has(v.id)), pane: 'depots', draggable: !store.readOnly, keyboard: false, autoPan: true, title: `${v.id} depot` });
         mk.on('dragend', () => {
           const p = mk!.getLatLng();
           const pos: LonLat = roundLonLat([p.lng, p.lat]);
@@ -78,11 +81,18 @@ export class DepotLayer {
             }
           });
         });
+        (mk as L.Marker & { _iconKey?: string })._iconKey = `${color}|${warned.has(v.id)}`;
         mk.addTo(this.map);
         this.markers.set(v.id, mk);
       } else {
         if (!mk.getLatLng().equals(ll)) mk.setLatLng(ll);
-        mk.setIcon(depotIcon(v.id, color));
+        // a new icon only when it looks different (a depot being dragged keeps its element)
+        const key = `${color}|${warned.has(v.id)}`;
+        const m = mk as L.Marker & { _iconKey?: string };
+        if (m._iconKey !== key) {
+          m._iconKey = key;
+          mk.setIcon(depotIcon(v.id, color, warned.has(v.id)));
+        }
       }
       if (store.readOnly) mk.dragging?.disable();
       else mk.dragging?.enable();

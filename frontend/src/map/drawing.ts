@@ -3,11 +3,13 @@
 import type { LonLat, Task } from '../api/models';
 import { payloadColor } from '../lib/colors';
 import { closeRing, nextId, roundLonLat, sameGeometry, uncoveredTasks, usedIds } from '../lib/geo';
+import { escapeHtml } from '../lib/format';
+import { KEEPOUT_STYLE } from './chart';
 import { store } from '../state';
 import { toast } from '../ui';
 import L from './geoman';
 
-export type DrawMode = 'polygon' | 'rectangle' | 'point' | 'edit' | 'drag' | 'remove' | null;
+export type DrawMode = 'polygon' | 'rectangle' | 'point' | 'keepout' | 'edit' | 'drag' | 'remove' | null;
 
 // a contact: a marker with its id label, or (a large mission) a ring on the canvas
 type TaskLayer = L.Polygon | L.Marker | L.CircleMarker;
@@ -56,6 +58,8 @@ export class DrawingLayer {
   private onCanvas = false;
   /** ids of tasks the current plan's diagnosis calls infeasible */
   infeasible = new Set<string>();
+  /** task id -> the chart's warnings about it (in a keep-out area, too shallow, mostly out of reach) */
+  warned = new Map<string, string[]>();
 
   constructor(private readonly map: L.Map) {
     this.group = L.featureGroup().addTo(map);
@@ -69,9 +73,16 @@ export class DrawingLayer {
       // drawn shapes are replaced by the task layer on create
       layerGroup: undefined,
     } as L.PM.GlobalOptions);
+    // keep-out areas are drawn as polygons of their own kind (map/chart.ts takes them)
+    if (!map.pm.Draw.KeepOut) map.pm.Draw.createNewDrawInstance('KeepOut', 'Polygon');
     map.on('pm:create', (e) => this.onCreate(e as unknown as { shape: string; layer: L.Layer }));
     map.on('pm:drawend', () => {
-      if (this.mode === 'polygon' || this.mode === 'rectangle' || this.mode === 'point') this.setMode(null, true);
+      if (this.mode === 'polygon' || this.mode === 'rectangle' || this.mode === 'point' || this.mode === 'keepout') this.setMode(null, true);
+    });
+    store.events.on('chart', (c) => {
+      this.warned = new Map();
+      for (const w of c?.warnings ?? []) if (w.task) this.warned.set(w.task, [...(this.warned.get(w.task) ?? []), w.message]);
+      this.restyle();
     });
     store.events.on('mission', () => this.sync());
     store.events.on('selection', () => this.restyle());
@@ -106,6 +117,9 @@ export class DrawingLayer {
       case 'rectangle':
         pm.enableDraw('Rectangle', { continueDrawing: false, pathOptions: { color: '#111', weight: 4, fillOpacity: 0.15 } } as L.PM.DrawModeOptions);
         break;
+      case 'keepout':
+        pm.enableDraw('KeepOut', { ...EDIT_OPTS, finishOn: null, continueDrawing: false, pathOptions: { ...KEEPOUT_STYLE, className: 'keepout-drawing' }, templineStyle: { color: '#b71c1c', weight: 3 }, hintlineStyle: { color: '#b71c1c', weight: 3, dashArray: '6 6' } } as L.PM.DrawModeOptions);
+        break;
       case 'point':
         pm.enableDraw('Marker', { continueDrawing: false, markerStyle: { icon: contactIcon('new', '#111', 'drawing') } } as L.PM.DrawModeOptions);
         break;
@@ -128,6 +142,7 @@ export class DrawingLayer {
   // ---- geoman -> mission ----
 
   private onCreate(e: { shape: string; layer: L.Layer }): void {
+    if (e.shape === 'KeepOut') return; // a keep-out area, not a task
     const layer = e.layer;
     this.map.removeLayer(layer);
     const used = usedIds(store.mission);
@@ -227,7 +242,8 @@ export class DrawingLayer {
   private tooltip(id: string): string {
     const t = store.mission.tasks.find((x) => x.id === id);
     if (!t) return id;
-    return `<b>${id}</b> · ${t.type === 'survey' ? 'survey area' : 'contact'} · ${t.payload}`;
+    const warn = (this.warned.get(id) ?? []).map((w) => `<br>⚠ ${escapeHtml(w)}`).join('');
+    return `<b>${id}</b> · ${t.type === 'survey' ? 'survey area' : 'contact'} · ${t.payload}${warn}`;
   }
 
   private sync(): void {
@@ -308,25 +324,26 @@ export class DrawingLayer {
       const selected = store.selected === t.id;
       const bad = this.infeasible.has(t.id);
       const flagged = uncovered.has(t.id);
+      const warned = this.warned.has(t.id);
       const color = bad ? '#d50000' : payloadColor(t.payload);
       if (layer instanceof L.CircleMarker) {
         const p = layer as L.CircleMarker & { _styleKey?: string };
-        const key = `${color}|${selected}|${bad}|${flagged}`;
+        const key = `${color}|${selected}|${bad}|${flagged}|${warned}`;
         if (p._styleKey === key) continue;
         p._styleKey = key;
-        layer.setStyle({ color, radius: selected ? 12 : 9, weight: selected ? 6 : 4, dashArray: bad || flagged ? '5 4' : undefined, fillColor: bad ? '#ffebee' : '#ffffff', fillOpacity: 0.9 });
+        layer.setStyle({ color, radius: selected ? 12 : 9, weight: selected ? 6 : 4, dashArray: bad || flagged || warned ? '5 4' : undefined, fillColor: bad ? '#ffebee' : warned ? '#ffe0b2' : '#ffffff', fillOpacity: 0.9 });
         if (selected) layer.bringToFront();
       } else if (layer instanceof L.Polygon) {
         // setStyle rewrites the SVG path's attributes: on a mission of hundreds of areas a selection
         // restyled them all; only the ones whose look changes are touched now
         const p = layer as L.Polygon & { _styleKey?: string };
-        const key = `${color}|${selected}|${bad}|${flagged}`;
+        const key = `${color}|${selected}|${bad}|${flagged}|${warned}`;
         if (p._styleKey === key && (this.onCanvas || layer.getElement()?.getAttribute('data-testid'))) continue;
         p._styleKey = key;
         layer.setStyle({
           color,
-          weight: selected ? 6 : bad ? 5 : 4,
-          dashArray: bad || flagged ? '10 7' : undefined,
+          weight: selected ? 6 : bad || warned ? 5 : 4,
+          dashArray: bad || flagged ? '10 7' : warned ? '3 6' : undefined,
           fillColor: color,
           fillOpacity: selected ? 0.3 : 0.16,
         });
@@ -334,10 +351,11 @@ export class DrawingLayer {
         if (el) {
           el.setAttribute('data-testid', `task-area-${t.id}`);
           el.classList.toggle('task-infeasible', bad);
+          el.classList.toggle('task-warned', warned);
           el.classList.toggle('task-selected', selected);
         }
       } else if (layer instanceof L.Marker) {
-        const cls = [selected ? 'selected' : '', bad ? 'infeasible' : '', flagged ? 'flagged' : ''].join(' ');
+        const cls = [selected ? 'selected' : '', bad ? 'infeasible' : '', flagged ? 'flagged' : '', warned ? 'warned' : ''].join(' ');
         const key = `${t.id}|${color}|${cls}`;
         const m = layer as L.Marker & { _iconKey?: string };
         if (m._iconKey !== key) {

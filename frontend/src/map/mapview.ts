@@ -30,13 +30,16 @@ export function createMap(container: HTMLElement): L.Map {
   const panes: [string, number][] = [
     ['basemap', 200],
     ['detail', 210],
+    ['depth', 215],
     ['chartTiles', 220],
     ['charts', 250],
+    ['keepout', 300],
     ['labels', 260],
     ['coverage', 350],
     ['routes', 380],
     ['routesTop', 390],
     ['depots', 610],
+    ['warnings', 620],
     ['vehicles', 650],
   ];
   for (const [name, z] of panes) {
@@ -53,17 +56,26 @@ export function createMap(container: HTMLElement): L.Map {
   return map;
 }
 
+let depthEl: HTMLElement | null = null;
+
+/** Where the pointer read-out shows the depth under the pointer (map/chart.ts fills it). */
+export function cursorDepthEl(): HTMLElement | null {
+  return depthEl;
+}
+
 function addCursorReadout(map: L.Map): void {
   const Readout = L.Control.extend({
     onAdd() {
-      const el = h('div', { class: 'cursor-readout leaflet-bar', 'data-testid': 'cursor-coords' }, 'move the pointer over the map');
+      const coords = h('span', { class: 'cursor-coords' }, 'move the pointer over the map');
+      depthEl = h('span', { class: 'cursor-depth', 'data-testid': 'cursor-depth', hidden: true }, 'depth unknown');
+      const el = h('div', { class: 'cursor-readout leaflet-bar', 'data-testid': 'cursor-coords' }, coords, depthEl);
       L.DomEvent.disableClickPropagation(el);
       // the container's own mousemove, not the map's: tasks stop their mouse events from
       // bubbling to the map (a click on a task is not a click on the map), and the read-out
       // must follow the pointer over a task as well
       map.getContainer().addEventListener('mousemove', (e: MouseEvent) => {
         const { lat, lng } = map.mouseEventToLatLng(e);
-        el.textContent = `${lat.toFixed(5)}, ${lng.toFixed(5)}  ·  ${fmtLatLon(lat, lng)}`;
+        coords.textContent = `${lat.toFixed(5)}, ${lng.toFixed(5)}  ·  ${fmtLatLon(lat, lng)}`;
         el.dataset.lat = lat.toFixed(6);
         el.dataset.lon = lng.toFixed(6);
       });

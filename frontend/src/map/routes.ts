@@ -41,6 +41,10 @@ export class RouteLayer {
     this.compare.addTo(map);
     store.events.on('plan', () => this.draw());
     store.events.on('compare', () => this.draw());
+    // a stale plan's routes are drawn faded: the mission they were made for changed
+    store.events.on('planStale', (s) => {
+      map.getContainer().dataset.planStale = String(s);
+    });
   }
 
   private drawPlan(group: L.LayerGroup, plan: PlanDocument, faint: boolean): void {

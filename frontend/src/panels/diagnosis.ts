@@ -15,6 +15,10 @@ const ISSUE_WORDS: Record<string, string> = {
   jointly_infeasible: 'Possible one by one, not all together',
   engine_failure: 'The engine failed',
   no_plan_found: 'No plan found in the time limit',
+  in_keep_out: 'Inside a keep-out area',
+  too_shallow: 'Water too shallow',
+  no_workable_water: 'Nothing left to work in',
+  unreachable: 'Cannot be reached by water',
 };
 
 const RELAX_VERB: Record<string, (r: Relaxation) => string> = {
@@ -23,6 +27,9 @@ const RELAX_VERB: Record<string, (r: Relaxation) => string> = {
   raise_battery: (r) => `Charge ${r.vehicle} to ${r.battery_wh != null ? Math.ceil(r.battery_wh) : '?'} Wh`,
   enable_vehicle: (r) => `Make ${r.vehicle} available`,
   add_payload: (r) => `Fit ${r.payload} on ${r.vehicle}`,
+  lower_min_depth: (r) => `Let ${r.vehicle} work in ${r.min_depth_m != null ? r.min_depth_m : '?'} m of water`,
+  move_point: (r) => `Move ${r.task ?? r.vehicle ?? 'it'} out of the area`,
+  other_vehicle: (r) => `Another vehicle for ${r.task ?? '?'}`,
 };
 
 function issueText(i: DiagnosisIssue): string {

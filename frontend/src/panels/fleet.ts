@@ -1,5 +1,6 @@
 // Fleet panel: vehicles with payloads, battery, speed, move power, depot, availability.
 import type { LonLat } from '../api/models';
+import { warningsFor } from '../lib/chart';
 import { vehicleColor } from '../lib/colors';
 import { ID_RE, defaultVehicle, nextId, usedIds } from '../lib/geo';
 import { store } from '../state';
@@ -28,6 +29,20 @@ export function initFleetPanel(host: HTMLElement, deps: FleetDeps): void {
     });
   });
 
+  // each vehicle's badge for the chart's warnings (a depot in a keep-out area, too shallow water):
+  // filled when the chart's answer comes, without building the cards again
+  const badges = new Map<string, HTMLElement>();
+  const fillBadge = (id: string) => {
+    const el = badges.get(id);
+    if (!el) return;
+    const ws = warningsFor(store.chart, id).filter((w) => !w.task);
+    el.hidden = !ws.length;
+    el.textContent = ws.map((w) => `⚠ ${w.message}`).join('\n');
+  };
+  store.events.on('chart', () => {
+    for (const id of badges.keys()) fillBadge(id);
+  });
+
   let lastKey = '';
   const render = (force = false) => {
     const cat = store.fullCatalogue();
@@ -35,6 +50,7 @@ export function initFleetPanel(host: HTMLElement, deps: FleetDeps): void {
     if (!force && key === lastKey) return;
     lastKey = key;
     clear(list);
+    badges.clear();
     const order = store.mission.vehicles.map((v) => v.id);
     const payloadNames = Object.keys(cat);
     for (const v of store.mission.vehicles) {
@@ -103,6 +119,11 @@ export function initFleetPanel(host: HTMLElement, deps: FleetDeps): void {
       const battery = numberInput({ class: 'op', min: 0, step: 10, value: v.battery_wh, 'data-testid': `vehicle-battery-${id}` }, (x) => edit(`battery of ${id}`, (veh) => (veh.battery_wh = x)));
       const speed = numberInput({ class: 'op', min: 0.1, max: 10, step: 0.1, value: v.speed_mps, 'data-testid': `vehicle-speed-${id}` }, (x) => edit(`speed of ${id}`, (veh) => (veh.speed_mps = x)));
       const movew = numberInput({ class: 'op', min: 0, step: 1, value: v.move_w, 'data-testid': `vehicle-movew-${id}` }, (x) => edit(`move power of ${id}`, (veh) => (veh.move_w = x)));
+      const minDepth = numberInput({ class: 'op', min: 0, max: 1000, step: 0.5, value: v.min_depth_m ?? 0, 'data-testid': `vehicle-mindepth-${id}`, title: 'The least water this vehicle may move or survey in (0: no limit)' }, (x) =>
+        edit(`least depth of ${id}`, (veh) => (veh.min_depth_m = Math.max(0, Math.min(1000, x)))),
+      );
+      const badge = h('div', { class: 'flag flag-warn chart-warn', 'data-testid': `vehicle-chart-warning-${id}`, hidden: true });
+      badges.set(id, badge);
 
       const place = h('button', { class: 'btn btn-small op', type: 'button', 'data-testid': `vehicle-place-depot-${id}`, title: 'Click on the map to set the depot' }, 'Place depot');
       place.addEventListener('click', () => deps.placeDepot(id));
@@ -124,12 +145,15 @@ export function initFleetPanel(host: HTMLElement, deps: FleetDeps): void {
           h('label', {}, 'Battery, Wh', battery),
           h('label', {}, 'Speed, m/s', speed),
           h('label', {}, 'Move power, W', movew),
+          h('label', {}, 'Min depth, m', minDepth),
         ),
+        badge,
         h('div', { class: 'vehicle-depot' }, h('span', { 'data-testid': `vehicle-depot-${id}` }, `Depot ${v.depot[1].toFixed(5)}, ${v.depot[0].toFixed(5)}`), place, goto),
         pos ? h('div', { class: 'vehicle-depot muted' }, `Now at ${v.position![1].toFixed(5)}, ${v.position![0].toFixed(5)}`, resetPos) : null,
       );
       list.append(card);
     }
+    for (const id of badges.keys()) fillBadge(id);
     setOperatorControls(host, !store.readOnly);
   };
   store.events.on('mission', () => render());

@@ -63,6 +63,9 @@ export function initPlanPanel(host: HTMLElement): PlanControls {
   const cancelBtn = h('button', { class: 'btn btn-danger', type: 'button', 'data-testid': 'plan-cancel', hidden: true }, 'Stop the solver (keep the best plan)');
   cancelBtn.addEventListener('click', () => void cancelPlanning());
   const status = h('div', { class: 'plan-status status-idle', 'data-testid': 'plan-status', 'data-status': 'idle', role: 'status' }, 'No plan yet.');
+  const staleText = h('span', { 'data-testid': 'plan-stale-text' });
+  const replan = h('button', { class: 'btn btn-small op', type: 'button', 'data-testid': 'plan-stale-replan' }, 'Plan again');
+  const stale = h('div', { class: 'plan-stale warning', 'data-testid': 'plan-stale', hidden: true, role: 'status' }, staleText, replan);
   const progressBox = h('div', { class: 'plan-progress', 'data-testid': 'plan-progress', hidden: true });
   const plansTable = h('div', { class: 'plans-table-wrap', 'data-testid': 'plans-table' });
   const refreshBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'plans-refresh' }, 'Refresh');
@@ -80,6 +83,7 @@ export function initPlanPanel(host: HTMLElement): PlanControls {
       planBtn,
       cancelBtn,
       status,
+      stale,
       progressBox,
       h('h3', {}, 'Plans of this mission ', refreshBtn),
       plansTable,
@@ -100,6 +104,18 @@ export function initPlanPanel(host: HTMLElement): PlanControls {
     plan: () => void runPlan({ engine: controls.engine(), timeLimitS: controls.timeLimit() }),
   };
   planBtn.addEventListener('click', controls.plan);
+  replan.addEventListener('click', controls.plan);
+  // the shown plan was made for the mission as it was: a task, a vehicle, a keep-out area or the
+  // depth changed since, and the routes may cross what is closed now
+  const renderStale = () => {
+    stale.hidden = !store.planStale;
+    if (!store.planStale) return;
+    const what = store.planChanges();
+    staleText.textContent = `⚠ This plan is out of date: ${what.length ? what.join('; ') : 'the mission changed'} since it was made. Plan again.`;
+  };
+  store.events.on('planStale', renderStale);
+  store.events.on('mission', renderStale);
+  store.events.on('plan', renderStale);
   refreshBtn.addEventListener('click', () => void refreshPlans());
 
   planEvents.on('status', (s) => {

@@ -2,6 +2,7 @@
 // (payload nobody in the fleet carries, infeasible by the last diagnosis).
 import type { Mission, Task } from '../api/models';
 import { coverage } from '../coverage';
+import { warningsFor } from '../lib/chart';
 import { payloadColor } from '../lib/colors';
 import { fmtArea, fmtDistance, fmtDuration, fmtNum } from '../lib/format';
 import { ID_RE, fleetPayloads, usedIds } from '../lib/geo';
@@ -65,6 +66,16 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
 
   // each task's figures element, for the coverage answers (hundreds of them on a large mission)
   const figureEls = new Map<string, HTMLElement>();
+  // each task's badge for the chart's warnings (in a keep-out area, too shallow, mostly out of reach)
+  const warnEls = new Map<string, HTMLElement>();
+  const fillWarn = (id: string) => {
+    const el = warnEls.get(id);
+    if (!el) return;
+    const ws = warningsFor(store.chart, id);
+    el.hidden = !ws.length;
+    el.dataset.kind = ws.map((w) => w.kind).join(' ');
+    el.textContent = ws.map((w) => `⚠ ${w.message}`).join('\n');
+  };
   // the diagnosis drawn last: a new plan re-renders the list only when it changes the flags
   let shownBad = '';
   // what every row needs from the mission, worked out once a render
@@ -148,6 +159,9 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
       extra = h('label', { class: 'inline' }, 'hold, s', dur);
     }
 
+    const warnEl = h('div', { class: 'flag flag-warn chart-warn', 'data-testid': `task-chart-warning-${id}`, hidden: true });
+    warnEls.set(id, warnEl);
+    fillWarn(id);
     const figureEl = figures(t);
     figureEls.set(id, figureEl);
     row.className = `task-row${store.selected === id ? ' selected' : ''}${reasons ? ' infeasible' : ''}`;
@@ -155,6 +169,7 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
       h('div', { class: 'task-head' }, h('span', { class: 'task-kind', style: `color:${payloadColor(t.payload)}`, title: t.type }, t.type === 'survey' ? '▰' : '●'), idInput, zoom, del),
       h('div', { class: 'task-payload' }, select, extra),
       ...flags,
+      warnEl,
       figureEl,
     );
     setOperatorControls(row, !store.readOnly);
@@ -184,6 +199,7 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
     pending.clear();
     clear(list);
     figureEls.clear();
+    warnEls.clear();
     const areas = m.tasks.filter((t) => t.type === 'survey').length;
     summary.textContent = m.tasks.length ? `${m.tasks.length} task(s): ${areas} survey area(s), ${m.tasks.length - areas} contact(s).` : 'No tasks yet: draw a survey area or a contact on the map.';
     const uncovered = m.tasks.filter((t) => !carried.has(t.payload));
@@ -217,6 +233,9 @@ export function initTasksPanel(host: HTMLElement, deps: TasksDeps): void {
   });
   store.events.on('role', render);
   store.events.on('catalogue', render);
+  store.events.on('chart', () => {
+    for (const id of warnEls.keys()) fillWarn(id);
+  });
   store.events.on('selection', (id) => {
     list.querySelectorAll('.task-row').forEach((r) => r.classList.toggle('selected', (r as HTMLElement).dataset.taskId === id));
     if (id) list.querySelector(`[data-task-id="${CSS.escape(id)}"]`)?.scrollIntoView({ block: 'nearest' });

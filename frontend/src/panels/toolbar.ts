@@ -31,6 +31,7 @@ export function initToolbar(host: HTMLElement, a: ToolbarActions): void {
     modeBtn('polygon', '▰ Area', 'D', 'draw-area', 'Draw a survey area'),
     modeBtn('rectangle', '▭ Rect', 'R', 'draw-rect', 'Draw a rectangular survey area'),
     modeBtn('point', '● Contact', 'C', 'draw-point', 'Drop a contact'),
+    modeBtn('keepout', '▨ Keep-out', 'K', 'draw-keepout', 'Draw a keep-out area: no vehicle may enter it (land, a pier, divers, a lane)'),
     h('span', { class: 'sep' }),
     modeBtn('edit', '✎ Edit', 'E', 'edit-mode', 'Edit corners'),
     modeBtn('drag', '✥ Move', 'M', 'drag-mode', 'Move shapes'),
