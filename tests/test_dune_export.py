@@ -166,3 +166,44 @@ def test_timed_plan_keeps_the_planned_pace_when_late(dune_factory):
         start, end = run.maneuvers[m.man_id]
         if start < m.arrival_s:  # reached early: held until its time
             assert abs(end - m.arrival_s) <= HOLD_TOL_S, (m.man_id, start, end, m.arrival_s)
+
+
+SHALLOW_WARNING = "water column not deep enough"
+
+
+def test_a_plan_that_knows_the_water_gets_no_shallow_water_warning(dune_factory, tmp_path):
+    """Leixões' area-4 lies in 2.2-5 m of water in the APDL soundings DUNE simulates: surveyed at a
+    sidescan's 5 m altitude DUNE warns "water column not deep enough for altitude control"; with
+    the examples' chart the plan works there at a depth and DUNE has nothing to say."""
+    require("dune")
+    import json
+    import os
+    from pathlib import Path
+
+    from conftest import load_example
+
+    example = load_example("leixoes-phase1.json")
+    area = next(t for t in example["tasks"] if t["id"] == "area-4")
+    doc = {"name": "dune-harbour", "vehicles": [{"id": "auv", "depot": DEPOT, "speed_mps": 1.0, "battery_wh": 700,
+                                                  "payloads": ["sidescan"], "min_depth_m": 2.0,
+                                                  "entities": {"sidescan": None}}],
+           "tasks": [area], "settings": {"communicate_s": 30},
+           "keep_out": example["keep_out"], "depth": example["depth"]}
+    charted = Mission.model_validate(doc)
+    blind = Mission.model_validate({k: v for k, v in doc.items() if k not in ("keep_out", "depth")})
+    warnings = {}
+    for name, mission, instance in (("charted", charted, 5), ("blind", blind, 6)):
+        log = Path(os.environ.get("TMPDIR", "/tmp")) / f"dune-test-{instance}.log"
+        plan = _plan(mission)
+        units = {g["z_units"] for g in imc_export.decode_plan_specification(
+            imc_export.export_vehicle_plan(plan, mission, "auv")) if g["action"] == "survey"}
+        assert units == ({"DEPTH"} if name == "charted" else {"ALTITUDE"}), (name, units)
+        run = _run(lambda k=instance: dune_factory("lauv-noptilus-1", k, mult=10),
+                   lambda _at, p=plan, m=mission: imc_export.plan_specification(p, m, "auv"), timeout_s=300)
+        warnings[name] = (run.result, log.read_text(errors="replace").count(SHALLOW_WARNING), run.errors[:1])
+        (tmp_path / f"{name}.json").write_text(json.dumps(plan.model_dump(mode="json", by_alias=True)))
+    print("DUNE on area-4:", warnings)
+    assert warnings["charted"][:2] == ("completed", 0), warnings
+    # the same tasks planned blind: DUNE warns in that water at an altitude, or (3 m transits into
+    # 3 m of water) fails the plan on the way ("Path Control: along-track divergence error")
+    assert warnings["blind"][1] > 0 or warnings["blind"][0] == "failed", warnings
