@@ -11,6 +11,7 @@ import math
 from collections import defaultdict
 
 import numpy as np
+import shapely
 from shapely.geometry import LineString, Point
 
 from ..models.mission import Mission, SampleTask, SurveyTask
@@ -40,6 +41,8 @@ class _Checker:
         self.frame = LocalFrame.around(v.depot for v in mission.vehicles)
         chart = Chart.of(mission, self.frame) if (mission.keep_out or (mission.depth and mission.depth.soundings)) else None
         self.chart = None if chart is None or chart.empty else chart
+        # the keep-out areas a path may meet, found by an R-tree (1,400 paths x 20 areas otherwise)
+        self._zone_tree = shapely.STRtree([z.inner for z in self.chart.zones]) if self.chart is not None else None
 
     def err(self, msg: str) -> None:
         self.problems.append(msg)
@@ -185,17 +188,18 @@ class _Checker:
         water known to be shallower than the vehicle's min_depth_m (every 5 m, 0.1 m tolerance)."""
         chart = self.chart
         assert chart is not None
-        xy = [self.frame.to_xy(p) for p in path]
+        xy = self.frame.to_xy_array([tuple(p) for p in path])
         line = LineString(xy) if len(xy) > 1 else None
         if line is None or line.length == 0:
             return
-        for z in chart.zones:
+        for k in self._zone_tree.query(line, predicate="intersects"):
+            z = chart.zones[int(k)]
             inside = line.intersection(z.inner).length if not z.inner.is_empty else 0.0
             if inside > 0:
                 self.err(f"{tag}: path enters keep-out area {z.id!r} ({inside:.1f} m inside)")
         if min_depth > 0 and chart.knows_depth:
             n = max(2, int(line.length / DEPTH_STEP_M) + 1)
-            pts = np.array([line.interpolate(d).coords[0] for d in np.linspace(0.0, line.length, n)])
+            pts = shapely.get_coordinates(shapely.line_interpolate_point(line, np.linspace(0.0, line.length, n)))
             depth = chart.depth_at(pts)
             low = depth < min_depth - DEPTH_TOL_M
             if low.any():

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 # machine; the reserve is twice that so a busy machine still answers in time
 FINISH_BASE_S = 0.08
 FINISH_PER_TASK_S = 0.0003
+FINISH_CHART_PER_TASK_S = 0.002
 MIN_ENGINE_S = 0.05  # an engine always gets this much, even when the deadline is (nearly) past
 
 
@@ -39,14 +40,16 @@ class Deadline:
         return Deadline(self.at - seconds)
 
 
-def finish_reserve_s(n_tasks: int) -> float:
-    """Seconds kept back from the engine for decoding, checking and the plan document."""
-    return FINISH_BASE_S + FINISH_PER_TASK_S * max(0, n_tasks)
+def finish_reserve_s(n_tasks: int, charted: bool = False) -> float:
+    """Seconds kept back from the engine for decoding, checking and the plan document; a mission
+    with a chart is checked against it too (every path's depth every 5 m, its keep-out areas,
+    each survey's workable part: 1,000 tasks, 1.2 s on a quiet machine, 4 s at load 10)."""
+    return FINISH_BASE_S + (FINISH_PER_TASK_S + (FINISH_CHART_PER_TASK_S if charted else 0.0)) * max(0, n_tasks)
 
 
-def engine_budget_s(deadline: Deadline, n_tasks: int) -> float:
+def engine_budget_s(deadline: Deadline, n_tasks: int, charted: bool = False) -> float:
     """The engine's time limit: what is left of the deadline, less the finishing reserve."""
-    return max(MIN_ENGINE_S, deadline.left() - finish_reserve_s(n_tasks))
+    return max(MIN_ENGINE_S, deadline.left() - finish_reserve_s(n_tasks, charted))
 
 
 def process_age_s() -> float:

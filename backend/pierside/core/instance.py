@@ -15,7 +15,7 @@ from functools import cached_property
 import shapely
 
 from ..models.mission import Mission, SampleTask, SurveyTask
-from .chart import Chart
+from .chart import DEPTH_TOL_M, Chart
 from .chart_survey import describe_cut, survey_on_chart
 from .coverage import CoveragePlan, plan_coverage
 from .geo import LocalFrame, LonLat, distance_m
@@ -320,9 +320,9 @@ class _Charted:
                 task=t.id, area=zone.id))
             return
         capable = self._capable(t.payload)
-        ok = {v.id for v in capable if self.chart.too_shallow(xy, v.min_depth) is None}
+        depth = float(self.chart.depth_at([xy])[0])  # once, not once a vehicle (30 vehicles: 30 look-ups)
+        ok = {v.id for v in capable if not (math.isfinite(depth) and depth < v.min_depth - DEPTH_TOL_M)}
         if capable and not ok:
-            depth = float(self.chart.depth_at([xy])[0])
             need = min(v.min_depth for v in capable)
             self.issues.append(ChartIssue(
                 "too_shallow", f"Task {t.id}'s point is in {depth:.1f} m of water; the vehicles with {t.payload} need "

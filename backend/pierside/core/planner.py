@@ -116,7 +116,8 @@ def _plan(
     if name is None:
         return finish("error", engine, "no planning engine can run on this server")
     try:
-        inst = compile_mission(mission, stop_at=time.perf_counter() + due.left() - finish_reserve_s(len(mission.tasks)))
+        charted = bool(mission.keep_out or (mission.depth and mission.depth.soundings))
+        inst = compile_mission(mission, stop_at=time.perf_counter() + due.left() - finish_reserve_s(len(mission.tasks), charted))
     except TimeoutError as e:  # the limit is kept: nothing planned
         lap("compile_s")
         return finish("timeout", name, f"no time left to plan: {e}")
@@ -139,7 +140,7 @@ def _plan(
     n_tasks = len(inst.tasks)
 
     def engine_limit() -> float:
-        limit = engine_budget_s(due, n_tasks)
+        limit = engine_budget_s(due, n_tasks, charted)
         if diagnose and not eng.proves_unsolvable:
             # if this engine finds nothing, the answer is a diagnosis: it needs time of its own
             limit = max(MIN_ENGINE_S, limit * (1.0 - DIAGNOSIS_SHARE))
@@ -156,7 +157,7 @@ def _plan(
     try:
         # the bound job builds the fleet model (the fleet engine reads it too), by when the
         # engine should stop: with nothing left of the deadline there is no point in starting
-        stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks))
+        stop_at = time.perf_counter() + max(0.0, due.left() - finish_reserve_s(n_tasks, charted))
         job = _start_bound(inst, min(BOUND_MAX_S, BOUND_SHARE * limit), hold_s, stop_at) if with_bound else None
     except TimeoutError:  # no bound then; an engine that needs the model says so itself
         job, bound_skipped = None, True
@@ -167,7 +168,7 @@ def _plan(
         # not with too little left for it to finish: building its relaxation holds the GIL (~0.4 s
         # at 500 tasks) and would only slow the search, the decoding and the check down (measured:
         # a 1 s request at 500 tasks checked in 0.35-0.5 s instead of 0.07 s, 0.5 s late)
-        if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks):
+        if job is not None and due.left() > BOUND_MIN_LEFT_S + finish_reserve_s(n_tasks, charted):
             job.release()
 
     def progress(imp: Improvement) -> None:
@@ -189,7 +190,7 @@ def _plan(
     bound_status = "timeout" if bound_skipped else "skipped"
     if job is not None:
         if job.released:  # a bound still held back will not run: no waiting for it
-            job.wait(due.left() - finish_reserve_s(n_tasks))
+            job.wait(due.left() - finish_reserve_s(n_tasks, charted))
         job.stop_and_wait(min(0.05, due.left()))
         bound, bound_status = (job.value if math.isfinite(job.value) else None), job.status
     lap("bound_wait_s")
@@ -239,7 +240,7 @@ def _diagnose_failure(mission: Mission, inst: Instance, result: EngineResult, du
         return Diagnosis(summary=f"No plan: {reason}",
                          issues=[DiagnosisIssue(kind="engine_failure", message=reason)])
     # what is left of the deadline, less what building the answer takes
-    end = due.earlier(finish_reserve_s(len(inst.tasks)))
+    end = due.earlier(finish_reserve_s(len(inst.tasks), inst.chart is not None))
     budget = min(DIAGNOSIS_MAX_S, end.left())
     if budget < DIAGNOSIS_MIN_S:
         return Diagnosis(summary=f"No plan: {reason} (not diagnosed: the time limit was spent searching)",

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
+import shapely
 from shapely.geometry import LineString
 
 from ..models.mission import Mission, Vehicle
@@ -119,7 +120,7 @@ def least_water(chart: tuple[Chart, LocalFrame] | None, path: Sequence[Sequence[
     else:
         line = LineString(xy)
         n = max(2, int(line.length / SAMPLE_EVERY_M) + 1)
-        pts = np.array([line.interpolate(d).coords[0] for d in np.linspace(0.0, line.length, n)])
+        pts = shapely.get_coordinates(shapely.line_interpolate_point(line, np.linspace(0.0, line.length, n)))
     depth = ch.depth_at(pts)
     return float(np.nanmin(depth)) if np.isfinite(depth).any() else None
 
