@@ -8,7 +8,7 @@ nothing deeper is known to be safe. The plan says so in its `notes`.
 
 Even with an altimeter, where the water is shallower than the altitude DUNE brings the vehicle to
 the surface and goes on there ("water column not deep enough for altitude control": DUNE's
-Control.Path.VerticalMonitor warns when altitude + depth is less than the altitude asked). With the
+Control.AUV.Attitude warns when altitude + depth is less than the altitude asked). With the
 mission's soundings (contract v1.2) Pierside knows where: `step_z` reads the least water along a
 step's path, and a step whose water is shallower than its altitude plus ALTITUDE_MARGIN_M works
 at a depth instead, BOTTOM_CLEARANCE_M above the shallowest bottom (and a transit no deeper than
