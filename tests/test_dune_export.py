@@ -205,5 +205,6 @@ def test_a_plan_that_knows_the_water_gets_no_shallow_water_warning(dune_factory,
     print("DUNE on area-4:", warnings)
     assert warnings["charted"][:2] == ("completed", 0), warnings
     # the same tasks planned blind: DUNE warns in that water at an altitude, or (3 m transits into
-    # 3 m of water) fails the plan on the way ("Path Control: along-track divergence error")
-    assert warnings["blind"][1] > 0 or warnings["blind"][0] == "failed", warnings
+    # 3 m of water) does not complete the plan ("Path Control: along-track divergence error" at
+    # load 3; at load 26 it timed out): either way not the clean run of the charted plan
+    assert warnings["blind"][1] > 0 or warnings["blind"][0] != "completed", warnings
