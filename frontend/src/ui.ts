@@ -151,14 +151,12 @@ export function setOperatorControls(root: ParentNode, enabled: boolean): void {
   });
 }
 
-/** An in-page confirmation (native dialogs are blocked in some kiosks and headless runs). */
-export function confirmDialog(message: string | Node, okLabel = 'OK', danger = false): Promise<boolean> {
+/** Shows `box` on a backdrop until OK (or Enter), Cancel, Esc or a click beside it: resolves
+ * with `answer()` for OK, `dismissed` otherwise. The one modal plumbing of both dialogs below. */
+function openModal<T>(box: HTMLElement, ok: HTMLElement, cancel: HTMLElement, focus: HTMLElement, answer: () => T, dismissed: T): Promise<T> {
   return new Promise((resolve) => {
-    const ok = h('button', { class: `btn ${danger ? 'btn-danger' : 'btn-primary'}`, 'data-testid': 'confirm-ok', type: 'button' }, okLabel);
-    const cancel = h('button', { class: 'btn', 'data-testid': 'confirm-cancel', type: 'button' }, 'Cancel');
-    const box = h('div', { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'confirm-dialog' }, typeof message === 'string' ? h('p', {}, message) : message, h('div', { class: 'modal-buttons' }, cancel, ok));
     const backdrop = h('div', { class: 'modal-backdrop' }, box);
-    const done = (v: boolean) => {
+    const done = (v: T) => {
       backdrop.remove();
       document.removeEventListener('keydown', onKey, true);
       resolve(v);
@@ -166,62 +164,45 @@ export function confirmDialog(message: string | Node, okLabel = 'OK', danger = f
     const onKey = (e: KeyboardEvent) => {
       if (e.key === 'Escape') {
         e.stopPropagation();
-        done(false);
+        done(dismissed);
       } else if (e.key === 'Enter') {
         e.stopPropagation();
         e.preventDefault();
-        done(true);
+        done(answer());
       }
     };
-    ok.addEventListener('click', () => done(true));
-    cancel.addEventListener('click', () => done(false));
+    ok.addEventListener('click', () => done(answer()));
+    cancel.addEventListener('click', () => done(dismissed));
     backdrop.addEventListener('click', (e) => {
-      if (e.target === backdrop) done(false);
+      if (e.target === backdrop) done(dismissed);
     });
     document.addEventListener('keydown', onKey, true);
     document.body.append(backdrop);
-    ok.focus();
+    focus.focus();
+    if (focus instanceof HTMLInputElement) focus.select();
   });
+}
+
+/** An in-page confirmation (native dialogs are blocked in some kiosks and headless runs). */
+export function confirmDialog(message: string | Node, okLabel = 'OK', danger = false): Promise<boolean> {
+  const ok = h('button', { class: `btn ${danger ? 'btn-danger' : 'btn-primary'}`, 'data-testid': 'confirm-ok', type: 'button' }, okLabel);
+  const cancel = h('button', { class: 'btn', 'data-testid': 'confirm-cancel', type: 'button' }, 'Cancel');
+  const box = h('div', { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'confirm-dialog' }, typeof message === 'string' ? h('p', {}, message) : message, h('div', { class: 'modal-buttons' }, cancel, ok));
+  return openModal(box, ok, cancel, ok, () => true, false);
 }
 
 /** An in-page question with a text answer, in the confirmation's style: resolves with the text, or
  * null when cancelled (Esc, Cancel, a click beside it). */
 export function promptDialog(message: string, opts: { value?: string; okLabel?: string; label?: string; maxLength?: number } = {}): Promise<string | null> {
-  return new Promise((resolve) => {
-    const input = h('input', { type: 'text', class: 'prompt-input', value: opts.value ?? '', maxlength: opts.maxLength ?? 200, 'data-testid': 'prompt-input', spellcheck: 'false', 'aria-label': opts.label ?? message }) as HTMLInputElement;
-    const ok = h('button', { class: 'btn btn-primary', 'data-testid': 'prompt-ok', type: 'button' }, opts.okLabel ?? 'OK');
-    const cancel = h('button', { class: 'btn', 'data-testid': 'prompt-cancel', type: 'button' }, 'Cancel');
-    const box = h(
-      'div',
-      { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'prompt-dialog' },
-      h('p', {}, message),
-      h('label', { class: 'block' }, opts.label ?? '', input),
-      h('div', { class: 'modal-buttons' }, cancel, ok),
-    );
-    const backdrop = h('div', { class: 'modal-backdrop' }, box);
-    const done = (v: string | null) => {
-      backdrop.remove();
-      document.removeEventListener('keydown', onKey, true);
-      resolve(v);
-    };
-    const onKey = (e: KeyboardEvent) => {
-      if (e.key === 'Escape') {
-        e.stopPropagation();
-        done(null);
-      } else if (e.key === 'Enter') {
-        e.stopPropagation();
-        e.preventDefault();
-        done(input.value);
-      }
-    };
-    ok.addEventListener('click', () => done(input.value));
-    cancel.addEventListener('click', () => done(null));
-    backdrop.addEventListener('click', (e) => {
-      if (e.target === backdrop) done(null);
-    });
-    document.addEventListener('keydown', onKey, true);
-    document.body.append(backdrop);
-    input.focus();
-    input.select();
-  });
+  const input = h('input', { type: 'text', class: 'prompt-input', value: opts.value ?? '', maxlength: opts.maxLength ?? 200, 'data-testid': 'prompt-input', spellcheck: 'false', 'aria-label': opts.label ?? message }) as HTMLInputElement;
+  const ok = h('button', { class: 'btn btn-primary', 'data-testid': 'prompt-ok', type: 'button' }, opts.okLabel ?? 'OK');
+  const cancel = h('button', { class: 'btn', 'data-testid': 'prompt-cancel', type: 'button' }, 'Cancel');
+  const box = h(
+    'div',
+    { class: 'modal', role: 'dialog', 'aria-modal': 'true', 'data-testid': 'prompt-dialog' },
+    h('p', {}, message),
+    h('label', { class: 'block' }, opts.label ?? '', input),
+    h('div', { class: 'modal-buttons' }, cancel, ok),
+  );
+  return openModal<string | null>(box, ok, cancel, input, () => input.value, null);
 }
