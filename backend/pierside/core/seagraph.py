@@ -33,7 +33,7 @@ HARD_EDGE_M = 0.05
 MIN_CORNER_M = 1.0  # corners stand at least this far from what is forbidden
 SIMPLIFY_FRAC = 0.2
 SOFT_FRAC = 0.75
-TILE_M = 250.0  # obstacles are cut into tiles this size, so the bounding-box filter works
+LEG_CHUNK = 200_000  # legs are made and tested this many at a time (~25 MB of geometries)
 CHUNK_ENTRIES = 4_000_000  # the min-plus product works in chunks of this many entries (32 MB)
 
 
@@ -41,32 +41,17 @@ class RoutesTimeout(TimeoutError):
     """The ways were not found by the deadline."""
 
 
-def _tiles(g: BaseGeometry) -> np.ndarray:
-    """`g` cut into pieces of at most TILE_M on a side (an array of geometries)."""
-    if g.is_empty:
-        return np.array([], dtype=object)
-    x0, y0, x1, y1 = g.bounds
-    xs = np.arange(x0, x1 + TILE_M, TILE_M)
-    ys = np.arange(y0, y1 + TILE_M, TILE_M)
-    boxes = shapely.box(*np.meshgrid(xs[:-1], ys[:-1]), *np.meshgrid(xs[1:], ys[1:]))
-    boxes = boxes.ravel()
-    shapely.prepare(g)
-    boxes = boxes[shapely.intersects(g, boxes)]
-    pieces = shapely.intersection(g, boxes)
-    pieces = pieces[~shapely.is_empty(pieces)]
-    shapely.prepare(pieces)
-    return pieces
-
-
-def _blocked(p: np.ndarray, q: np.ndarray, tiles: np.ndarray) -> np.ndarray:
-    """(N,) bool: the segment p[i] -> q[i] meets one of the tiles."""
+def _blocked(p: np.ndarray, q: np.ndarray, region: BaseGeometry) -> np.ndarray:
+    """(N,) bool: the segment p[i] -> q[i] meets `region` (prepared). One vectorised GEOS call per
+    chunk: a prepared polygon indexes its own edges, 3 times faster here than an R-tree of the legs
+    (whose long legs' boxes overlap nearly every piece of the region)."""
     out = np.zeros(len(p), dtype=bool)
-    if not len(p) or not len(tiles):
+    if not len(p) or region.is_empty:
         return out
-    lines = shapely.linestrings(np.stack([p, q], axis=1))
-    tree = shapely.STRtree(lines)
-    hit = tree.query(tiles, predicate="intersects")  # the tiles are prepared: they are the input
-    out[np.unique(hit[1])] = True
+    shapely.prepare(region)
+    for c in range(0, len(p), LEG_CHUNK):
+        lines = shapely.linestrings(np.stack([p[c:c + LEG_CHUNK], q[c:c + LEG_CHUNK]], axis=1))
+        out[c:c + LEG_CHUNK] = shapely.intersects(region, lines)
     return out
 
 
@@ -96,8 +81,7 @@ class SeaGraph:
     margin_m: float
     corners: np.ndarray = field(init=False, repr=False)
     hard_test: BaseGeometry = field(init=False, repr=False)
-    _soft_tiles: np.ndarray = field(init=False, repr=False)
-    _hard_tiles: np.ndarray = field(init=False, repr=False)
+    _soft: BaseGeometry = field(init=False, repr=False)
     _cd: np.ndarray = field(init=False, repr=False)  # (K, K) corner-to-corner shortest metres
     _cpred: np.ndarray = field(init=False, repr=False)  # (K, K) predecessors
     _built: bool = field(default=False, init=False, repr=False)
@@ -116,15 +100,13 @@ class SeaGraph:
         reach = max(self.margin_m, MIN_CORNER_M)
         if self.forbidden.is_empty:
             self.corners = np.zeros((0, 2))
-            self._soft_tiles = self._hard_tiles = np.array([], dtype=object)
+            self._soft = self.forbidden
             self._cd = np.zeros((0, 0))
             self._cpred = np.zeros((0, 0), dtype=np.int32)
             return
         grown = self.forbidden.buffer(reach, join_style="mitre", mitre_limit=2.0)
         grown = grown.simplify(SIMPLIFY_FRAC * reach, preserve_topology=True)
         self._soft = self.forbidden.buffer(SOFT_FRAC * reach * (1 - SIMPLIFY_FRAC), quad_segs=2)
-        self._soft_tiles = _tiles(self._soft)
-        self._hard_tiles = _tiles(self.hard_test)
         corners = _convex_corners(grown)
         # a corner in the hard region (two obstacles closer than the margin) is no way through
         if len(corners):
@@ -138,7 +120,7 @@ class SeaGraph:
             self._cpred = np.zeros((0, 0), dtype=np.int32)
             return
         i, j = np.triu_indices(K, 1)
-        ok = ~_blocked(corners[i], corners[j], self._soft_tiles)
+        ok = ~_blocked(corners[i], corners[j], self._soft)
         w = np.hypot(*(corners[i[ok]] - corners[j[ok]]).T)
         graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([i[ok], j[ok]]), np.concatenate([j[ok], i[ok]]))),
                            shape=(K, K))
@@ -161,9 +143,9 @@ class SeaGraph:
             return out
         near = p_in | q_in
         if (~near).any():
-            out[~near] = ~_blocked(p[~near], q[~near], self._soft_tiles)
+            out[~near] = ~_blocked(p[~near], q[~near], self._soft)
         if near.any():
-            out[near] = ~_blocked(p[near], q[near], self._hard_tiles)
+            out[near] = ~_blocked(p[near], q[near], self.hard_test)
         return out
 
     def _to_corners(self, xy: np.ndarray, inside: np.ndarray) -> np.ndarray:
