@@ -388,14 +388,11 @@ def test_import_keep_out_refuses_with_a_422_naming_the_feature(client, body, loc
     assert words in d["msg"]
 
 
-def test_import_keep_out_of_another_format_needs_pyogrio(client):
-    from pierside.core.keepout_import import have_pyogrio
-
-    if have_pyogrio():
-        pytest.skip("pyogrio is installed here")
+def test_import_keep_out_of_a_file_gdal_cannot_read_is_a_422(client):
+    # pyogrio is a dependency: a GeoPackage that is not one is GDAL's refusal, in words, not a 500
     r = client.post("/api/tools/import-keep-out?filename=chart.gpkg", content=b"SQLite format 3\x00...")
-    assert r.status_code == 422
-    assert "pyogrio" in r.json()["detail"][0]["msg"]
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["msg"]
 
 
 # -- the OpenAPI document -------------------------------------------------------------------------
