@@ -15,6 +15,7 @@ import socket
 import struct
 import subprocess
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -211,21 +212,106 @@ class Dune:
 
 
 def start_vehicles(vehicles: list[tuple[int, str, float, float]], peer: str, mult: float,
-                   work: Path) -> list[subprocess.Popen]:
-    """One start-dune per (instance, vehicle, lon, lat), telemetry to `peer`, logs and work dirs in
-    `work`. The caller stops them with `stop_vehicles`, by their PIDs, whatever happens."""
+                   work: Path, more_peers: tuple[str, ...] = ()) -> list[subprocess.Popen]:
+    """One start-dune per (instance, vehicle, lon, lat), telemetry to `peer` (and `more_peers`, all
+    on loopback), logs and work dirs in `work`. The caller stops them with `stop_vehicles`, by their
+    PIDs, whatever happens."""
+    assert all(p.startswith("127.0.0.1:") for p in (peer, *more_peers)), "loopback only"
+    extra = [x for p in more_peers for x in ("--peer", p)]
     procs: list[subprocess.Popen] = []
     try:
         for k, name, lon, lat in vehicles:
             with open(work / f"dune-{k}.log", "wb") as log:
                 procs.append(subprocess.Popen(
-                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", peer,
+                    [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", peer, *extra,
                      "--lat", str(lat), "--lon", str(lon), "--mult", f"{mult:g}", "--workdir", str(work / f"run-{k}")],
                     stdout=log, stderr=subprocess.STDOUT))
     except BaseException:
         stop_vehicles(procs)
         raise
     return procs
+
+
+class Watch:
+    """A second, passive peer of the DUNE: what they said about their plans, in their own clocks.
+
+    A reader thread on its own loopback socket keeps, per IMC system, every PlanControl answer and
+    every PlanControlState change with the message's header timestamp (the vehicle's clock), so a test
+    can hold what Pierside reports against what DUNE said, with no code of Pierside's in between.
+    `abort(instance)` sends DUNE an IMC Abort from here, as another console would."""
+
+    OWN_ID = 0x4202
+    _PC, _PCS = imcpy.PlanControl().msg_id, imcpy.PlanControlState().msg_id
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.2)
+        self.address = f"127.0.0.1:{port}"
+        self.clock: dict[int, float] = {}  # src -> newest timestamp
+        self.answers: dict[int, list[tuple[float, str, str, str, str]]] = {}  # (ts, type, op, plan_id, info)
+        self.states: dict[int, list[tuple[float, str, str, str, str]]] = {}  # (ts, state, plan_id, man_id, outcome)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="dune-watch", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (TimeoutError, OSError):
+                continue
+            if len(data) < _HDR.size:
+                continue
+            _sync, mgid, _size, ts, src, *_ = _HDR.unpack_from(data)
+            if src == self.OWN_ID:
+                continue
+            self.clock[src] = max(self.clock.get(src, 0.0), ts)
+            if mgid not in (self._PC, self._PCS):
+                continue
+            m = imcpy.Packet.deserialize(data)
+            if m is None:
+                continue
+            if mgid == self._PC:
+                self.answers.setdefault(src, []).append((ts, m.type.name, m.op.name, m.plan_id, m.info))
+            else:
+                row = (ts, m.state.name, m.plan_id, m.man_id, m.last_outcome.name)
+                got = self.states.setdefault(src, [])
+                if not got or got[-1][1:] != row[1:]:
+                    got.append(row)
+
+    def answer(self, src: int, plan_prefix: str, info: str) -> float | None:
+        """The timestamp of the vehicle's first PlanControl SUCCESS to a START of a plan with this prefix
+        whose info is `info` ("plan loaded", "plan completed")."""
+        for ts, typ, op, plan_id, words in list(self.answers.get(src, [])):
+            if typ == "SUCCESS" and op == "START" and plan_id.startswith(plan_prefix) and words == info:
+                return ts
+        return None
+
+    def maneuvers(self, src: int, plan_prefix: str) -> list[tuple[float, str]]:
+        """(timestamp, man_id) of each maneuver the vehicle executed of that plan, in order."""
+        out: list[tuple[float, str]] = []
+        for ts, state, plan_id, man_id, _o in list(self.states.get(src, [])):
+            if state == "EXECUTING" and plan_id.startswith(plan_prefix) and man_id and (not out or out[-1][1] != man_id):
+                out.append((ts, man_id))
+        return out
+
+    def abort(self, instance: int, dst: int) -> None:
+        """IMC Abort to DUNE instance K (udp 127.0.0.1:6002+K), announced first as a console does."""
+        addr = ("127.0.0.1", 6002 + instance)
+        ann = imcpy.Announce()
+        ann.sys_name, ann.sys_type, ann.owner = "pierside-test-watch", imcpy.SystemType.CCU, 0xFFFF
+        ann.services = f"imc+udp://{self.address}/"
+        for msg in (ann, imcpy.Heartbeat(), imcpy.Abort()):
+            msg.src, msg.dst = self.OWN_ID, dst
+            msg.set_timestamp_now()
+            self.sock.sendto(bytes(imcpy.Packet.serialize(msg)), addr)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
 
 
 def stop_vehicles(procs: list[subprocess.Popen]) -> None:

@@ -2,13 +2,17 @@
 
 It sends from the port it listens on (as DUNE does) to its peers: EstimatedState (10 Hz: a fixed
 reference lat/lon plus x north / y east offsets, as DUNE), PlanControlState (10 Hz), VehicleState
-(5 Hz), an EntityList at start and on QUERY, optionally Announce and FuelLevel (1 Hz), and unused messages (a
-flood of ServoPosition-like noise the link must skip). PlanControl START loads the plan ("plan
+(5 Hz), GpsFix (2 Hz; `gps_valid`, `satellites`), an EntityList at start and on QUERY, optionally
+Announce and FuelLevel (1 Hz), and unused messages (a flood of ServoPosition-like noise the link must
+skip). Every message is stamped with the vehicle's own clock, which runs `clock_rate` times ours
+(default `mult`, as a DUNE at --mult does) from `clock_offset_s` off ours at start. PlanControl START loads the plan ("plan
 loaded", or FAILURE with `refuse` words, or no answer with `answer=False`) and runs its maneuvers
 in order with simple kinematics: straight lines at the maneuver's speed (Goto, ScheduledGoto,
 FollowPath points), loiter / station-keeping durations after the run to the point, a PopUp of
 `popup_s`, all sped up by `mult`; "plan completed" at the end. `fail_at` aborts the plan at that
-maneuver with `fail_words` (op mode ERROR, outcome FAILURE) as DUNE does. STOP stops it.
+maneuver with `fail_words` (op mode ERROR, outcome FAILURE) as DUNE does. STOP stops it. `Abort`
+does what DUNE does (measured): PlanControl FAILURE "got abort request from ..." to a running plan's
+START, op mode ERROR then SERVICE, outcome FAILURE, and the vehicle surfaces.
 
 Faults (seeded): `drop` (probability a datagram in or out is lost), `duplicate`, `reorder` (a
 datagram is held back and sent after the next one); `silent = True` stops it sending and hearing.
@@ -47,7 +51,8 @@ class VehicleStandIn:
                  answer: bool = True, refuse: str | None = None, fail_at: int | None = None,
                  fail_words: str = "Attitude: no valid altitude measurements", popup_s: float = 30.0,
                  noise_per_s: float = 200.0, port: int | None = None, fuel_pct: float | None = None,
-                 answer_delay_s: float = 0.0) -> None:
+                 answer_delay_s: float = 0.0, clock_rate: float | None = None, clock_offset_s: float = 0.0,
+                 gps_valid: bool = True, satellites: int = 9, mode: str = "SERVICE") -> None:
         assert all(h == "127.0.0.1" for h, _ in peers), "loopback only"
         self.name, self.imc_id, self.peers = name, imc_id, list(peers)
         self.mult, self.announce, self.entities = mult, announce, entities
@@ -56,7 +61,18 @@ class VehicleStandIn:
         self.fuel_pct = fuel_pct  # FuelLevel at 1 Hz when set (DUNE's Xplore simulation sends none)
         self.answer_delay_s = answer_delay_s  # a busy DUNE: runs the plan at once, says SUCCESS this much later
         self.starts_run = 0  # STARTs that (re)started the plan, as DUNE restarts it on each
+        self.clock_rate = float(mult if clock_rate is None else clock_rate)
+        self.clock_offset_s = float(clock_offset_s)
+        self._clock0 = (time.time(), time.monotonic())
+        self.gps_valid, self.satellites = gps_valid, satellites
+        self.aborts = 0
+        self.specs: list[tuple[float, Any]] = []  # (its clock, the PlanSpecification) of every START run
+        self.man_log: list[tuple[float, str]] = []  # (its clock, maneuver id or "completed") as it ran them
+        self.answer_start: Any = None  # the PlanControl START being run (its answers go to its sender)
         self.rng = random.Random(seed)
+        # the faults of the messages added later (GpsFix) draw from their own stream, so a seed gives the
+        # older messages the same losses it always gave them
+        self.rng_extra = random.Random(seed + 7919)
         self.drop = self.duplicate = self.reorder = 0.0
         self.silent = False
         self.port = port or free_udp_port()
@@ -69,7 +85,7 @@ class VehicleStandIn:
         self.psi = 0.0
         self.speed = 0.0
         self.state, self.plan_id, self.man_id, self.outcome = "READY", "", "", "NONE"
-        self.op_mode, self.last_error = "SERVICE", ""
+        self.op_mode, self.last_error = mode, ""
         self.mans: list[Any] = []
         self.mi = 0
         self.man_left_s = 0.0
@@ -98,16 +114,21 @@ class VehicleStandIn:
         lon = self.ref[1] + self.y / (R * math.cos(self.ref[0]))
         return math.degrees(lon), math.degrees(lat)
 
+    def vclock(self) -> float:
+        """The vehicle's clock now (what it stamps its messages with)."""
+        wall0, mono0 = self._clock0
+        return wall0 + self.clock_offset_s + self.clock_rate * (time.monotonic() - mono0)
+
     # -- sending ----------------------------------------------------------------------------------
-    def _send(self, msg: Any, dst: int = 0xFFFF) -> None:
+    def _send(self, msg: Any, dst: int = 0xFFFF, rng: random.Random | None = None) -> None:
         if self.silent:
             return
         msg.src, msg.src_ent, msg.dst, msg.dst_ent = self.imc_id, 0, dst, 0xFF
-        msg.set_timestamp_now()
-        self._send_raw(bytes(imcpy.Packet.serialize(msg)))
+        msg.timestamp = self.vclock()
+        self._send_raw(bytes(imcpy.Packet.serialize(msg)), rng)
 
-    def _send_raw(self, data: bytes) -> None:
-        rng = self.rng
+    def _send_raw(self, data: bytes, rng: random.Random | None = None) -> None:
+        rng = rng or self.rng
         if self.drop and rng.random() < self.drop:
             return
         copies = 2 if self.duplicate and rng.random() < self.duplicate else 1
@@ -149,6 +170,15 @@ class VehicleStandIn:
             v.op_mode = getattr(imcpy.VehicleState.OperationModeEnum, self.op_mode)
             v.last_error = self.last_error
             self._send(v)
+        if k % 5 == 3:
+            g = imcpy.GpsFix()
+            lon, lat = self.position()
+            g.lat, g.lon = math.radians(lat), math.radians(lon)
+            g.validity = 511 if (self.gps_valid and self.depth < 0.5) else 0x0003  # date and time only
+            g.type = imcpy.GpsFix.TypeEnum.STANDALONE
+            g.satellites = self.satellites if g.validity & 0x4 else 0
+            g.hdop, g.hacc = 0.9, 2.0
+            self._send(g, rng=self.rng_extra)
         if self.fuel_pct is not None and k % 10 == 5:
             f = imcpy.FuelLevel()
             f.value, f.confidence = self.fuel_pct, 90.0
@@ -171,6 +201,7 @@ class VehicleStandIn:
             return
         e = imcpy.EulerAngles()
         e.src, e.dst = self.imc_id, 0xFFFF
+        e.timestamp = self.vclock()
         raw = bytearray(imcpy.Packet.serialize(e))
         raw[2:4] = NOISE_ID.to_bytes(2, "little")  # an id the link must skip on its header alone
         for _ in range(n):
@@ -189,6 +220,22 @@ class VehicleStandIn:
         self.received[m.msg_name] += 1
         if m.msg_name == "EntityList" and int(m.op) == int(imcpy.EntityList.OperationEnum.QUERY):
             self._entity_list(m.src)
+        elif m.msg_name == "Abort":
+            self.aborts += 1
+            words = f"got abort request from system unknown - 0x{int(m.src):04X} @ 0xFF"
+            if self.state == "EXECUTING" and self.answer_start is not None:
+                self._plan_reply(self.answer_start, False, words)
+            self.state, self.outcome = ("BLOCKED", "FAILURE") if self.state == "EXECUTING" else (self.state,
+                                                                                                 self.outcome)
+            self.op_mode, self.last_error, self.man_id, self.speed = "ERROR", words, "", 0.0
+            self.mans, self.mi = [], 0  # and it surfaces (`_step`)
+
+            def serviced() -> None:
+                self.op_mode = "SERVICE"
+                if self.state == "BLOCKED":
+                    self.state = "READY"
+
+            threading.Timer(0.2, serviced).start()
         elif m.msg_name == "PlanControl" and int(m.type) == int(imcpy.PlanControl.TypeEnum.REQUEST):
             op = m.op.name
             self.requests.append((op, int(m.request_id), m.plan_id))
@@ -200,6 +247,7 @@ class VehicleStandIn:
                     self._plan_reply(m, False, self.refuse)
                     return
                 spec = m.arg
+                self.specs.append((self.vclock(), spec))
                 mans = {pm.maneuver_id: pm.data for pm in spec.maneuvers}
                 nxt = {t.source_man: t.dest_man for t in spec.transitions}
                 order, cur = [], spec.start_man_id
@@ -209,6 +257,7 @@ class VehicleStandIn:
                 self.mans, self.mi, self.plan_id = order, 0, spec.plan_id
                 self.state, self.outcome, self.op_mode, self.last_error = "EXECUTING", "NONE", "MANEUVER", ""
                 self.starts_run += 1
+                self.answer_start = m
                 if self.answer_delay_s > 0:
                     threading.Timer(self.answer_delay_s, self._plan_reply, (m, True, "plan loaded")).start()
                 else:
@@ -226,6 +275,7 @@ class VehicleStandIn:
     # -- kinematics ---------------------------------------------------------------------------------
     def _begin(self) -> None:
         if self.mi >= len(self.mans):
+            self.man_log.append((self.vclock(), "completed"))
             self.state, self.outcome, self.op_mode, self.man_id, self.speed = "READY", "SUCCESS", "SERVICE", "", 0.0
             done = imcpy.PlanControl()
             done.type, done.op, done.plan_id, done.info = (imcpy.PlanControl.TypeEnum.SUCCESS,
@@ -239,6 +289,7 @@ class VehicleStandIn:
             return
         mid, d = self.mans[self.mi]
         self.man_id = mid
+        self.man_log.append((self.vclock(), mid))
         self.targets = self._targets(d)
         name = d.msg_name
         self.man_left_s = float(getattr(d, "duration", 0)) if name in ("Loiter", "StationKeeping") else \
@@ -258,7 +309,10 @@ class VehicleStandIn:
 
     def _step(self, dt_s: float) -> None:
         if self.state != "EXECUTING":
+            if self.depth > 0:  # at the surface when not running a plan
+                self.depth = max(0.0, self.depth - dt_s * self.mult * 0.5)
             return
+        self.depth = 2.0  # a plan runs at 2 m (no GPS fix there)
         left = dt_s * self.mult
         while left > 1e-9 and self.state == "EXECUTING":
             if self.targets:

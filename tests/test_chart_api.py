@@ -409,3 +409,26 @@ def test_the_routes_and_their_models_are_in_the_openapi_document(client):
     assert "text/plain" in body
     fmt = [p for p in doc["paths"]["/api/tools/import-depth"]["post"]["parameters"] if p["name"] == "format"][0]
     assert fmt["required"] is True
+
+
+def test_a_plan_that_crosses_a_keep_out_area_drawn_since_is_not_dispatched(client):
+    """Issue 19, before dispatch: the mission's chart changed after planning (a keep-out area across
+    the planned route); the dispatch is refused naming the area, and a replan is dispatched."""
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    doc = {"name": "dispatch-chart", "vehicles": [{"id": "auv-1", "depot": [-8.7040, 41.1860], "speed_mps": 1.0,
+                                                    "battery_wh": 700, "payloads": ["camera"]}],
+           "tasks": [{"id": "cast-1", "type": "sample", "payload": "camera", "point": [-8.7040, 41.1806]}]}
+    mid = client.post("/api/missions", json=doc, headers=auth).json()["id"]
+    plan = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 3}, headers=auth).json()
+    assert plan["status"] == "solved"
+    wall = [[-8.7065, 41.1835], [-8.7015, 41.1835], [-8.7015, 41.1831], [-8.7065, 41.1831], [-8.7065, 41.1835]]
+    doc["keep_out"] = [{"id": "new-wall", "reason": "works", "area": {"type": "Polygon", "coordinates": [wall]}}]
+    assert client.put(f"/api/missions/{mid}", json=doc, headers=auth).status_code == 200
+    r = client.post(f"/api/plans/{plan['id']}/executions", json={"time_scale": 60, "seed": 1}, headers=auth)
+    assert r.status_code == 409, r.text
+    assert "new-wall" in r.json()["detail"] and "chart" in r.json()["detail"]
+    again = client.post(f"/api/missions/{mid}/plans", json={"engine": "fleet", "time_limit_s": 3}, headers=auth).json()
+    assert again["status"] == "solved"
+    r = client.post(f"/api/plans/{again['id']}/executions", json={"time_scale": 60, "seed": 1}, headers=auth)
+    assert r.status_code == 201, r.text
+    client.post(f"/api/executions/{r.json()['id']}/abort", headers=auth)

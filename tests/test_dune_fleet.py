@@ -146,11 +146,14 @@ def _until(cond, timeout: float, every: float = 0.5):
 
 
 def _heard(s: Server) -> dict[str, dict]:
-    """Every vehicle heard with a position and in SERVICE (not running a plan)."""
+    """Every vehicle heard with a position and in SERVICE (not running a plan), with a valid GPS fix and
+    its clock measured (right after a plan DUNE's fix may be invalid a few seconds: a pre-flight fail)."""
     def ready():
         sy = _systems(s)
         ok = all(n in sy and sy[n]["position"] and sy[n]["op_mode"] == "SERVICE"
-                 and sy[n]["plan"]["state"] != "EXECUTING" for n in NAMES.values())
+                 and sy[n]["plan"]["state"] != "EXECUTING" and (sy[n]["gps"] or {}).get("valid_pos")
+                 and sy[n]["gps"]["age_s"] < 3 and sy[n]["last_heard_s"] < 3 and sy[n]["clock_rate"]
+                 for n in NAMES.values())
         return sy if ok else None
     sy = _until(ready, 240.0)  # a run failed under load may leave a vehicle finishing its part
     assert sy, _get(s, "/api/systems")
@@ -171,8 +174,10 @@ def _plan(s: Server, mission: dict) -> dict:
 
 def _execute(s: Server, plan: dict) -> tuple[dict, list[str]]:
     """POST the execution as an operator would: DUNE's early refusal ("CPU usage is too high") is
-    answered by waiting and sending again; the vehicle's words are in the 409's detail."""
-    body = {"fleet": "imc", "vehicles": NAMES, "time_scale": MULT}
+    answered by waiting and sending again; the vehicle's words are in the 409's detail. The surveys
+    switch Multibeam and Sidescan, which DUNE's simulation lacks: pre-flight warnings, confirmed (no
+    time_scale: the vehicles' own clocks time the execution)."""
+    body = {"fleet": "imc", "vehicles": NAMES, "confirm_warnings": True, "confirmed_by": "test_dune_fleet"}
     refusals: list[str] = []
     for _ in range(8):
         status, ex, _ = s.request("POST", f"/api/plans/{plan['id']}/executions", body)

@@ -10,7 +10,8 @@
     pierside chart attach MISSION.json [--depth FILE] [--keep-out FILE] [--min-depth [VEHICLE=]M] -o OUT.json
     pierside serve
     pierside systems [--server URL]
-    pierside dispatch PLAN_ID --bind noptilus-1=lauv-noptilus-1 ... [--time-scale 5] [--server URL] [--token T]
+    pierside preflight PLAN_ID --bind noptilus-1=lauv-noptilus-1 ... [--server URL]
+    pierside dispatch PLAN_ID --bind noptilus-1=lauv-noptilus-1 ... [--confirm-warnings --confirmed-by NAME] [--server URL] [--token T]
 """
 
 from __future__ import annotations
@@ -396,17 +397,58 @@ def cmd_systems(a: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_dispatch(a: argparse.Namespace) -> int:
+def _bindings(binds: list[str]) -> dict[str, str] | None:
     vehicles: dict[str, str] = {}
-    for b in a.bind:
+    for b in binds:
         vid, sep, system = b.partition("=")
         if not sep or not vid or not system:
             print(f"pierside: --bind {b!r}: expected PLAN_VEHICLE=SYSTEM", file=sys.stderr)
-            return 2
+            return None
         vehicles[vid] = system
+    return vehicles
+
+
+def preflight_table(report: dict) -> str:
+    """The pre-flight checklist as an operator reads it: a line per vehicle and item."""
+    mark = {"pass": "ok", "warn": "WARN", "fail": "FAIL", "not_reported": "--"}
+    out = [f"pre-flight of plan {report['plan_id']} at {report['checked_at']}: {report['status'].upper()}"]
+    for v in report["vehicles"]:
+        out.append(f"{v['vehicle']} -> {v['system']}: {v['status']}")
+        for i in v["items"]:
+            out.append(f"  {mark.get(i['status'], i['status']):<5}{i['item']:<10}{i['message']}")
+    if report["failures"]:
+        out.append("refused: a failed item blocks the dispatch")
+    elif report["warnings"]:
+        out.append("warnings: dispatch with --confirm-warnings --confirmed-by NAME")
+    return "\n".join(out)
+
+
+def cmd_preflight(a: argparse.Namespace) -> int:
+    vehicles = _bindings(a.bind)
+    if vehicles is None:
+        return 2
+    code, answer = _request("POST", f"{a.server.rstrip('/')}/api/plans/{a.plan_id}/preflight", a.token,
+                            {"fleet": "imc", "vehicles": vehicles})
+    if code != 200 or not isinstance(answer, dict) or "vehicles" not in answer:
+        print(json.dumps(answer, indent=1) if not isinstance(answer, str) else answer)
+        return 1
+    print(json.dumps(answer, indent=1) if a.json else preflight_table(answer))
+    return {"pass": 0, "warn": 3}.get(answer["status"], 1)
+
+
+def cmd_dispatch(a: argparse.Namespace) -> int:
+    vehicles = _bindings(a.bind)
+    if vehicles is None:
+        return 2
     body: dict = {"fleet": "imc", "vehicles": vehicles}
     if a.time_scale is not None:
-        body["time_scale"] = a.time_scale
+        print("pierside: --time-scale is ignored for real vehicles: their own clocks time the execution",
+              file=sys.stderr)
+    if a.confirm_warnings:
+        if not a.confirmed_by:
+            print("pierside: --confirm-warnings needs --confirmed-by NAME", file=sys.stderr)
+            return 2
+        body.update(confirm_warnings=True, confirmed_by=a.confirmed_by)
     code, answer = _request("POST", f"{a.server.rstrip('/')}/api/plans/{a.plan_id}/executions", a.token, body)
     print(json.dumps(answer, indent=1) if not isinstance(answer, str) else answer)
     return 0 if code in (200, 201) else 1
@@ -473,11 +515,25 @@ def main(argv: list[str] | None = None) -> int:
     sy = sub.add_parser("systems", help="the IMC systems (real vehicles) a running server hears")
     sy.add_argument("--server", default=DEFAULT_SERVER)
     sy.set_defaults(fn=cmd_systems)
-    d = sub.add_parser("dispatch", help="run a stored plan on real vehicles over IMC")
+    pf = sub.add_parser("preflight", help="the pre-flight checklist of a stored plan on real vehicles "
+                                          "(exit 0 pass, 3 warnings, 1 a fail)")
+    pf.add_argument("plan_id")
+    pf.add_argument("--bind", action="append", default=[], metavar="VEHICLE=SYSTEM",
+                    help="bind a plan vehicle to an IMC system (repeat for each vehicle)")
+    pf.add_argument("--json", action="store_true", help="print the report as JSON")
+    pf.add_argument("--server", default=DEFAULT_SERVER)
+    pf.add_argument("--token", default=os.environ.get("PIERSIDE_OPERATOR_TOKEN"),
+                    help="token (default: PIERSIDE_OPERATOR_TOKEN; off loopback a reader's is needed)")
+    pf.set_defaults(fn=cmd_preflight)
+    d = sub.add_parser("dispatch", help="run a stored plan on real vehicles over IMC (after its pre-flight check)")
     d.add_argument("plan_id")
     d.add_argument("--bind", action="append", default=[], metavar="VEHICLE=SYSTEM",
                    help="bind a plan vehicle to an IMC system (repeat for each vehicle)")
-    d.add_argument("--time-scale", type=float, default=None, help="the vehicles' time multiplier (DUNE --mult)")
+    d.add_argument("--confirm-warnings", action="store_true",
+                   help="confirm the pre-flight warnings (pierside preflight lists them)")
+    d.add_argument("--confirmed-by", default=None, metavar="NAME", help="who confirms them (recorded)")
+    d.add_argument("--time-scale", type=float, default=None,
+                   help="ignored: real vehicles are timed by their own clocks (kept for old scripts)")
     d.add_argument("--server", default=DEFAULT_SERVER)
     d.add_argument("--token", default=os.environ.get("PIERSIDE_OPERATOR_TOKEN"),
                    help="operator token (default: PIERSIDE_OPERATOR_TOKEN)")

@@ -9,9 +9,10 @@ Two implementations satisfy `Fleet`:
 
 The executive never asks which one it has: it calls `dispatch` once, then `advance` on every
 tick, reads `drain_events`, the views and the records, and calls `switch_plan` (replan) and
-`hold` (abort). Times are fleet seconds since the execution started (plan time: a plan switched
-in at t starts its t = 0 there); for real vehicles that is wall-clock seconds times the
-vehicles' own time multiplier (1 at sea, DUNE's `--mult` on a simulated vehicle).
+`hold` (stop), `emergency_abort` (the emergency), and before dispatching real vehicles
+`preflight`. Times are fleet seconds since the execution started (plan time: a plan switched
+in at t starts its t = 0 there); for real vehicles those are each vehicle's own clock (the
+timestamps of its messages) since its dispatch, never our wall clock times a multiplier.
 
 A `FleetProvider`, handed to the executive when the app is built, makes the fleet of a new
 execution and rebuilds one from its snapshot after a restart.
@@ -60,12 +61,14 @@ class FleetOptions:
     """How an execution runs, as the operator asked for it."""
 
     kind: FleetKind = "sim"
-    time_scale: float = 60.0  # sim: simulated s per real s; imc: the vehicles' time multiplier
+    time_scale: float = 60.0  # sim: simulated s per real s; imc: not used (the vehicles' clocks time it)
     seed: int = 1
     sea: str = "realistic"
     timed: bool = False
     padding_s: float = 0.0
     bindings: dict[str, str] = field(default_factory=dict)  # imc: plan vehicle -> IMC system name
+    confirm_warnings: bool = False  # imc: the operator confirms the pre-flight warnings
+    confirmed_by: str | None = None  # imc: who did
 
 
 class Fleet(Protocol):
@@ -119,7 +122,26 @@ class Fleet(Protocol):
         ...
 
     async def hold(self, vehicles: set[str] | None = None) -> None:
-        """Abort: the named vehicles (all when None) stop where they are."""
+        """Stop: the named vehicles (all when None) stop their plan where they are."""
+        ...
+
+    async def emergency_abort(self, vehicles: set[str] | None = None) -> dict[str, str]:
+        """The emergency (imc: IMC Abort: the vehicle stops and surfaces) for the named vehicles (all
+        when None); per vehicle, what came of it in words."""
+        ...
+
+    async def preflight(self) -> Any:
+        """imc: the pre-flight checklist (`models.execution.PreflightReport`) of the plan and the
+        bindings, from the vehicles' own messages; None for a fleet with nothing to check."""
+        ...
+
+    def drain_alerts(self) -> list[dict[str, Any]]:
+        """Alerts since the last call, for the operator at once: {vehicle, message, threshold_s} (imc: a
+        part failed, a contact lost past its threshold)."""
+        ...
+
+    def clocks(self) -> dict[str, dict[str, Any]]:
+        """imc: each plan vehicle's clock ({system, rate, offset_s, dispatched_at, t_s}); {} otherwise."""
         ...
 
     def vehicle_views(self) -> dict[str, dict[str, Any]]: ...
@@ -152,6 +174,11 @@ class FleetProvider(Protocol):
     def create(self, plan: PlanDocument, mission: Mission, options: FleetOptions) -> Fleet:
         """A new fleet for `plan`; BindingError for bindings that do not fit (imc), ValueError for
         options out of range."""
+        ...
+
+    async def preflight(self, plan: PlanDocument, mission: Mission, options: FleetOptions) -> Any:
+        """imc: the pre-flight checklist of a dispatch (`models.execution.PreflightReport`), nothing
+        dispatched; BindingError for bindings that cannot be checked."""
         ...
 
     def restore(self, snapshot: dict[str, Any], plans: list[tuple[PlanDocument, Mission]],

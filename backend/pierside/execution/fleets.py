@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ..models.execution import PreflightReport
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
+from . import preflight
 from .fleet import Fleet, FleetKind, FleetOptions
 from .imc_fleet import ImcFleet
 from .imc_link import ImcLink
@@ -43,6 +45,11 @@ class Fleets:
             return ImcFleet(plan, mission, options, self._link())
         return FleetSimulator(plan, mission, sea=Sea(options.sea, options.seed), seed=options.seed,
                               timed=options.timed, padding_s=options.padding_s, dt=DEFAULT_DT_S)
+
+    async def preflight(self, plan: PlanDocument, mission: Mission, options: FleetOptions) -> PreflightReport:
+        """The pre-flight checklist of a dispatch to real vehicles (`preflight.check`); BindingError
+        for bindings that cannot be checked, ValueError without an IMC link."""
+        return await preflight.check(plan, mission, options, self._link())
 
     def restore(self, snapshot: dict[str, Any], plans: list[tuple[PlanDocument, Mission]],
                 options: FleetOptions) -> Fleet:

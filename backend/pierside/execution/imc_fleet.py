@@ -12,11 +12,25 @@ from then on `advance` folds in what the link received:
   or PlanControl "plan completed") -> that vehicle is done; every bound vehicle done -> `done`.
 - PlanControl FAILURE for the plan, last outcome FAILURE, or op_mode ERROR while executing ->
   `failure`, in the vehicle's own words (its PlanControl info or VehicleState last_error).
-- no datagram from a vehicle for `contact_lost_s` wall seconds -> notice `contact_lost` (and
-  `contact_regained` when it is heard again); the execution goes on (DUNE runs its plan alone).
+- no datagram from a vehicle for `contact_lost_s` seconds of our clock -> notice `contact_lost` and an
+  alert with its last position, its clock when last heard and how long ago (again every
+  CONTACT_REALERT_S of silence), `contact_regained` when it is heard again; the execution goes on
+  (DUNE runs its plan alone).
+- every bound vehicle is followed until its own part ended (completed, failed, stopped), whatever
+  the others do: a failed part is an alert at once (`drain_alerts`), `failure` says the first, and
+  `done` waits for every part.
 
-Fleet time: wall seconds since dispatch times `time_scale` (the vehicles' clock multiplier; 1 at
-sea, DUNE's --mult here). Battery: FuelLevel (percent of the mission's battery_wh) when the vehicle
+Fleet time: the vehicles' own clocks, never ours. Each vehicle's t = 0 (`_Bound.t0`) is the
+timestamp of its own answer that it took its part (PlanControl SUCCESS "plan loaded"; when that
+answer was lost, its first PlanControlState running the plan); a timed plan's is the origin its
+absolute times were written from: the vehicle's clock when the START went out, read from its
+messages (`ImcSystemState.vehicle_now`: its newest stamp moved on at its measured rate), and its
+ScheduledGoto arrivals are that clock plus the plan's seconds. A step starts and ends at the
+timestamp of the vehicle's message that says so, minus its t0; `t` is the furthest any bound
+vehicle's clock has gone since its t0. `time_scale` is not used (a real vehicle's clock runs x1, a
+simulated DUNE's at its --mult: either way its timestamps say it); only a snapshot written before
+the vehicles' clocks were kept (no t0) is still followed by wall seconds times its time_scale.
+Battery: FuelLevel (percent of the mission's battery_wh) when the vehicle
 sends it, else the plan's energy model: energy_wh of the steps done, pro rata of the running one.
 Payload settings whose entity label the vehicle does not list (EntityList) are kept in the plan
 (DUNE only warns "entity label ... not found" and runs the maneuver) and said before dispatch as
@@ -38,15 +52,19 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..core.geo import distance_m
+from ..models.execution import PreflightReport
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
 from . import imc_export, ledger
 from . import maneuvers as mv
+from . import preflight as pf
 from .fleet import BindingError, DispatchError, FleetKind, FleetOptions
 from .imc_link import ImcLink, LinkEvent
 from .simulator import StepRecord, discrepancy_table
 
-CONTACT_LOST_S = 10.0  # wall seconds without a datagram (DUNE sends tens per second)
+CONTACT_LOST_S = 10.0  # seconds of our clock without a datagram (DUNE sends tens per second)
+CONTACT_REALERT_S = 60.0  # a lost contact is said again as an alert every minute it lasts
+ABORT_DEADLINE_S = 5.0
 DISPATCH_DEADLINE_S = 15.0
 STOP_DEADLINE_S = 6.0
 ENTITY_WAIT_S = 2.0
@@ -80,6 +98,8 @@ class _Bound:
     contact_lost: bool = False
     words: str = ""
     failing: tuple[float, float] | None = None  # (fleet t, monotonic) of an outcome FAILURE awaiting its words
+    t0: float | None = None  # the vehicle's clock when it took its part: t = 0 of its part
+    contact_alerts: int = 0
 
 
 class ImcFleet:
@@ -103,6 +123,7 @@ class ImcFleet:
         self._energy: dict[tuple[int, int], float] = {}
         self._events: list[dict[str, Any]] = []
         self._notices: list[dict[str, Any]] = []
+        self._alerts: list[dict[str, Any]] = []
         self._failure: str | None = None
         self._t = 0.0
         self._seq = link.last_seq
@@ -196,16 +217,36 @@ class ImcFleet:
         busy = [self.bound[vid] for vid in sorted(b.vehicle for b in self.bound.values() if b.plan_id)]
         for b in busy:
             await self._check_entities(b)
-        at = self.clock()
-        specs = {b.vehicle: imc_export.plan_specification(plan, mission, b.vehicle, timed=self.options.timed,
-                                                          padding_s=self.options.padding_s, dispatch_at=at)
-                 for b in busy}
+        # each vehicle's clock as its spec is built, from its own timestamps: its plan's t = 0 (a timed
+        # plan's absolute times are in that clock). Built in a thread: a survey's maneuvers take ~0.2 s a
+        # vehicle here, seconds on a loaded machine, while the loop folds in what the vehicles say
+        systems = {b.vehicle: self.link.system_named(b.system) for b in busy}
+        at: dict[str, float] = {}
+
+        def build() -> dict[str, Any]:
+            out = {}
+            for b in busy:
+                s = systems[b.vehicle]
+                now = s.vehicle_now() if s is not None else None
+                at[b.vehicle] = now if now is not None else self.clock()
+                out[b.vehicle] = imc_export.plan_specification(plan, mission, b.vehicle, timed=self.options.timed,
+                                                               padding_s=self.options.padding_s,
+                                                               dispatch_at=at[b.vehicle])
+            return out
+
+        specs = await asyncio.to_thread(build)
         results = await asyncio.gather(*(self.link.start_plan(b.system, specs[b.vehicle],
                                                               deadline_s=self.dispatch_deadline_s) for b in busy))
         refused = [(b, res) for b, res in zip(busy, results, strict=True) if not res.ok]
         if not refused:
             for b, res in zip(busy, results, strict=True):
                 b.status = "active"
+                if b.t0 is None:  # its clock since its t0 is the execution's time, from now on
+                    # t = 0 of its part: when it took the plan, by its own answer's timestamp (a START
+                    # sent again, or answered late by a busy DUNE, starts it then, not when we sent it);
+                    # a timed plan's is the origin its absolute times were written from
+                    took = res.vehicle_ts if res.vehicle_ts is not None and not self.options.timed else at[b.vehicle]
+                    b.t0 = took - self._t
                 self._notice("dispatched", b, f"{b.plan_id}: {res.info}")
             return
         for b, res in refused:
@@ -249,7 +290,7 @@ class ImcFleet:
         needed: there is nothing to compute ahead)."""
         if self.dispatch_wall is None:
             return
-        self._t = max(self._t, (self.clock() - self.dispatch_wall) * self.time_scale)
+        self._t = max(self._t, self._clock_t())
         for ev in self.link.events_since(self._seq):
             self._seq = ev.seq
             for b in self.bound.values():
@@ -275,14 +316,44 @@ class ImcFleet:
                 self._notice("contact_lost", b, f"no IMC from {b.system} for {silent:.0f} s")
             elif silent <= self.contact_lost_s and b.contact_lost:
                 b.contact_lost = False
-                self._notice("contact_regained", b, f"{b.system} heard again")
+                b.contact_alerts = 0
+                self._notice("contact_regained", b, f"{b.system} heard again after {silent:.0f} s")
+            if b.contact_lost:
+                level = 1 + int((silent - self.contact_lost_s) // CONTACT_REALERT_S)
+                if level > b.contact_alerts:
+                    b.contact_alerts = level
+                    self._contact_alert(b, s, silent)
 
-    def _ev_t(self, ev: LinkEvent) -> float:
+    def _clock_t(self) -> float:
+        """The execution's time: the furthest a bound vehicle's clock went since its t0 (a snapshot of
+        before the vehicles' clocks were kept: wall seconds times its time_scale)."""
+        clocks = [s.clock_ts - b.t0 for b in self.bound.values() if b.t0 is not None and b.imc_id is not None
+                  and (s := self.link.systems.get(b.imc_id)) is not None and s.clock_ts is not None]
+        if clocks:
+            return max(clocks)
+        if any(b.t0 is not None for b in self.bound.values()) or self.dispatch_wall is None:
+            return self._t
+        return (self.clock() - self.dispatch_wall) * self.time_scale
+
+    def _ev_t(self, ev: LinkEvent, b: _Bound) -> float:
+        """When the event happened: its message's timestamp in the vehicle's clock, since its t0."""
         assert self.dispatch_wall is not None
+        if b.t0 is not None and ev.ts > 0:
+            return min(self._t, max(0.0, ev.ts - b.t0))
         return min(self._t, max(0.0, (ev.wall - self.dispatch_wall) * self.time_scale))
 
+    def _contact_alert(self, b: _Bound, s: Any, silent: float) -> None:
+        pos = b.last_pos or s.position
+        where = f"at [{pos[0]:.6f}, {pos[1]:.6f}]" if pos is not None else "at no known position"
+        when = ""
+        if s.clock_ts is not None and b.t0 is not None:
+            when = f" (t = {s.clock_ts - b.t0:.0f} s of its clock)"
+        self._alerts.append({"vehicle": b.vehicle, "threshold_s": self.contact_lost_s,
+                             "message": f"contact lost with {b.vehicle} ({b.system}): last heard {silent:.0f} s ago"
+                                        f"{when}, {where}; its part goes on alone"})
+
     def _on_event(self, b: _Bound, ev: LinkEvent) -> None:
-        d, te = ev.data, self._ev_t(ev)
+        d, te = ev.data, self._ev_t(ev, b)
         if ev.kind == "vehicle_state":
             if d["last_error"]:
                 b.words = d["last_error"]
@@ -381,6 +452,11 @@ class ImcFleet:
         if self._failure is None:
             self._failure = f"{b.vehicle} ({b.system}): {words}"
         self._notice("plan_failed", b, words)
+        others = [x.vehicle for x in self.bound.values() if x.status in ("active", "idle") and x is not b]
+        self._alerts.append({"vehicle": b.vehicle, "threshold_s": 0.0,
+                             "message": f"{b.vehicle} ({b.system}) failed its part: {words}"
+                                        + (f"; {', '.join(sorted(others))} followed to the end of "
+                                           + ("its part" if len(others) == 1 else "their parts") if others else "")})
 
     def _notice(self, kind: str, b: _Bound, message: str) -> None:
         self._notices.append({"kind": kind, "vehicle": b.vehicle, "system": b.system, "message": message,
@@ -392,6 +468,33 @@ class ImcFleet:
 
     def drain_notices(self) -> list[dict[str, Any]]:
         out, self._notices = self._notices, []
+        return out
+
+    def drain_alerts(self) -> list[dict[str, Any]]:
+        """Alerts the operator must see at once: a failed part, a contact lost past the threshold
+        ({vehicle, message, threshold_s})."""
+        out, self._alerts = self._alerts, []
+        return out
+
+    async def preflight(self) -> PreflightReport:
+        """The pre-flight checklist of this fleet's plan and bindings (`preflight.check`), with the
+        entity labels of the maneuvers built already."""
+        labels = {b.vehicle: sorted({st.entity for m in b.mans.values() for st in (*m.start_settings, *m.end_settings)})
+                  for b in self.bound.values() if b.plan_id}
+        return await pf.check(self.plan, self.mission, self.options, self.link, labels=labels)
+
+    def clocks(self) -> dict[str, dict[str, Any]]:
+        """Each bound vehicle's clock: its rate and offset against ours, its t0, its time since."""
+        out: dict[str, dict[str, Any]] = {}
+        for vid, b in self.bound.items():
+            s = self.link.systems.get(b.imc_id) if b.imc_id is not None else None
+            rate = s.clock_rate if s is not None else None
+            out[vid] = {"system": b.system, "rate": round(rate, 4) if rate is not None else None,
+                        "offset_s": round(s.clock_offset_s, 3) if s is not None and s.clock_offset_s is not None
+                        else None,
+                        "dispatched_at": round(b.t0, 3) if b.t0 is not None else None,
+                        "t_s": round(s.clock_ts - b.t0, 3) if s is not None and s.clock_ts is not None
+                        and b.t0 is not None else None}
         return out
 
     async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
@@ -417,6 +520,29 @@ class ImcFleet:
                 ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], self._t,
                                   self._events)
                 b.current, b.status = None, "aborted"
+
+    async def emergency_abort(self, vehicles: set[str] | None = None) -> dict[str, str]:
+        """The emergency: IMC `Abort` to each named bound vehicle (all when None), whatever its part's
+        state (DUNE stops, goes to ERROR then SERVICE and surfaces); its part ends `aborted` at once, so
+        the FAILURE DUNE answers the plan with is not taken as the part's failure. Returns, per vehicle,
+        what came of it in words (the vehicle's own when it said so)."""
+        named = [b for b in self.bound.values() if vehicles is None or b.vehicle in vehicles]
+        for b in named:
+            if b.status == "active":
+                ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], self._t,
+                                  self._events)
+                b.current, b.status, b.failing = None, "aborted", None
+            elif b.status == "idle":
+                b.status = "aborted"
+        results = await asyncio.gather(*(self.link.abort(b.system, deadline_s=ABORT_DEADLINE_S) for b in named))
+        out: dict[str, str] = {}
+        for b, res in zip(named, results, strict=True):
+            if res.taken:
+                out[b.vehicle] = f"Abort taken by {b.system}: {res.info}"
+            else:
+                out[b.vehicle] = f"Abort sent to {b.system}, not confirmed: {res.info}"
+                self._notice("vehicle_error", b, f"Abort: {res.info}")
+        return out
 
     # -- views ----------------------------------------------------------------------------------
     def _energy_used(self, vid: str) -> float:
@@ -529,7 +655,8 @@ class ImcFleet:
                                 "current": list(b.current) if b.current is not None else None,
                                 "man_id": b.man_id, "seen_executing": b.seen_executing, "held": sorted(b.held),
                                 "delivered": sorted(b.delivered), "distance_m": b.distance_m,
-                                "last_pos": list(b.last_pos) if b.last_pos else None, "words": b.words}
+                                "last_pos": list(b.last_pos) if b.last_pos else None, "words": b.words,
+                                "t0": b.t0}
                           for vid, b in self.bound.items()},
             },
         }
@@ -599,6 +726,7 @@ class ImcFleet:
             b.man_id, b.seen_executing = d.get("man_id", ""), bool(d.get("seen_executing"))
             b.held, b.delivered = set(d.get("held", [])), set(d.get("delivered", []))
             b.distance_m, b.words = float(d.get("distance_m", 0.0)), d.get("words", "")
+            b.t0 = float(d["t0"]) if d.get("t0") is not None else None
             b.last_pos = tuple(d["last_pos"]) if d.get("last_pos") else None  # type: ignore[assignment]
             b.restored = True
         fleet._seq = 0  # everything the (new) link heard since it started is news to this fleet

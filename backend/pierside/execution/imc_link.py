@@ -3,15 +3,30 @@
 What is taken: datagrams from the configured peers only (host and source port: DUNE sends from
 the port it listens on, measured: a vehicle on udp 6005 sends from 127.0.0.1:6005), and of those
 only the messages used (`USED`): Announce, EstimatedState, PlanControlState, VehicleState,
-PlanControl, EntityList, FuelLevel, LogBookEntry. Everything else is dropped on its 20-byte
+PlanControl, EntityList, FuelLevel, GpsFix, LogBookEntry. Everything else is dropped on its 20-byte
 header (sync 0xFE54, mgid, size, timestamp, src, src_ent, dst, dst_ent; little endian) without
 being decoded. Our own messages echoed back by a vehicle (src == our id) are dropped too.
+
+The vehicle's clock: every datagram's header timestamp is the vehicle's own clock (DUNE stamps
+each message as it sends it). The reader keeps, per system, the latest timestamp and when it was
+received; from those the link knows the vehicle's clock now (`ImcSystemState.vehicle_now`), how far
+it is from ours (`clock_offset_s`) and its rate against ours (`clock_rate`, over up to 30 s of
+samples: 1 for a real vehicle, DUNE's `--mult` for a simulated one, measured 9.999 at x10). Every
+`LinkEvent` carries the timestamp of the message that made it (`ts`): an execution on real
+vehicles is timed by these, never by our wall clock. A timestamp older than the newest one seen
+(our own Heartbeat echoed back, 50-70 s behind a DUNE at x10) never moves the clock back. When
+each datagram came is the kernel's stamp (SO_TIMESTAMPNS, Linux), not when the reader got to it:
+on a loaded machine the reader falls behind by up to a second or so, which at x10 would be 10 s of
+the vehicle's clock in its rate and its "now" (measured: a rate of 8.85 for 10 with the reader's
+own times at load 21 on 2 cores).
 
 What is sent, only to the peers: `Announce` (sys_name "pierside", CCU) at start and every 10 s;
 a `Heartbeat` at 1 Hz to every peer (NEPTUS beats to every system it holds a connection with;
 the peers are exactly those here); `EntityList` QUERY to a system whose entity list was not heard
 (every 5 s until it is); `PlanControl` REQUEST START/STOP with a fresh request id, re-sent every
-1.5 s until the vehicle's SUCCESS or FAILURE with that request id, or the deadline.
+1.5 s until the vehicle's SUCCESS or FAILURE with that request id, or the deadline; `Abort` (the
+emergency: DUNE stops its plan, goes to ERROR then SERVICE, and surfaces), re-sent every 0.5 s
+until the vehicle says it took it or the deadline.
 
 Names: a system is named by its `Announce` sys_name. DUNE's UDP transport here does not forward
 Announce to its static destinations (measured: 0 Announce among 156,695 datagrams in 20 s from
@@ -47,6 +62,7 @@ import random
 import re
 import socket
 import struct
+import sys
 import threading
 import time
 from collections import deque
@@ -63,11 +79,18 @@ SYNC = 0xFE54
 BROADCAST = 0xFFFF
 ID_ANNOUNCE, ID_HEARTBEAT, ID_ENTITY_LIST = 151, 150, 5
 ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE = 350, 560, 500
-ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK = 559, 279, 103
+ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK, ID_GPS_FIX, ID_ABORT = 559, 279, 103, 253, 550
 USED = frozenset({ID_ANNOUNCE, ID_ENTITY_LIST, ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE,
-                  ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK})
+                  ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK, ID_GPS_FIX})
 DEDUPED = frozenset({ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE})  # repeated ~29/s unchanged
 ESTIMATED_STATE_MIN_S = 0.2  # decode at most 5 EstimatedState per second per system
+GPS_FIX_MIN_S = 1.0  # and one GpsFix a second (DUNE sends 10 a second)
+THROTTLED = {ID_ESTIMATED_STATE: ESTIMATED_STATE_MIN_S, ID_GPS_FIX: GPS_FIX_MIN_S}
+CLOCK_SAMPLE_EVERY_S = 1.0  # one (received, vehicle clock) sample a second per system
+CLOCK_SAMPLES = 31  # the rate over the last 30 s
+CLOCK_RATE_MIN_SPAN_S = 4.0  # a rate is said only over at least this much of our clock (4 intervals)
+ABORT_RESEND_S = 0.5
+ABORT_WORDS_WAIT_S = 1.0  # out of EXECUTING, its words ("got abort request ...") may come this much later
 BATCH_S = 0.05
 ANNOUNCE_EVERY_S = 10.0
 HEARTBEAT_EVERY_S = 1.0
@@ -76,6 +99,17 @@ RETRY_EVERY_S = 1.5
 TAKEN_GRACE_S = 3.0  # a START seen executing (PlanControlState) this long after the last send has taken
 EVENTS_KEPT = 20_000
 RCVBUF_BYTES = 4 * 1024 * 1024
+SO_TIMESTAMPNS = 35  # Linux: the kernel's receive time of each datagram (SCM_TIMESTAMPNS, a timespec)
+_TIMESPEC = struct.Struct("qq")
+
+
+def _kernel_time(ancdata: list[tuple[int, int, bytes]]) -> float | None:
+    """The kernel's receive time (Unix s) in a recvmsg's ancillary data, when there."""
+    for level, kind, data in ancdata:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            sec, ns = _TIMESPEC.unpack_from(data)
+            return sec + ns * 1e-9
+    return None
 
 # the public IMC addresses of the LSTS vehicles that DUNE ships configurations for (IMC_Addresses)
 KNOWN_SYSTEMS = {
@@ -127,6 +161,20 @@ class PlanState:
 
 
 @dataclass
+class GpsState:
+    """The system's last GpsFix (decoded at most once a second)."""
+
+    valid_pos: bool
+    validity: int  # GpsFix validity bits (VALID_POS = 0x0004)
+    fix_type: str  # STANDALONE | DIFFERENTIAL | DEAD_RECKONING | MANUAL_INPUT | SIMULATION
+    satellites: int
+    hdop: float | None  # None when the fix does not say it (validity without VALID_HDOP)
+    hacc_m: float | None
+    position: tuple[float, float] | None  # (lon, lat) degrees
+    received: float  # time.monotonic()
+
+
+@dataclass
 class ImcSystemState:
     """What Pierside knows of one IMC system (by its id)."""
 
@@ -144,13 +192,46 @@ class ImcSystemState:
     op_mode: str | None = None
     last_error: str | None = None
     plan: PlanState = field(default_factory=PlanState)
+    plan_started_ts: float | None = None  # its clock when its PlanControlState first showed the current plan running
     entities: dict[str, int] | None = None  # label -> entity id (EntityList)
     fuel_pct: float | None = None
     fuel_confidence: float | None = None
+    fuel_at: float | None = None  # time.monotonic() of the last FuelLevel
+    gps: GpsState | None = None
     entity_query_at: float = -1e9
+    # the vehicle's clock: the newest header timestamp heard and when (monotonic) it came
+    clock_ts: float | None = None
+    clock_at: float = 0.0
+    clock_offset_s: float | None = None  # its clock minus ours when that datagram came
+    clock_samples: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=CLOCK_SAMPLES))
 
     def last_heard_s(self, now: float | None = None) -> float:
         return max(0.0, (time.monotonic() if now is None else now) - self.last_heard)
+
+    @property
+    def clock_rate(self) -> float | None:
+        """Its clock's seconds per second of ours: the median of the rates over each second of the
+        last 30 (None until heard over CLOCK_RATE_MIN_SPAN_S). The median, because a DUNE just started
+        (or starved of CPU) sends some messages late with their earlier stamps: measured here, the first
+        second after a start at x10 ran 10.18, every later one 10.00, and a rate over the first 2 s
+        10.09, over 30 s 10.006."""
+        smp = list(self.clock_samples)
+        if len(smp) < 5 or smp[-1][0] - smp[0][0] < CLOCK_RATE_MIN_SPAN_S:
+            return None
+        rates = sorted((b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(smp, smp[1:], strict=False)
+                       if b[0] > a[0])
+        if not rates:
+            return None
+        mid = len(rates) // 2
+        return rates[mid] if len(rates) % 2 else 0.5 * (rates[mid - 1] + rates[mid])
+
+    def vehicle_now(self, now: float | None = None) -> float | None:
+        """The vehicle's clock now (Unix seconds as it counts them): its newest timestamp, moved on by
+        its rate (1 until measured) for the time since it came. None when nothing was heard."""
+        if self.clock_ts is None:
+            return None
+        since = max(0.0, (time.monotonic() if now is None else now) - self.clock_at)
+        return self.clock_ts + (self.clock_rate or 1.0) * since
 
 
 @dataclass(frozen=True)
@@ -162,6 +243,7 @@ class LinkEvent:
     kind: str  # plan_state | plan_control | vehicle_state
     wall: float  # the link's clock when it was received
     data: dict[str, Any]
+    ts: float = 0.0  # the vehicle's clock: the header timestamp of the message that made it
 
 
 @dataclass(frozen=True)
@@ -171,6 +253,15 @@ class CommandResult:
     request_id: int
     attempts: int
     answered: bool
+    vehicle_ts: float | None = None  # the answer's timestamp (the vehicle's clock), when it answered
+
+
+@dataclass(frozen=True)
+class AbortResult:
+    sent: int  # Abort messages sent
+    taken: bool  # the vehicle said so (its words below) or left EXECUTING
+    info: str
+    vehicle_ts: float | None = None
 
 
 class ImcLink:
@@ -195,7 +286,7 @@ class ImcLink:
         self._tasks: list[asyncio.Task[None]] = []
         self._events: deque[LinkEvent] = deque(maxlen=EVENTS_KEPT)
         self._seq = 0
-        self._pending: dict[tuple[int, int], asyncio.Future[tuple[bool, str]]] = {}
+        self._pending: dict[tuple[int, int], asyncio.Future[tuple[bool, str, float]]] = {}
         self._request_id = random.Random().randrange(1, 60000)
         self.commanded: set[int] = set()  # systems a plan was sent to (for the record)
 
@@ -210,6 +301,11 @@ class ImcLink:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         sock.bind(self.bind)
         sock.settimeout(0.2)  # the reader wakes up to see a close
+        self._kernel_stamps = False
+        if sys.platform.startswith("linux"):
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self._kernel_stamps = True
         self._sock = sock
         self._stop.clear()
         self._thread = threading.Thread(target=self._reader, name="imc-reader", daemon=True)
@@ -295,7 +391,7 @@ class ImcLink:
         if arg is not None:
             msg.arg = arg
         key = (sysinfo.imc_id, rid)
-        fut: asyncio.Future[tuple[bool, str]] = self._loop.create_future()
+        fut: asyncio.Future[tuple[bool, str, float]] = self._loop.create_future()
         self._pending[key] = fut
         self.commanded.add(sysinfo.imc_id)
         end = time.monotonic() + deadline_s
@@ -315,21 +411,61 @@ class ImcLink:
                 if left <= 0:
                     break
                 try:
-                    ok, info = await asyncio.wait_for(asyncio.shield(fut), min(RETRY_EVERY_S, left))
-                    return CommandResult(ok, info, rid, attempts, True)
+                    ok, info, ts = await asyncio.wait_for(asyncio.shield(fut), min(RETRY_EVERY_S, left))
+                    return CommandResult(ok, info, rid, attempts, True, ts)
                 except TimeoutError:
                     if taken and time.monotonic() - sent_at > TAKEN_GRACE_S:
                         # the vehicle runs the plan (its PlanControlState says so) but its SUCCESS
                         # was lost or is late: it has the plan, waiting out the deadline would
                         # fail a dispatch that took (and leave the vehicle running it unowned)
                         return CommandResult(True, f"executing {plan_id} (PlanControlState; the SUCCESS "
-                                                   "did not come)", rid, attempts, True)
+                                                   "did not come)", rid, attempts, True, sysinfo.plan_started_ts)
                     if time.monotonic() >= end:
                         break
         finally:
             self._pending.pop(key, None)
         return CommandResult(False, f"no answer from {system_name} in {deadline_s:g} s ({attempts} tries)",
                              rid, attempts, False)
+
+    async def abort(self, system_name: str, *, deadline_s: float = 5.0) -> AbortResult:
+        """IMC `Abort` to the system: the emergency. DUNE stops the plan at once (PlanControl FAILURE
+        "got abort request from ..." to the plan's START, PlanControlState BLOCKED then READY with
+        outcome FAILURE), goes to ERROR then SERVICE and surfaces (measured: 2 m to the surface in 35 s
+        of its clock). Abort has no answer of its own: it is re-sent every ABORT_RESEND_S until the
+        vehicle's words say it took it (a VehicleState or PlanControl naming the abort) or it is seen
+        out of EXECUTING, or the deadline."""
+        s = self.system_named(system_name)
+        if s is None or self._loop is None:
+            return AbortResult(0, False, f"{system_name} is not heard")
+        since = self._seq
+        was_running = s.plan.state in ("INITIALIZING", "EXECUTING")
+        self.commanded.add(s.imc_id)
+        end = time.monotonic() + deadline_s
+        sent = 0
+        left_at: float | None = None  # when it was seen out of EXECUTING (its words may come a moment later)
+        while True:
+            if left_at is None and self._send(imcpy.Abort(), s.imc_id, s.address):
+                sent += 1
+            step_end = min(end, time.monotonic() + ABORT_RESEND_S)
+            while time.monotonic() < step_end:
+                await asyncio.sleep(0.05)
+                for ev in self.events_since(since):
+                    if ev.imc_id != s.imc_id:
+                        continue
+                    words = ev.data.get("last_error") or ev.data.get("info") or ""
+                    if "abort" in words.lower():
+                        return AbortResult(sent, True, words, ev.ts)
+                if left_at is None and was_running and s.plan.state not in ("INITIALIZING", "EXECUTING"):
+                    left_at = time.monotonic()
+                if left_at is not None and time.monotonic() - left_at > ABORT_WORDS_WAIT_S:
+                    return AbortResult(sent, True, f"left EXECUTING (PlanControlState {s.plan.state})", s.clock_ts)
+            if time.monotonic() >= end:
+                break
+        if left_at is not None:
+            return AbortResult(sent, True, f"left EXECUTING (PlanControlState {s.plan.state})", s.clock_ts)
+        why = "its words did not come" if sent else "it could not be sent"
+        return AbortResult(sent, False, f"no sign that {system_name} took the Abort in {deadline_s:g} s "
+                                        f"({sent} sent; {why})")
 
     # -- sending --------------------------------------------------------------------------------
     def _send(self, msg: Any, dst: int, address: str | tuple[str, int]) -> bool:
@@ -410,12 +546,19 @@ class ImcLink:
         stats = self.stats
         last_payload: dict[tuple[int, int], bytes] = {}
         last_es: dict[int, float] = {}
-        heard: dict[int, tuple[str, float]] = {}
-        batch: list[tuple[int, int, float, dict[str, Any]]] = []
+        # src -> (address, received, newest ts, its datagram's ancillary data (the kernel's stamp, read on
+        # the loop once a batch), when it was read (monotonic))
+        heard: dict[int, tuple[str, float, float, Any, float]] = {}
+        batch: list[tuple[int, int, float, float, dict[str, Any]]] = []
         last_flush = time.monotonic()
+        stamps = self._kernel_stamps
+        anc: list[tuple[int, int, bytes]] = []
         while not self._stop.is_set():
             try:
-                data, addr = sock.recvfrom(65535)
+                if stamps:
+                    data, anc, _flags, addr = sock.recvmsg(65535, 64)
+                else:
+                    data, addr = sock.recvfrom(65535)
             except TimeoutError:
                 data, addr = b"", None
             except OSError:
@@ -432,19 +575,23 @@ class ImcLink:
                 elif len(data) < 22:
                     stats["malformed"] += 1
                 else:
-                    sync, mgid, size, _ts, src, _se, _dst, _de = unpack(data)
+                    sync, mgid, size, ts, src, _se, _dst, _de = unpack(data)
                     if sync != SYNC or size + 22 != len(data):
                         stats["malformed"] += 1
                     elif src == own:
                         stats["own_echo"] += 1
                     else:
-                        heard[src] = (f"{addr[0]}:{addr[1]}", now)
+                        prev = heard.get(src)
+                        if prev is None or ts >= prev[2]:
+                            heard[src] = (f"{addr[0]}:{addr[1]}", now, ts, anc if stamps else None, now)
+                        else:  # an older stamp (a relayed or echoed message) never moves the clock back
+                            heard[src] = (prev[0], now, prev[2], prev[3], prev[4])
                         if mgid not in used:
                             stats["skipped"] += 1
                         else:
                             item = self._filter_decode(mgid, src, data, now, last_payload, last_es)
                             if item is not None:
-                                batch.append((src, mgid, self.clock(), item))
+                                batch.append((src, mgid, self.clock(), ts, item))
                                 urgent = mgid == ID_PLAN_CONTROL
             if (batch or heard) and (urgent or now - last_flush >= BATCH_S):
                 try:
@@ -464,11 +611,12 @@ class ImcLink:
                 stats["deduped"] += 1
                 return None
             last_payload[(src, mgid)] = payload
-        elif mgid == ID_ESTIMATED_STATE:
-            if now - last_es.get(src, -1e9) < ESTIMATED_STATE_MIN_S:
+        elif mgid in THROTTLED:
+            key = (src << 16) | mgid
+            if now - last_es.get(key, -1e9) < THROTTLED[mgid]:
                 stats["deduped"] += 1
                 return None
-            last_es[src] = now
+            last_es[key] = now
         try:
             m = imcpy.Packet.deserialize(data)
             out = _to_dict(mgid, m)
@@ -479,27 +627,43 @@ class ImcLink:
         return out
 
     # -- on the loop ------------------------------------------------------------------------------
-    def _apply(self, batch: list[tuple[int, int, float, dict[str, Any]]], heard: dict[int, tuple[str, float]]) -> None:
+    def _apply(self, batch: list[tuple[int, int, float, float, dict[str, Any]]],
+               heard: dict[int, tuple[str, float, float, Any, float]]) -> None:
         try:
-            for src, (addr, at) in heard.items():
+            mono, wall, unix = time.monotonic(), self.clock(), time.time()
+            for src, (addr, at, ts, anc, ts_at) in heard.items():
                 s = self.systems.get(src)
                 if s is None:
                     name, origin = (KNOWN_SYSTEMS[src], "table") if src in KNOWN_SYSTEMS else (f"imc-0x{src:04x}", "id")
                     s = self.systems[src] = ImcSystemState(imc_id=src, name=name, address=addr, last_heard=at,
                                                            name_from=origin)
                 s.address, s.last_heard = addr, max(s.last_heard, at)
-            for src, mgid, wall, d in batch:
+                came = _kernel_time(anc) if anc else None
+                if came is not None:  # the kernel's time it came, on our monotonic clock
+                    ts_at = min(ts_at, mono - (unix - came))
+                self._clock(s, ts, ts_at, mono, wall)
+            for src, mgid, wall_at, ts, d in batch:
                 s = self.systems.get(src)
                 if s is not None:
-                    self._fold(s, mgid, wall, d)
+                    self._fold(s, mgid, wall_at, d, ts)
         except Exception:  # a bug here must not take the loop's callback machinery down
             log.exception("IMC update failed")
 
-    def _event(self, s: ImcSystemState, kind: str, wall: float, data: dict[str, Any]) -> None:
-        self._seq += 1
-        self._events.append(LinkEvent(self._seq, s.imc_id, kind, wall, data))
+    @staticmethod
+    def _clock(s: ImcSystemState, ts: float, at: float, mono: float, wall: float) -> None:
+        """The vehicle's clock from its newest stamp `ts`, received at `at` (monotonic)."""
+        if not (math.isfinite(ts) and ts > 0) or (s.clock_ts is not None and ts < s.clock_ts):
+            return
+        s.clock_ts, s.clock_at = ts, at
+        s.clock_offset_s = ts - (wall - (mono - at))  # our clock when it came
+        if not s.clock_samples or at - s.clock_samples[-1][0] >= CLOCK_SAMPLE_EVERY_S:
+            s.clock_samples.append((at, ts))
 
-    def _fold(self, s: ImcSystemState, mgid: int, wall: float, d: dict[str, Any]) -> None:
+    def _event(self, s: ImcSystemState, kind: str, wall: float, data: dict[str, Any], ts: float = 0.0) -> None:
+        self._seq += 1
+        self._events.append(LinkEvent(self._seq, s.imc_id, kind, wall, data, ts))
+
+    def _fold(self, s: ImcSystemState, mgid: int, wall: float, d: dict[str, Any], ts: float = 0.0) -> None:
         if mgid == ID_ESTIMATED_STATE:
             lat, lon = displace(d["lat"], d["lon"], d["x"], d["y"])
             s.position = (round(lon, 7), round(lat, 7))
@@ -513,26 +677,37 @@ class ImcLink:
                           eta_s=float(d["eta"]) if d["eta"] >= 0 else None, last_outcome=d["outcome"])
             old = s.plan
             s.plan = p
+            running = ("INITIALIZING", "EXECUTING")
+            if p.state in running and (old.state not in running or old.plan_id != p.plan_id):
+                s.plan_started_ts = ts
             if (old.state, old.plan_id, old.man_id, old.last_outcome) != (p.state, p.plan_id, p.man_id, p.last_outcome):
                 self._event(s, "plan_state", wall, {"state": p.state, "plan_id": p.plan_id, "man_id": p.man_id,
-                                                    "outcome": p.last_outcome})
+                                                    "outcome": p.last_outcome}, ts)
         elif mgid == ID_VEHICLE_STATE:
             old_mode, old_err = s.op_mode, s.last_error
             s.op_mode, s.last_error = d["op_mode"], d["last_error"] or None
             if (old_mode, old_err) != (s.op_mode, s.last_error):
-                self._event(s, "vehicle_state", wall, {"op_mode": s.op_mode, "last_error": s.last_error})
+                self._event(s, "vehicle_state", wall, {"op_mode": s.op_mode, "last_error": s.last_error}, ts)
         elif mgid == ID_PLAN_CONTROL:
             if d["type"] in ("SUCCESS", "FAILURE"):
                 fut = self._pending.get((s.imc_id, d["request_id"]))
                 if fut is not None and not fut.done():
-                    fut.set_result((d["type"] == "SUCCESS", d["info"]))
+                    fut.set_result((d["type"] == "SUCCESS", d["info"], ts))
             if d["type"] != "REQUEST":
-                self._event(s, "plan_control", wall, d)
+                self._event(s, "plan_control", wall, d, ts)
         elif mgid == ID_ENTITY_LIST:
             if d["op"] == "REPORT":
                 s.entities = d["entities"]
         elif mgid == ID_FUEL_LEVEL:
             s.fuel_pct, s.fuel_confidence = round(d["value"], 2), round(d["confidence"], 2)
+            s.fuel_at = time.monotonic()
+        elif mgid == ID_GPS_FIX:
+            v = d["validity"]
+            pos = (round(math.degrees(d["lon"]), 7), round(math.degrees(d["lat"]), 7)) if v & 0x0004 else None
+            s.gps = GpsState(valid_pos=bool(v & 0x0004), validity=v, fix_type=d["type"], satellites=d["satellites"],
+                             hdop=round(d["hdop"], 2) if v & 0x0080 else None,
+                             hacc_m=round(d["hacc"], 2) if v & 0x0020 else None, position=pos,
+                             received=time.monotonic())
         elif mgid == ID_ANNOUNCE:
             if d["sys_name"]:
                 s.name, s.name_from = d["sys_name"], "announce"
@@ -582,6 +757,9 @@ def _to_dict(mgid: int, m: Any) -> dict[str, Any]:
                 "entities": ents}
     if mgid == ID_FUEL_LEVEL:
         return {"value": float(m.value), "confidence": float(m.confidence)}
+    if mgid == ID_GPS_FIX:
+        return {"validity": int(m.validity), "type": m.type.name, "satellites": int(m.satellites),
+                "hdop": float(m.hdop), "hacc": float(m.hacc), "lat": float(m.lat), "lon": float(m.lon)}
     if mgid == ID_ANNOUNCE:
         return {"sys_name": m.sys_name, "sys_type": m.sys_type.name}
     if mgid == ID_LOGBOOK:

@@ -7,8 +7,10 @@ when the app is built: the `Planner`, the store, the `Publisher` (the bus), the 
 
 One asyncio task per running execution moves the fleet's clock on so that `time_scale` fleet
 seconds pass per real second (`Fleet.advance`, at most ~25 ms of work per 50 ms tick, so a busy
-simulation slips rather than starving the server; the slip is reported as `lag_s`). Everything
-it says is a `models.execution` message on the bus topic `execution:<id>`:
+simulation slips rather than starving the server; the slip is reported as `lag_s`). Real vehicles
+(fleet imc) are timed by their own clocks instead: `time_scale` is not used for them (the view
+says null) and `lag_s` is 0. Everything it says is a `models.execution` message on the bus topic
+`execution:<id>`:
 
 - `state`: the vehicles and the fleet's time, every 2 s of fleet time but at most 5 times per
   real second (a modem's rate, and what a console can draw);
@@ -16,9 +18,15 @@ it says is a `models.execution` message on the bus topic `execution:<id>`:
   abandoned (abort, replan, empty battery); also `replanned`, `replan_failed`, `battery_empty`;
 - `alert`: a vehicle's predicted delay (its remaining steps at the durations seen so far in this
   execution, the robustness priors until there are 3 of a kind) passed the operator's threshold
-  `alert_delay_s` (again at 2x, 3x, ...); `proposal`: a replan ready to look at;
+  `alert_delay_s` (again at 2x, 3x, ...); on real vehicles also at once when a vehicle's part failed
+  (which vehicle, in its words) and when a contact is lost past its threshold (its last position, how
+  long ago); `proposal`: a replan ready to look at;
+- `event` `preflight` (the checklist it was dispatched on, who confirmed its warnings), `stopped`
+  (the operator stopped a vehicle's plan), `emergency_abort` (the operator aborted it: IMC Abort);
 - `vehicle`: what a real vehicle's link said (dispatched, failed, contact lost, ...);
-- `done`: the execution ended (done, aborted, failed), with the discrepancy table.
+- `done`: the execution ended (done, aborted, failed), with the discrepancy table. It ends when
+  every vehicle's part ended (completed, failed, stopped), whatever the others did: a failed part
+  does not stop the following of the others, and the execution is `failed` once they all ended.
 
 Persistence (`writer.ExecutionWriter`, off the event loop, in order): every message but `state`
 is stored with its `seq` about twice a second; a snapshot (the view, every step's record, the
@@ -64,10 +72,12 @@ from typing import Any, Protocol
 
 from pydantic import BaseModel
 
+from ..core.checker import chart_problems
 from ..core.planner import PlanOutcome
 from ..models.execution import (
     AlertMessage,
     DoneMessage,
+    EventKind,
     EventMessage,
     ExecutionStatus,
     ExecutionSummary,
@@ -81,7 +91,7 @@ from ..models.execution import (
 from ..models.mission import Mission, Task
 from ..models.plan import PlanDocument
 from ..store.base import ExecutionRecord, Store
-from . import robustness
+from . import preflight, robustness
 from .fleet import Fleet, FleetOptions, FleetProvider
 from .simulator import DEFAULT_DT_S, discrepancy_table
 from .writer import ExecutionWriter
@@ -170,6 +180,9 @@ class _Run:
     proposing: bool = False
     done_message: dict[str, Any] | None = None
     learnt: set[tuple[int, int]] = field(default_factory=set)  # records the learner has counted
+    preflight: dict[str, Any] | None = None  # imc: the checklist it was dispatched on
+    failure_said: bool = False
+    commanding: int = 0  # a stop or an abort under way: the loop does not end the execution meanwhile
 
 
 class ExecutionManager:
@@ -257,7 +270,7 @@ class ExecutionManager:
                    created_at=rec.created_at, writer=ExecutionWriter(self.store, rec.id), seq=seq,
                    alert_level=dict(st.get("alert_level") or {}), alerts=list(st.get("alerts") or []),
                    replans=list(st.get("replans") or []), proposal=st.get("proposal"), message=st.get("message"),
-                   updated_at=rec.updated_at)
+                   updated_at=rec.updated_at, preflight=st.get("preflight"))
         self.runs[run.id] = run
         run.task = asyncio.create_task(self._loop(run), name=f"execution-{run.id}")
         log.info("execution %s resumed at %.1f s (seq %d, %d later message(s) dropped)", run.id, fleet.t, seq,
@@ -265,7 +278,9 @@ class ExecutionManager:
 
     @staticmethod
     def _options_of(st: dict[str, Any]) -> FleetOptions:
-        return FleetOptions(kind=st.get("fleet", "sim"), time_scale=float(st["time_scale"]), seed=int(st["seed"]),
+        # an execution on real vehicles has no time scale (null): its vehicles' clocks time it
+        return FleetOptions(kind=st.get("fleet", "sim"), time_scale=float(st.get("time_scale") or 60.0),
+                            seed=int(st["seed"]),
                             sea=st["sea"], timed=bool(st.get("timed")), padding_s=float(st.get("padding_s") or 0.0),
                             bindings=dict(st.get("bindings") or {}))
 
@@ -289,13 +304,24 @@ class ExecutionManager:
     async def start(self, plan_id: str, options: FleetOptions, *,
                     alert_delay_s: float = DEFAULT_ALERT_DELAY_S) -> ExecutionView:
         """A new execution of the plan. KeyError, ConflictError, ValueError (options), and from the
-        provider BindingError (bindings that do not fit) and DispatchError (a vehicle refused)."""
+        provider BindingError (bindings that do not fit) and DispatchError (a vehicle refused);
+        preflight.PreflightError when real vehicles fail their pre-flight check or its warnings were
+        not confirmed (`options.confirm_warnings` and `confirmed_by`)."""
         if not alert_delay_s >= MIN_ALERT_DELAY_S:
             raise ValueError(f"alert_delay_s must be >= {MIN_ALERT_DELAY_S:g}")
         plan, mission = await asyncio.to_thread(self.load_plan, plan_id)
+        # the mission's chart may have changed since planning (a keep-out area drawn, new soundings):
+        # a plan that now crosses it is refused, on both fleets, with the reason
+        problems = await asyncio.to_thread(chart_problems, mission, plan)
+        if problems:
+            raise ConflictError(f"plan {plan_id} breaks its mission's chart as it is now; plan again: "
+                                + "; ".join(problems[:5]))
         if sum(1 for r in self.runs.values() if r.status == "running") >= MAX_RUNNING:
             raise ConflictError(f"{MAX_RUNNING} executions are running already; abort one first")
         fleet = self.fleets.create(plan, mission, options)
+        report = await fleet.preflight()
+        if report is not None:  # real vehicles: a fail or unconfirmed warnings refuse it, nothing sent
+            report = preflight.gate(report, options.confirm_warnings, options.confirmed_by)
         try:
             await fleet.dispatch()
         except BaseException:
@@ -306,8 +332,12 @@ class ExecutionManager:
         t = _now()
         run = _Run(id=eid, plan_id=plan.id, original_plan_id=plan.id, mission_id=plan.mission_id, fleet=fleet,
                    options=options, alert_delay_s=float(alert_delay_s), created_at=t, updated_at=t,
-                   writer=ExecutionWriter(self.store, eid))
+                   writer=ExecutionWriter(self.store, eid),
+                   preflight=report.model_dump(mode="json") if report is not None else None)
         self.runs[eid] = run
+        if report is not None:
+            self._say(run, EventMessage(**self._next(run), kind="preflight", plan_id=plan.id, status=report.status,
+                                        actual_s=0.0, sim_time_s=0.0, message=preflight.summary(report)))
         self._emit_fleet(run)
         self._snapshot(run)
         run.task = asyncio.create_task(self._loop(run), name=f"execution-{eid}")
@@ -332,19 +362,24 @@ class ExecutionManager:
                 target = base_t + (now - base_real) * run.options.time_scale
                 fleet.advance(target, time.perf_counter() + STEP_BUDGET_S)
                 behind = target - fleet.t
-                run.lag_s = round(max(0.0, behind) / run.options.time_scale, 3)
+                # real vehicles run on their own clocks: there is nothing for them to lag behind
+                run.lag_s = round(max(0.0, behind) / run.options.time_scale, 3) if fleet.kind == "sim" else 0.0
                 if behind > SLIP_S:  # cannot keep up: slip instead of bursting later
                     base_real, base_t = now, fleet.t
                 ended = self._emit_fleet(run)
                 if ended or now - last_predict >= PREDICT_REAL_S or fleet.done:
                     self._check_alerts(run)
                     last_predict = now
-                if fleet.failure is not None:
-                    run.message = fleet.failure
-                    self._finish(run, "failed")
-                    break
-                if fleet.done:
-                    self._finish(run, "done")
+                if fleet.failure is not None and not run.failure_said and not fleet.done:
+                    # one part failed: said at once (its alert), the others are followed to their ends
+                    run.failure_said = True
+                    run.message = f"{fleet.failure}; the other vehicles are followed to the end of their parts"
+                if fleet.done and not run.commanding:
+                    if fleet.failure is not None:
+                        run.message = fleet.failure
+                        self._finish(run, "failed")
+                    else:
+                        self._finish(run, "done")
                     break
                 if fleet.t - last_state_t >= STATE_SIM_S and now - last_state_real >= STATE_REAL_S:
                     self._publish_state(run)
@@ -385,7 +420,24 @@ class ExecutionManager:
             self._say(run, EventMessage(**self._next(run), **e))
         for n in run.fleet.drain_notices():
             self._say(run, VehicleMessage(**self._next(run), **n))
+        for a in run.fleet.drain_alerts():
+            self._vehicle_alert(run, a)
         return ended
+
+    def _vehicle_alert(self, run: _Run, a: dict[str, Any]) -> None:
+        """A real vehicle's alert (a failed part, a lost contact), with its prediction now."""
+        fleet = run.fleet
+        pred = run.prediction if run.prediction.get("vehicles") else fleet.predict(
+            robustness.live_factors(fleet.records.values()))
+        p = pred["vehicles"].get(a["vehicle"]) or {"predicted_delay_s": 0.0, "predicted_end_s": round(fleet.t, 3),
+                                                   "planned_end_s": round(fleet.t, 3)}
+        msg = AlertMessage(**self._next(run), vehicle=a["vehicle"], predicted_delay_s=p["predicted_delay_s"],
+                           threshold_s=float(a.get("threshold_s") or 0.0), predicted_end_s=p["predicted_end_s"],
+                           planned_end_s=p["planned_end_s"], predicted_makespan_s=pred["predicted_makespan_s"],
+                           planned_makespan_s=pred["planned_makespan_s"], sim_time_s=round(fleet.t, 3),
+                           plan_id=run.plan_id, message=a["message"])
+        self._say(run, msg)
+        run.alerts = [*run.alerts, msg.model_dump(exclude={"type", "execution_id", "seq"})][-50:]
 
     def _state_message(self, run: _Run) -> StateMessage:
         fleet = run.fleet
@@ -510,7 +562,8 @@ class ExecutionManager:
         return ExecutionView(
             id=run.id, plan_id=run.plan_id, original_plan_id=run.original_plan_id, mission_id=run.mission_id,
             status=run.status, fleet=fleet.kind, bindings=dict(o.bindings), sim_time_s=round(fleet.t, 3),
-            vehicles=fleet.vehicle_views(), discrepancy=fleet.discrepancy(), time_scale=o.time_scale, seed=o.seed,
+            vehicles=fleet.vehicle_views(), discrepancy=fleet.discrepancy(),
+            time_scale=o.time_scale if fleet.kind == "sim" else None, seed=o.seed,
             sea=o.sea, timed=o.timed, padding_s=o.padding_s, alert_delay_s=run.alert_delay_s,
             progress=fleet.progress(), delivered_tasks=sorted(fleet.delivered()),
             held_tasks={k: sorted(v) for k, v in fleet.held().items() if v},
@@ -518,7 +571,8 @@ class ExecutionManager:
             predicted_makespan_s=pred.get("predicted_makespan_s"), predicted_delay_s=pred.get("predicted_delay_s"),
             actual_makespan_s=round(fleet.actual_makespan(), 3) if run.status != "running" else None,
             plans=list(fleet.plans), replans=run.replans, replanning=run.replanning, alerts=run.alerts[-20:],
-            lag_s=run.lag_s, message=run.message, proposal=run.proposal, created_at=run.created_at,
+            lag_s=run.lag_s, message=run.message, proposal=run.proposal, preflight=run.preflight,
+            clocks=fleet.clocks(), created_at=run.created_at,
             updated_at=run.updated_at, steps=[r.to_dict() for r in fleet.records.values()] if steps else None)
 
     @staticmethod
@@ -547,7 +601,8 @@ class ExecutionManager:
         """Newest first, from the store's summaries (the live executions' own figures are fresher)."""
         live = {run.id: ExecutionSummary(id=run.id, plan_id=run.plan_id, status=run.status, fleet=run.fleet.kind,
                                          sim_time_s=round(run.fleet.t, 3), sea=run.options.sea,
-                                         time_scale=run.options.time_scale, seed=run.options.seed,
+                                         time_scale=run.options.time_scale if run.fleet.kind == "sim" else None,
+                                         seed=run.options.seed,
                                          progress=run.fleet.progress(), created_at=run.created_at,
                                          updated_at=run.updated_at)
                 for run in self.runs.values()}
@@ -636,12 +691,19 @@ class ExecutionManager:
             if v not in known:
                 raise UnknownVehicle(i, v)
         names = set(vehicles or known)
+        how = "PlanControl STOP" if run.fleet.kind == "imc" else "it stops where it is"
         if names != set(known):
-            await run.fleet.hold(names)
+            await self._commanding(run, run.fleet.hold(names))
             self._emit_fleet(run)
+            self._stopped(run, names, "stopped", f"stopped by the operator ({how})")
             self._snapshot(run)
             return self.view(run)
-        await run.fleet.hold(None)
+        running = {v for v, view in known.items() if view.get("status") in ("active", "idle")}
+        await self._commanding(run, run.fleet.hold(None))
+        self._emit_fleet(run)
+        if run.status != "running":  # it ended meanwhile (its last part ended as it was stopped)
+            return self.view(run)
+        self._stopped(run, running, "stopped", f"stopped by the operator ({how})")
         run.message = "aborted by the operator; the fleet holds its last state"
         self._finish(run, "aborted")
         if run.task is not None and not run.task.done() and run.task is not asyncio.current_task():
@@ -649,6 +711,62 @@ class ExecutionManager:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await run.task
         return self.view(run)
+
+    @staticmethod
+    async def _commanding(run: _Run, command: Any) -> Any:
+        """Await a stop or an abort with the execution's end held off: the parts it ends would
+        otherwise end the execution `done` under it."""
+        run.commanding += 1
+        try:
+            return await command
+        finally:
+            run.commanding -= 1
+
+    def _stopped(self, run: _Run, names: set[str] | list[str], kind: EventKind, words: str | dict[str, str]) -> None:
+        """An operator's stop or abort of each named vehicle, as an event."""
+        t = round(run.fleet.t, 3)
+        for v in sorted(names):
+            self._say(run, EventMessage(**self._next(run), kind=kind, vehicle=v, plan_id=run.plan_id, actual_s=t,
+                                        sim_time_s=t, message=words[v] if isinstance(words, dict) else words))
+
+    async def emergency_abort(self, execution_id: str, vehicles: list[str] | None = None) -> ExecutionView:
+        """The emergency: the named vehicles (all by default) are sent IMC Abort (they stop and
+        surface) whatever their part's state; each is recorded as an `emergency_abort` event in the
+        vehicle's words. All of them: the execution ends `aborted`. An execution no longer followed
+        here (over, and the server restarted since) cannot: ConflictError."""
+        run = self.runs.get(execution_id)
+        if run is None:
+            rec = await asyncio.to_thread(self.store.get_execution, execution_id)
+            if rec is None:
+                raise KeyError(f"no execution {execution_id!r}")
+            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer followed by this "
+                                "server: abort the vehicles from their own console")
+        known = run.fleet.vehicle_views()
+        for i, v in enumerate(vehicles or []):
+            if v not in known:
+                raise UnknownVehicle(i, v)
+        names = set(vehicles or known)
+        every = names == set(known)
+        said = await self._commanding(run, run.fleet.emergency_abort(None if every else names))
+        self._emit_fleet(run)
+        self._stopped(run, sorted(said), "emergency_abort", {v: f"emergency abort by the operator: {w}"
+                                                              for v, w in said.items()})
+        if every and run.status == "running":
+            run.message = "emergency abort by the operator: every vehicle was sent IMC Abort"
+            self._finish(run, "aborted")
+            if run.task is not None and not run.task.done() and run.task is not asyncio.current_task():
+                run.task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await run.task
+        else:
+            self._snapshot(run)
+        return self.view(run)
+
+    async def preflight(self, plan_id: str, options: FleetOptions) -> Any:
+        """The pre-flight checklist of dispatching the plan with these bindings (nothing sent but an
+        EntityList query). KeyError, ConflictError (not solved), BindingError, ValueError (no link)."""
+        plan, mission = await asyncio.to_thread(self.load_plan, plan_id)
+        return await self.fleets.preflight(plan, mission, options)
 
     # -- replan ---------------------------------------------------------------------------------
     def replan_mission(self, run: _Run, tasks: list[Task] | None = None) -> dict[str, Any]:

@@ -296,6 +296,21 @@ class FleetSimulator:
     def drain_notices(self) -> list[dict[str, Any]]:
         return []
 
+    def drain_alerts(self) -> list[dict[str, Any]]:
+        return []  # a simulated vehicle never fails its part nor loses contact
+
+    async def preflight(self) -> None:
+        return None  # nothing to check before a simulated fleet starts
+
+    async def emergency_abort(self, vehicles: set[str] | None = None) -> dict[str, str]:
+        """The simulated vehicles stop where they are, as on a stop (there is no sea surface to reach)."""
+        names = [vid for vid in self.vehicles if vehicles is None or vid in vehicles]
+        self.stop(set(names))
+        return {vid: "stopped where it is (simulated fleet)" for vid in names}
+
+    def clocks(self) -> dict[str, dict[str, Any]]:
+        return {}
+
     def battery_wh(self, vehicle: str) -> float:
         return self.vehicles[vehicle].battery
 

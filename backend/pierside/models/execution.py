@@ -6,7 +6,8 @@ generated from the OpenAPI document, where each message appears as a named schem
 stored events and replays alike.
 
 Times are seconds of the execution's clock (simulated seconds on the simulated fleet, the
-vehicles' own seconds on real ones) since it started; positions are WGS84 [lon, lat].
+vehicles' own seconds on real ones: each vehicle's message timestamps since its dispatch, never
+our wall clock times a multiplier) since it started; positions are WGS84 [lon, lat].
 """
 
 from __future__ import annotations
@@ -91,7 +92,10 @@ class Progress(_Model):
 
 
 class Alert(_Model):
-    """A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...)."""
+    """A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...); or, on real
+    vehicles, a vehicle's part failed (at once, in its own words; `threshold_s` 0) or its contact was
+    lost past the threshold (`threshold_s`, seconds of our clock; the message says its last position and
+    how long ago). The prediction fields are the vehicle's prediction at that moment."""
 
     vehicle: str
     predicted_delay_s: float
@@ -148,6 +152,63 @@ class PlanSwitch(_Model):
     padding_s: float = 0.0
 
 
+# -- pre-flight (real vehicles) ----------------------------------------------------------------------
+PreflightStatus = Literal["pass", "warn", "fail", "not_reported"]
+PreflightItemName = Literal["heard", "op_mode", "plan", "gps", "fuel", "entities", "position", "clock"]
+
+
+class PreflightItem(_Model):
+    """One check of one vehicle, with the figure behind it."""
+
+    item: PreflightItemName = Field(description=(
+        "heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running "
+        "(PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: "
+        "the payload entities the part switches are in its EntityList; position: near the part's start; "
+        "clock: its message timestamps near our clock"))
+    status: PreflightStatus = Field(description=(
+        "pass; warn (dispatch needs the operator's confirmation); fail (dispatch is refused); not_reported "
+        "(the vehicle does not send it: said, neither a warning nor a fail)"))
+    message: str = Field(description="What was found, in words, with its figures")
+    value: float | None = Field(None, description="The figure checked (in `unit`), when there is one")
+    unit: str | None = Field(None, description="s, m, Wh, percent, x (a clock rate), ...")
+    limit: float | None = Field(None, description="The threshold the figure was held against (in `unit`)")
+
+
+class PreflightVehicle(_Model):
+    vehicle: str = Field(description="The plan vehicle")
+    system: str = Field(description="The IMC system it is bound to")
+    imc_id: int | None = Field(None, description="Its IMC id, when heard")
+    status: PreflightStatus = Field(description="Its worst item (not_reported counts as pass)")
+    items: list[PreflightItem]
+
+
+class PreflightReport(_Model):
+    """The pre-flight checklist of a dispatch to real vehicles, computed from the plan and each bound
+    vehicle's own messages. A `fail` refuses the dispatch (409 naming the vehicle and the item); a
+    `warn` needs `confirm_warnings` and `confirmed_by`, and the confirmation is recorded."""
+
+    plan_id: str
+    checked_at: str = Field(description="ISO 8601, when the check was made")
+    status: Literal["pass", "warn", "fail"]
+    vehicles: list[PreflightVehicle]
+    failures: list[str] = Field(default_factory=list, description="'vehicle (system) item: message' per fail")
+    warnings: list[str] = Field(default_factory=list, description="'vehicle (system) item: message' per warning")
+    confirmed_by: str | None = Field(None, description="Who confirmed the warnings (set on a dispatched execution)")
+    confirmed_at: str | None = None
+
+
+class VehicleClock(_Model):
+    """A real vehicle's clock, which times its part of the execution."""
+
+    system: str
+    rate: float | None = Field(None, description=("Its clock's seconds per second of ours (1 at sea; DUNE's "
+                                                  "--mult on a simulated vehicle); null until measured"))
+    offset_s: float | None = Field(None, description="Its clock minus ours, s, at its last message")
+    dispatched_at: float | None = Field(None, description=("Its clock (Unix s as it counts them) when its part "
+                                                           "was sent: t = 0 of its part"))
+    t_s: float | None = Field(None, description="Its clock since then, s: where its part of the execution is")
+
+
 class ExecutionView(_Model):
     id: str
     plan_id: str = Field(description="The plan executed now (the latest switched in)")
@@ -179,6 +240,9 @@ class ExecutionView(_Model):
     lag_s: float = Field(0.0, description="How far the fleet's clock is behind the wall clock, real s")
     message: str | None = None
     proposal: Proposal | None = None
+    preflight: PreflightReport | None = Field(None, description="imc: the pre-flight check it was dispatched on")
+    clocks: dict[str, VehicleClock] = Field(default_factory=dict,
+                                            description="imc: each plan vehicle's clock, which times its part")
     created_at: str
     updated_at: str
     steps: list[StepRecordView] | None = Field(None, description="Every step's record (with ?steps=true)")
@@ -217,11 +281,15 @@ class StateMessage(_Message):
     replanning: bool = False
 
 
-EventKind = Literal["start", "end", "abandoned", "replanned", "replan_failed", "battery_empty"]
+EventKind = Literal["start", "end", "abandoned", "replanned", "replan_failed", "battery_empty", "preflight",
+                    "stopped", "emergency_abort"]
 
 
 class EventMessage(_Message):
-    """A step started, ended or was abandoned; a replan switched (or not); a battery ran out."""
+    """A step started, ended or was abandoned; a replan switched (or not); a battery ran out; the
+    pre-flight check the execution was dispatched on (with who confirmed its warnings); the operator
+    stopped a vehicle's plan (`stopped`: PlanControl STOP) or aborted it (`emergency_abort`: IMC
+    Abort, the vehicle stops and surfaces)."""
 
     type: Literal["event"] = "event"
     kind: EventKind

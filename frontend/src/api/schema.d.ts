@@ -315,9 +315,36 @@ export interface paths {
         /**
          * Start Execution
          * @description The fleet starts executing the plan: the simulated one, `time_scale` simulated seconds per real
-         *     second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`).
+         *     second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`),
+         *     after their pre-flight check (a fail refuses it; warnings need `confirm_warnings` and
+         *     `confirmed_by`), timed by the vehicles' own clocks (`time_scale` is ignored).
          */
         post: operations["start_execution_api_plans__plan_id__executions_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/plans/{plan_id}/preflight": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Preflight Plan
+         * @description The pre-flight checklist of dispatching the plan to real vehicles with these bindings (the body
+         *     of the dispatch itself): per bound vehicle, from the plan and its own IMC messages, whether it is
+         *     heard, in SERVICE, running no plan, with a valid GPS fix, fuel for its part and a reserve, the
+         *     payload entities its part switches, near its part's start, its clock near ours; each item pass,
+         *     warn, fail or not_reported, with its figure. Nothing is sent to a vehicle but an EntityList
+         *     query; nothing is stored.
+         */
+        post: operations["preflight_plan_api_plans__plan_id__preflight_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -393,9 +420,34 @@ export interface paths {
         put?: never;
         /**
          * Abort Execution
-         * @description Stop it (or only `vehicles`); the stopped vehicles hold where they are.
+         * @description Stop it (or only `vehicles`): each vehicle's plan ends where it is (real vehicles: PlanControl
+         *     STOP), recorded as a `stopped` event. The emergency (IMC Abort: stop and surface) is
+         *     `POST /api/executions/{id}/emergency-abort`.
          */
         post: operations["abort_execution_api_executions__execution_id__abort_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/executions/{execution_id}/emergency-abort": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Emergency Abort Execution
+         * @description The emergency, not a stop: every vehicle (or only `vehicles`) is sent IMC `Abort`, whatever its
+         *     part is doing: DUNE stops at once and surfaces. Each is recorded as an `emergency_abort` event with
+         *     what the vehicle said; all of them ends the execution `aborted`. A stop (PlanControl STOP, the
+         *     vehicle ends its plan where it is) is `POST /api/executions/{id}/abort`.
+         */
+        post: operations["emergency_abort_execution_api_executions__execution_id__emergency_abort_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -495,7 +547,10 @@ export interface components {
         };
         /**
          * Alert
-         * @description A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...).
+         * @description A vehicle's predicted delay passed the operator's threshold (again at 2x, 3x, ...); or, on real
+         *     vehicles, a vehicle's part failed (at once, in its own words; `threshold_s` 0) or its contact was
+         *     lost past the threshold (`threshold_s`, seconds of our clock; the message says its last position and
+         *     how long ago). The prediction fields are the vehicle's prediction at that moment.
          */
         Alert: {
             /** Vehicle */
@@ -890,6 +945,14 @@ export interface components {
             /** Message */
             message: string | null;
         };
+        /** EmergencyAbortRequest */
+        EmergencyAbortRequest: {
+            /**
+             * Vehicles
+             * @description Abort these plan vehicles only (default: all, ending the execution)
+             */
+            vehicles?: string[] | null;
+        };
         /** EngineOut */
         EngineOut: {
             /** Name */
@@ -936,7 +999,10 @@ export interface components {
         };
         /**
          * EventMessage
-         * @description A step started, ended or was abandoned; a replan switched (or not); a battery ran out.
+         * @description A step started, ended or was abandoned; a replan switched (or not); a battery ran out; the
+         *     pre-flight check the execution was dispatched on (with who confirmed its warnings); the operator
+         *     stopped a vehicle's plan (`stopped`: PlanControl STOP) or aborted it (`emergency_abort`: IMC
+         *     Abort, the vehicle stops and surfaces).
          */
         EventMessage: {
             /** Execution Id */
@@ -955,7 +1021,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "start" | "end" | "abandoned" | "replanned" | "replan_failed" | "battery_empty";
+            kind: "start" | "end" | "abandoned" | "replanned" | "replan_failed" | "battery_empty" | "preflight" | "stopped" | "emergency_abort";
             /** Vehicle */
             vehicle: string | null;
             /** Action */
@@ -1025,7 +1091,7 @@ export interface components {
             };
             /**
              * Time Scale
-             * @description sim: simulated seconds per real second; imc: the vehicles' time multiplier
+             * @description sim: simulated seconds per real second. Ignored for fleet imc: an execution on real vehicles is timed by the vehicles' own clocks (the timestamps of their IMC messages), whatever their rate
              * @default 60
              */
             time_scale: number;
@@ -1060,6 +1126,17 @@ export interface components {
              * @default 0
              */
             padding_s: number;
+            /**
+             * Confirm Warnings
+             * @description fleet imc: the operator confirms the pre-flight warnings (POST /api/plans/{id}/preflight); without it a dispatch with warnings is refused with 409. Needs `confirmed_by`; recorded in the execution's events
+             * @default false
+             */
+            confirm_warnings: boolean;
+            /**
+             * Confirmed By
+             * @description fleet imc: who confirmed the pre-flight warnings
+             */
+            confirmed_by?: string | null;
         };
         /** ExecutionSummary */
         ExecutionSummary: {
@@ -1187,6 +1264,15 @@ export interface components {
             /** Message */
             message: string | null;
             proposal: components["schemas"]["Proposal"] | null;
+            /** @description imc: the pre-flight check it was dispatched on */
+            preflight: components["schemas"]["PreflightReport"] | null;
+            /**
+             * Clocks
+             * @description imc: each plan vehicle's clock, which times its part
+             */
+            clocks: {
+                [key: string]: components["schemas"]["VehicleClock"];
+            };
             /** Created At */
             created_at: string;
             /** Updated At */
@@ -1259,6 +1345,28 @@ export interface components {
             planner_load: {
                 [key: string]: number;
             };
+        };
+        /** ImcGps */
+        ImcGps: {
+            /**
+             * Valid Pos
+             * @description GpsFix validity has VALID_POS
+             */
+            valid_pos: boolean;
+            /**
+             * Fix Type
+             * @description STANDALONE, DIFFERENTIAL, DEAD_RECKONING, ...
+             */
+            fix_type: string;
+            /** Satellites */
+            satellites: number;
+            /** Hdop */
+            hdop: number | null;
+            /**
+             * Age S
+             * @description Seconds since this GpsFix came
+             */
+            age_s: number;
         };
         /** ImcPlanState */
         ImcPlanState: {
@@ -1353,6 +1461,18 @@ export interface components {
              * @description This server sent it a plan command since it started
              */
             commanded: boolean;
+            /** @description Its last GpsFix (at most one a second is read) */
+            gps: components["schemas"]["ImcGps"] | null;
+            /**
+             * Clock Rate
+             * @description Its clock's seconds per second of ours, from its message timestamps (1 at sea; DUNE's --mult on a simulated vehicle); null until heard for a few seconds
+             */
+            clock_rate: number | null;
+            /**
+             * Clock Offset S
+             * @description Its clock minus ours at its last message, s
+             */
+            clock_offset_s: number | null;
         };
         /**
          * KeepOutArea
@@ -1704,6 +1824,109 @@ export interface components {
                 number,
                 number
             ][][];
+        };
+        /**
+         * PreflightItem
+         * @description One check of one vehicle, with the figure behind it.
+         */
+        PreflightItem: {
+            /**
+             * Item
+             * @description heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running (PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: the payload entities the part switches are in its EntityList; position: near the part's start; clock: its message timestamps near our clock
+             * @enum {string}
+             */
+            item: "heard" | "op_mode" | "plan" | "gps" | "fuel" | "entities" | "position" | "clock";
+            /**
+             * Status
+             * @description pass; warn (dispatch needs the operator's confirmation); fail (dispatch is refused); not_reported (the vehicle does not send it: said, neither a warning nor a fail)
+             * @enum {string}
+             */
+            status: "pass" | "warn" | "fail" | "not_reported";
+            /**
+             * Message
+             * @description What was found, in words, with its figures
+             */
+            message: string;
+            /**
+             * Value
+             * @description The figure checked (in `unit`), when there is one
+             */
+            value: number | null;
+            /**
+             * Unit
+             * @description s, m, Wh, percent, x (a clock rate), ...
+             */
+            unit: string | null;
+            /**
+             * Limit
+             * @description The threshold the figure was held against (in `unit`)
+             */
+            limit: number | null;
+        };
+        /**
+         * PreflightReport
+         * @description The pre-flight checklist of a dispatch to real vehicles, computed from the plan and each bound
+         *     vehicle's own messages. A `fail` refuses the dispatch (409 naming the vehicle and the item); a
+         *     `warn` needs `confirm_warnings` and `confirmed_by`, and the confirmation is recorded.
+         */
+        PreflightReport: {
+            /** Plan Id */
+            plan_id: string;
+            /**
+             * Checked At
+             * @description ISO 8601, when the check was made
+             */
+            checked_at: string;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "pass" | "warn" | "fail";
+            /** Vehicles */
+            vehicles: components["schemas"]["PreflightVehicle"][];
+            /**
+             * Failures
+             * @description 'vehicle (system) item: message' per fail
+             */
+            failures: string[];
+            /**
+             * Warnings
+             * @description 'vehicle (system) item: message' per warning
+             */
+            warnings: string[];
+            /**
+             * Confirmed By
+             * @description Who confirmed the warnings (set on a dispatched execution)
+             */
+            confirmed_by: string | null;
+            /** Confirmed At */
+            confirmed_at: string | null;
+        };
+        /** PreflightVehicle */
+        PreflightVehicle: {
+            /**
+             * Vehicle
+             * @description The plan vehicle
+             */
+            vehicle: string;
+            /**
+             * System
+             * @description The IMC system it is bound to
+             */
+            system: string;
+            /**
+             * Imc Id
+             * @description Its IMC id, when heard
+             */
+            imc_id: number | null;
+            /**
+             * Status
+             * @description Its worst item (not_reported counts as pass)
+             * @enum {string}
+             */
+            status: "pass" | "warn" | "fail" | "not_reported";
+            /** Items */
+            items: components["schemas"]["PreflightItem"][];
         };
         /** Progress */
         Progress: {
@@ -2111,6 +2334,34 @@ export interface components {
             entities?: {
                 [key: string]: string | null;
             } | null;
+        };
+        /**
+         * VehicleClock
+         * @description A real vehicle's clock, which times its part of the execution.
+         */
+        VehicleClock: {
+            /** System */
+            system: string;
+            /**
+             * Rate
+             * @description Its clock's seconds per second of ours (1 at sea; DUNE's --mult on a simulated vehicle); null until measured
+             */
+            rate: number | null;
+            /**
+             * Offset S
+             * @description Its clock minus ours, s, at its last message
+             */
+            offset_s: number | null;
+            /**
+             * Dispatched At
+             * @description Its clock (Unix s as it counts them) when its part was sent: t = 0 of its part
+             */
+            dispatched_at: number | null;
+            /**
+             * T S
+             * @description Its clock since then, s: where its part of the execution is
+             */
+            t_s: number | null;
         };
         /**
          * VehicleMessage
@@ -3075,7 +3326,7 @@ export interface operations {
                 };
                 content?: never;
             };
-            /** @description the plan is not solved, too many executions run, a bound system is not heard or runs another plan, or a vehicle refused the plan (its own words in `detail`; send again) */
+            /** @description the plan is not solved, too many executions run, a bound system is not heard or runs another plan, a vehicle refused the plan (its own words in `detail`; send again), or fleet imc: the pre-flight check failed (`detail` names the vehicle and the item) or has warnings not confirmed (`confirm_warnings`, `confirmed_by`) */
             409: {
                 headers: {
                     [name: string]: unknown;
@@ -3083,6 +3334,53 @@ export interface operations {
                 content?: never;
             };
             /** @description invalid body; a plan vehicle left unbound is named in `loc` */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    preflight_plan_api_plans__plan_id__preflight_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                plan_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ExecutionRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PreflightReport"];
+                };
+            };
+            /** @description no such plan */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description plan not solved */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description invalid body; not fleet imc, or no IMC link; a plan vehicle left unbound is named in `loc` */
             422: {
                 headers: {
                     [name: string]: unknown;
@@ -3245,6 +3543,60 @@ export interface operations {
                 content?: never;
             };
             /** @description not running */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description a vehicle the execution does not have */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    emergency_abort_execution_api_executions__execution_id__emergency_abort_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                execution_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["EmergencyAbortRequest"] | null;
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ExecutionView"];
+                };
+            };
+            /** @description no or wrong operator token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no such execution */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no longer followed by this server */
             409: {
                 headers: {
                     [name: string]: unknown;

@@ -22,7 +22,15 @@ from ...execution.manager import (
     UnknownVehicle,
     topic,
 )
-from ...models.execution import ExecutionMessage, ExecutionStatus, ExecutionSummary, ExecutionView, FleetName
+from ...execution.preflight import PreflightError
+from ...models.execution import (
+    ExecutionMessage,
+    ExecutionStatus,
+    ExecutionSummary,
+    ExecutionView,
+    FleetName,
+    PreflightReport,
+)
 from ...models.mission import Identifier, Mission, Task
 from ...models.plan import PlanDocument
 from ...store.sql import MAX_SEQ
@@ -48,19 +56,33 @@ class ExecutionRequest(BaseModel):
         default_factory=dict, max_length=64,
         description="fleet imc: each plan vehicle -> the IMC system it is sent to (every plan vehicle with steps)")
     time_scale: float = Field(60.0, gt=0, le=MAX_TIME_SCALE,
-                              description="sim: simulated seconds per real second; imc: the vehicles' time multiplier")
+                              description=("sim: simulated seconds per real second. Ignored for fleet imc: an "
+                                           "execution on real vehicles is timed by the vehicles' own clocks (the "
+                                           "timestamps of their IMC messages), whatever their rate"))
     seed: int = Field(1, ge=0, le=2**31 - 1, description="The sea's and the vehicles' random seed")
     sea: Sea = Field("realistic", description="Sea state: currents, GPS fix times, turns")
     alert_delay_s: float = Field(DEFAULT_ALERT_DELAY_S, ge=MIN_ALERT_DELAY_S, le=7 * 86400,
                                  description="Send an `alert` when a vehicle's predicted delay passes this, s")
     timed: bool = Field(False, description="Padded, timed plan: ScheduledGoto arrivals (paper's conservative plans)")
     padding_s: float = Field(0.0, ge=0, le=3600, description="Slack per action for a timed plan, s")
+    confirm_warnings: bool = Field(False, description=(
+        "fleet imc: the operator confirms the pre-flight warnings (POST /api/plans/{id}/preflight); without it "
+        "a dispatch with warnings is refused with 409. Needs `confirmed_by`; recorded in the execution's events"))
+    confirmed_by: str | None = Field(None, min_length=1, max_length=100,
+                                     description="fleet imc: who confirmed the pre-flight warnings")
 
 
 class AbortRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     vehicles: list[Identifier] | None = Field(
         None, min_length=1, max_length=64, description="Stop these plan vehicles only (default: all, ending it)")
+
+
+class EmergencyAbortRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    vehicles: list[Identifier] | None = Field(
+        None, min_length=1, max_length=64,
+        description="Abort these plan vehicles only (default: all, ending the execution)")
 
 
 class ReplanRequest(BaseModel):
@@ -136,6 +158,7 @@ _EXECUTION_LINKS = {
         ("GetExecution", "/api/executions/{execution_id}", "get"),
         ("GetExecutionEvents", "/api/executions/{execution_id}/events", "get"),
         ("AbortExecution", "/api/executions/{execution_id}/abort", "post"),
+        ("EmergencyAbortExecution", "/api/executions/{execution_id}/emergency-abort", "post"),
         ("ReplanExecution", "/api/executions/{execution_id}/replan", "post"),
     )
 }
@@ -147,22 +170,23 @@ _EXECUTION_LINKS = {
              responses={201: {"description": "the execution, running", "links": _EXECUTION_LINKS},
                         401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
                         409: {"description": ("the plan is not solved, too many executions run, a bound system is "
-                                              "not heard or runs another plan, or a vehicle refused the plan "
-                                              "(its own words in `detail`; send again)")},
+                                              "not heard or runs another plan, a vehicle refused the plan "
+                                              "(its own words in `detail`; send again), or fleet imc: the "
+                                              "pre-flight check failed (`detail` names the vehicle and the item) "
+                                              "or has warnings not confirmed (`confirm_warnings`, `confirmed_by`)")},
                         422: {"description": "invalid body; a plan vehicle left unbound is named in `loc`"}})
 async def start_execution(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest | None = None) -> ExecutionView:
     """The fleet starts executing the plan: the simulated one, `time_scale` simulated seconds per real
-    second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`)."""
+    second, or real vehicles over IMC (`fleet: imc`, each plan vehicle bound to a system in `vehicles`),
+    after their pre-flight check (a fail refuses it; warnings need `confirm_warnings` and
+    `confirmed_by`), timed by the vehicles' own clocks (`time_scale` is ignored)."""
     body = body or ExecutionRequest()
-    options = FleetOptions(kind=body.fleet, time_scale=body.time_scale, seed=body.seed, sea=body.sea,
-                           timed=body.timed, padding_s=body.padding_s, bindings=dict(body.vehicles))
-    if body.fleet not in mgr.fleets.kinds():
-        raise _body_422("fleet", f"fleet {body.fleet!r} is not available on this server (no IMC link configured)")
+    options = _options(body, mgr)
     try:
         return await mgr.start(plan_id, options, alert_delay_s=body.alert_delay_s)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
-    except ConflictError as e:
+    except (ConflictError, PreflightError) as e:
         raise HTTPException(409, detail=str(e)) from None
     except BindingError as e:
         if e.conflict:
@@ -170,6 +194,42 @@ async def start_execution(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest | N
         raise _body_422("vehicles", str(e), e.vehicle) from None
     except DispatchError as e:
         raise HTTPException(409, detail=str(e)) from None
+    except ValueError as e:
+        raise HTTPException(422, detail=[{"loc": ["body"], "msg": str(e), "type": "value_error"}]) from None
+
+
+def _options(body: ExecutionRequest, mgr: ExecutionManager) -> FleetOptions:
+    if body.fleet not in mgr.fleets.kinds():
+        raise _body_422("fleet", f"fleet {body.fleet!r} is not available on this server (no IMC link configured)")
+    if body.confirm_warnings and not body.confirmed_by:
+        raise _body_422("confirmed_by", "confirm_warnings needs the name of who confirms them")
+    return FleetOptions(kind=body.fleet, time_scale=body.time_scale, seed=body.seed, sea=body.sea,
+                        timed=body.timed, padding_s=body.padding_s, bindings=dict(body.vehicles),
+                        confirm_warnings=body.confirm_warnings, confirmed_by=body.confirmed_by)
+
+
+@router.post("/api/plans/{plan_id}/preflight", response_model=PreflightReport,
+             responses={404: {"description": "no such plan"}, 409: {"description": "plan not solved"},
+                        422: {"description": ("invalid body; not fleet imc, or no IMC link; a plan vehicle left "
+                                              "unbound is named in `loc`")}})
+async def preflight_plan(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest) -> PreflightReport:
+    """The pre-flight checklist of dispatching the plan to real vehicles with these bindings (the body
+    of the dispatch itself): per bound vehicle, from the plan and its own IMC messages, whether it is
+    heard, in SERVICE, running no plan, with a valid GPS fix, fuel for its part and a reserve, the
+    payload entities its part switches, near its part's start, its clock near ours; each item pass,
+    warn, fail or not_reported, with its figure. Nothing is sent to a vehicle but an EntityList
+    query; nothing is stored."""
+    if body.fleet != "imc":
+        raise _body_422("fleet", "a pre-flight check is for real vehicles: fleet imc")
+    options = _options(body, mgr)
+    try:
+        return await mgr.preflight(plan_id, options)
+    except KeyError as e:
+        raise HTTPException(404, detail=_msg(e)) from None
+    except ConflictError as e:
+        raise HTTPException(409, detail=str(e)) from None
+    except BindingError as e:
+        raise _body_422("vehicles", str(e), e.vehicle) from None
     except ValueError as e:
         raise HTTPException(422, detail=[{"loc": ["body"], "msg": str(e), "type": "value_error"}]) from None
 
@@ -218,9 +278,32 @@ async def execution_events(execution_id: ExecutionId, mgr: _MGR, after: int = Qu
                         404: {"description": "no such execution"}, 409: {"description": "not running"},
                         422: {"description": "a vehicle the execution does not have"}})
 async def abort_execution(execution_id: ExecutionId, mgr: _MGR, body: AbortRequest | None = None) -> ExecutionView:
-    """Stop it (or only `vehicles`); the stopped vehicles hold where they are."""
+    """Stop it (or only `vehicles`): each vehicle's plan ends where it is (real vehicles: PlanControl
+    STOP), recorded as a `stopped` event. The emergency (IMC Abort: stop and surface) is
+    `POST /api/executions/{id}/emergency-abort`."""
     try:
         return await mgr.abort(execution_id, body.vehicles if body else None)
+    except KeyError as e:
+        raise HTTPException(404, detail=_msg(e)) from None
+    except ConflictError as e:
+        raise HTTPException(409, detail=str(e)) from None
+    except UnknownVehicle as e:
+        raise _body_422("vehicles", str(e), e.index) from None
+
+
+@router.post("/api/executions/{execution_id}/emergency-abort", response_model=ExecutionView, dependencies=[Operator],
+             responses={401: {"description": "no or wrong operator token"},
+                        404: {"description": "no such execution"},
+                        409: {"description": "no longer followed by this server"},
+                        422: {"description": "a vehicle the execution does not have"}})
+async def emergency_abort_execution(execution_id: ExecutionId, mgr: _MGR,
+                                    body: EmergencyAbortRequest | None = None) -> ExecutionView:
+    """The emergency, not a stop: every vehicle (or only `vehicles`) is sent IMC `Abort`, whatever its
+    part is doing: DUNE stops at once and surfaces. Each is recorded as an `emergency_abort` event with
+    what the vehicle said; all of them ends the execution `aborted`. A stop (PlanControl STOP, the
+    vehicle ends its plan where it is) is `POST /api/executions/{id}/abort`."""
+    try:
+        return await mgr.emergency_abort(execution_id, body.vehicles if body else None)
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
     except ConflictError as e:

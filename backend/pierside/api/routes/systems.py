@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Literal
 
 from fastapi import APIRouter
@@ -32,6 +33,16 @@ class ImcFuel(BaseModel):
     confidence: float | None = Field(None, ge=0, le=100)
 
 
+class ImcGps(BaseModel):
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    valid_pos: bool = Field(description="GpsFix validity has VALID_POS")
+    fix_type: str = Field(max_length=32, description="STANDALONE, DIFFERENTIAL, DEAD_RECKONING, ...")
+    satellites: int = Field(ge=0, le=255)
+    hdop: float | None = Field(None, ge=0, le=1_000)
+    age_s: float = Field(ge=0, le=1e9, description="Seconds since this GpsFix came")
+
+
 class ImcSystem(BaseModel):
     model_config = ConfigDict(json_schema_serialization_defaults_required=True)  # all sent: all required
 
@@ -51,10 +62,16 @@ class ImcSystem(BaseModel):
     entities: list[str] | None = Field(None, max_length=1_000, description="Entity labels (EntityList)")
     fuel_pct: float | None = Field(None, ge=0, le=100, description="FuelLevel, when the vehicle sends it")
     commanded: bool = Field(description="This server sent it a plan command since it started")
+    gps: ImcGps | None = Field(None, description="Its last GpsFix (at most one a second is read)")
+    clock_rate: float | None = Field(None, ge=0, le=1e6, description=(
+        "Its clock's seconds per second of ours, from its message timestamps (1 at sea; DUNE's --mult on a "
+        "simulated vehicle); null until heard for a few seconds"))
+    clock_offset_s: float | None = Field(None, ge=-1e12, le=1e12,
+                                         description="Its clock minus ours at its last message, s")
 
 
 def _out(s: ImcSystemState, commanded: set[int]) -> ImcSystem:
-    p = s.plan
+    p, g, rate, now = s.plan, s.gps, s.clock_rate, time.monotonic()
     return ImcSystem(
         name=s.name, imc_id=s.imc_id, address=s.address, last_heard_s=round(min(s.last_heard_s(), 1e9), 1),
         position=list(s.position) if s.position else None, depth_m=None if s.depth_m is None else min(20_000.0, max(-100.0, s.depth_m)),
@@ -70,6 +87,12 @@ def _out(s: ImcSystemState, commanded: set[int]) -> ImcSystem:
         entities=sorted(s.entities)[:1_000] if s.entities is not None else None,
         fuel_pct=None if s.fuel_pct is None else min(100.0, max(0.0, s.fuel_pct)),
         commanded=s.imc_id in commanded,
+        gps=None if g is None else ImcGps(valid_pos=g.valid_pos, fix_type=g.fix_type[:32],
+                                          satellites=min(255, max(0, g.satellites)),
+                                          hdop=None if g.hdop is None else min(1_000.0, max(0.0, g.hdop)),
+                                          age_s=round(min(1e9, max(0.0, now - g.received)), 1)),
+        clock_rate=None if rate is None else round(min(1e6, max(0.0, rate)), 4),
+        clock_offset_s=None if s.clock_offset_s is None else round(min(1e12, max(-1e12, s.clock_offset_s)), 3),
     )
 
 
