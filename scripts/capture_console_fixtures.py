@@ -149,6 +149,11 @@ def _supplement(execution_id: str) -> list[dict[str, Any]]:
     models and serialisation: a battery running out, and every notice of a real vehicle's link."""
     msgs = [EventMessage(execution_id=execution_id, seq=None, kind="battery_empty", vehicle="auv-1", plan_id=None,
                          actual_s=900.0, sim_time_s=900.0)]
+    # what only real vehicles' executions say: the pre-flight check, a stop and an emergency abort
+    msgs += [EventMessage(execution_id=execution_id, seq=None, kind=kind, vehicle="auv-1", actual_s=0.0, sim_time_s=0.0,
+                          message=text)
+             for kind, text in (("preflight", "3 vehicles checked: all pass (confirmed by operator)"),
+                                ("stopped", "PlanControl STOP"), ("emergency_abort", "IMC Abort"))]
     for kind in VehicleNoticeKind.__args__:  # type: ignore[attr-defined]
         msgs.append(VehicleMessage(execution_id=execution_id, seq=None, kind=kind, vehicle="auv-1",
                                    system="lauv-noptilus-1", message=f"{kind} (from the vehicle's link)",

@@ -22,7 +22,8 @@ const captured = fixtures as unknown as {
 type Key<M> = M extends { type: 'event' } ? `event:${EventMessage['kind']}` : M extends { type: infer T extends string } ? T : never;
 const KINDS: Record<Key<ExecutionMessage>, true> = {
   state: true, 'event:start': true, 'event:end': true, 'event:abandoned': true, 'event:battery_empty': true,
-  'event:replanned': true, 'event:replan_failed': true, alert: true, proposal: true, done: true, vehicle: true,
+  'event:replanned': true, 'event:replan_failed': true, 'event:preflight': true, 'event:stopped': true,
+  'event:emergency_abort': true, alert: true, proposal: true, done: true, vehicle: true,
 };
 const NOTICES: Record<VehicleNoticeKind, true> = {
   dispatched: true, dispatch_failed: true, plan_completed: true, plan_failed: true, vehicle_error: true,

@@ -159,6 +159,16 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
         case 'replan_failed':
           effects.push({ kind: 'toast', text: `Replan gave no new plan (${msg.status}): ${msg.message}.`, level: 'warn', ms: 7000 });
           break;
+        case 'preflight':
+          // the pre-flight check the execution went on (real vehicles), with who confirmed its warnings
+          effects.push({ kind: 'toast', text: `Pre-flight: ${msg.message ?? 'checked'}`, level: 'ok', ms: 6000 });
+          break;
+        case 'stopped':
+          next = addAlert(exec, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: stopped by the operator${msg.message ? ` (${msg.message})` : ''}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
+          break;
+        case 'emergency_abort':
+          next = addAlert(exec, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: EMERGENCY ABORT (stops and surfaces)${msg.message ? `: ${msg.message}` : ''}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
+          break;
         default:
           // an event kind this console was not built for: a new server kind fails typecheck here
           return { exec, effects, known: unknownMessage(msg) };
