@@ -199,12 +199,12 @@ def steer(case, ids: dict[str, Any]) -> None:
         if "vehicle" in params and n % 2 == 0:
             params["vehicle"] = ids["vehicle"]
         if "execution_id" in params:
-            if case.path.endswith(("/abort", "/replan")):
+            if case.path.endswith(("/abort", "/emergency-abort", "/replan")):
                 params["execution_id"] = ids["abortable"][(n // 3) % len(ids["abortable"])]
             else:
                 every = [ids["finished"], *ids["running"]]
                 params["execution_id"] = every[(n // 3) % len(every)]
-    if case.path.endswith(("/abort", "/replan")) and params.get("execution_id") in ids["running"]:
+    if case.path.endswith(("/abort", "/emergency-abort", "/replan")) and params.get("execution_id") in ids["running"]:
         # the stateful phase finds the running ones too (schemathesis infers links from the list);
         # a replan to `tasks: []` or one near contact ends a run in seconds (seen in a full run:
         # a "running" one came back done), so abort and replan go to the abortable ones
