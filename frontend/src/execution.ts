@@ -60,11 +60,13 @@ export async function dispatch(req: DispatchRequest): Promise<void> {
 
 /** Dispatch the shown plan to real vehicles: each plan vehicle to the system bound to it. The
  * server's refusal (409, 422) comes back as its own words for the operator to read and send again. */
-export async function dispatchFleet(vehicles: Record<string, string>, timeScale: number): Promise<{ ok: true } | { ok: false; detail: string }> {
+export async function dispatchFleet(vehicles: Record<string, string>, confirmedBy: string | null): Promise<{ ok: true } | { ok: false; detail: string }> {
   const plan = preflight('Dispatch');
   if (!plan) return { ok: false, detail: 'not dispatched' };
   try {
-    const doc = await api.dispatchFleet(plan.id, { fleet: 'imc', vehicles, time_scale: timeScale });
+    // the vehicles' own clocks time a real execution: no time_scale; warnings go only confirmed
+    const body = confirmedBy ? { fleet: 'imc' as const, vehicles, confirm_warnings: true, confirmed_by: confirmedBy } : { fleet: 'imc' as const, vehicles };
+    const doc = await api.dispatchFleet(plan.id, body);
     follow(doc, 'imc');
     toast(`Dispatched plan ${plan.id} to ${Object.entries(vehicles).map(([v, s]) => `${v} → ${s}`).join(', ')} (execution ${doc.id}).`, 'ok');
     return { ok: true };

@@ -58,7 +58,6 @@ def page_on(dune_server, browser) -> Iterator[Console]:
 def _dispatch(c: Console, plan_id: str) -> list[str]:
     """Dispatch as the operator does: confirm, and Send again while DUNE says it is too busy."""
     page = c.page
-    page.fill("[data-testid=fleet-time-scale]", str(MULT))
     page.click("[data-testid=fleet-dispatch-button]")
     refusals: list[str] = []
     for _attempt in range(8):

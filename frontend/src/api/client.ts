@@ -1,6 +1,6 @@
 // HTTP client for the Pierside API (same origin). Every call is relative to the page, so the
 // console never talks to anything but the server that served it.
-import type { FleetDispatchRequest, StoredExecutionMessage, SystemView } from './messages';
+import type { FleetDispatchRequest, PreflightReport, StoredExecutionMessage, SystemView } from './messages';
 import type {
   Catalogue,
   ChartRequest,
@@ -187,6 +187,9 @@ export const api = {
     request<ExecutionView>('POST', `api/plans/${enc(planId)}/executions`, { body }),
   dispatchFleet: (planId: string, body: FleetDispatchRequest) =>
     request<ExecutionView>('POST', `api/plans/${enc(planId)}/executions`, { body }),
+  /** the pre-flight checklist of dispatching to real vehicles with these bindings (nothing stored) */
+  preflight: (planId: string, body: FleetDispatchRequest) =>
+    request<PreflightReport>('POST', `api/plans/${enc(planId)}/preflight`, { body }),
   getExecution: (id: string) => request<ExecutionView>('GET', `api/executions/${enc(id)}`),
   executionEvents: (id: string) => request<StoredExecutionMessage[]>('GET', `api/executions/${enc(id)}/events`),
   listExecutions: (status?: string) => request<ExecutionSummary[]>('GET', `api/executions${status ? `?status=${enc(status)}` : ''}`),

@@ -39,4 +39,5 @@ export type SystemView = S['ImcSystem'];
 export type SystemPlanState = S['ImcPlanState'];
 
 /** Dispatch to the real fleet: each plan vehicle bound to a system. */
-export type FleetDispatchRequest = Pick<S['ExecutionRequest'], 'fleet' | 'vehicles' | 'time_scale'>;
+export type FleetDispatchRequest = Pick<S['ExecutionRequest'], 'fleet' | 'vehicles'> & Partial<Pick<S['ExecutionRequest'], 'time_scale' | 'confirm_warnings' | 'confirmed_by'>>;
+export type PreflightReport = S['PreflightReport'];

@@ -2,7 +2,8 @@
 // mode, plan state), each plan vehicle bound to one of them, dispatch to them behind a
 // confirmation naming every vehicle and the plan, the server's refusal in its own words with
 // "Send again", and stop per vehicle or for all.
-import type { SystemView } from '../api/messages';
+import { ApiError, api } from '../api/client';
+import type { PreflightReport, SystemView } from '../api/messages';
 import { abort, dispatchFleet } from '../execution';
 import { fmtNum } from '../lib/format';
 import { store } from '../state';
@@ -31,7 +32,6 @@ function planState(s: SystemView): string {
 export function initVehiclesPanel(host: HTMLElement): void {
   const list = h('div', { 'data-testid': 'systems' });
   const bindBox = h('div', { class: 'bindings', 'data-testid': 'bindings' });
-  const scale = h('input', { type: 'number', class: 'op', min: 1, max: 100, step: 1, value: 1, 'data-testid': 'fleet-time-scale', 'aria-label': 'Time scale of the vehicles’ clock' }) as HTMLInputElement;
   const sendBtn = h('button', { class: 'btn btn-primary op', type: 'button', 'data-testid': 'fleet-dispatch-button' }, 'Dispatch to the vehicles…');
   const errText = h('p', { 'data-testid': 'fleet-dispatch-error-text' });
   const retryBtn = h('button', { class: 'btn btn-small op', type: 'button', 'data-testid': 'fleet-dispatch-retry' }, 'Send again');
@@ -48,7 +48,6 @@ export function initVehiclesPanel(host: HTMLElement): void {
       list,
       h('h3', {}, 'Bind the plan’s vehicles'),
       bindBox,
-      h('div', { class: 'row' }, h('label', {}, 'Time scale ×', scale)),
       sendBtn,
       errBox,
       stopBox,
@@ -172,20 +171,48 @@ export function initVehiclesPanel(host: HTMLElement): void {
     if (!plan || !vehicles.length) return toast('Dispatch needs a solved plan.', 'warn');
     if (unbound.length) return toast(`Bind every vehicle of the plan first: ${unbound.join(', ')} ${unbound.length > 1 ? 'are' : 'is'} not bound.`, 'warn');
     const binding = Object.fromEntries(vehicles.map((v) => [v, store.bindings[v]]));
-    const ts = Number(scale.value);
+    // the pre-flight checklist first, computed by the server from the plan and each vehicle's messages
+    // (the server checks again on the dispatch itself: a checklist it cannot give here, e.g. no IMC
+    // link, is said in the confirmation and the dispatch brings the server's own refusal)
+    let report: PreflightReport | null = null;
+    let unchecked = '';
+    try {
+      report = await api.preflight(plan.id, { fleet: 'imc', vehicles: binding });
+    } catch (e) {
+      if (e instanceof ApiError && e.status === 401) return void toast('Log in with the operator token to dispatch.', 'warn');
+      unchecked = e instanceof ApiError ? e.detail : String(e);
+    }
+    const checklist = h('div', { class: 'preflight', 'data-testid': 'preflight' }, report
+      ? report.vehicles.map((pv) =>
+        h('div', { class: 'preflight-vehicle' },
+          h('strong', {}, `${pv.vehicle} → ${pv.system}: ${pv.status}`),
+          h('ul', {}, pv.items.map((it) => h('li', { class: `preflight-${it.status}`, 'data-testid': `preflight-${pv.vehicle}-${it.item}` },
+            `${it.status === 'pass' ? '✓' : it.status === 'fail' ? '✗' : it.status === 'warn' ? '⚠' : '–'} ${it.item}: ${it.message}`)))))
+      : h('p', { class: 'preflight-warn' }, `No pre-flight checklist: ${unchecked}`));
+    if (report?.status === 'fail') {
+      errText.textContent = `Pre-flight failed, not dispatched: ${report.failures.join('; ')}`;
+      errBox.hidden = false;
+      await confirmDialog(h('div', {}, h('p', {}, 'Pre-flight failed: the plan is not sent.'), checklist), 'Close');
+      return;
+    }
+    const warn = report?.status === 'warn';
     const message = h(
       'div',
       { 'data-testid': 'fleet-confirm-text' },
       h('p', {}, `Send plan ${plan.id} (mission ${plan.mission_id}, makespan ${Math.round(plan.makespan_s ?? 0)} s) to the real vehicles?`),
       h('ul', {}, vehicles.map((v) => h('li', { 'data-testid': `fleet-confirm-${v}` }, `${v} → ${binding[v]}`))),
-      h('p', {}, 'Each vehicle starts its part of the plan at once.'),
+      checklist,
+      h('p', {}, warn
+        ? `Dispatching confirms the ${report?.warnings.length ?? 0} warning(s) above, recorded in the execution's events.`
+        : 'Each vehicle starts its part of the plan at once, timed by its own clock.'),
     );
-    if (!(await confirmDialog(message, 'Dispatch', true))) return;
+    if (!(await confirmDialog(message, warn ? 'Confirm warnings and dispatch' : 'Dispatch', true))) return;
+    const confirmedBy = warn ? `console operator (${store.role})` : null;
     errBox.hidden = true;
     sendBtn.disabled = true;
     retryBtn.disabled = true;
     try {
-      const r = await dispatchFleet(binding, ts > 0 ? ts : 1);
+      const r = await dispatchFleet(binding, confirmedBy);
       if (!r.ok) {
         // the server's own words (409: not heard, busy; 422: a vehicle unbound, ...)
         errText.textContent = r.detail;
