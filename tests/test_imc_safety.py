@@ -484,20 +484,21 @@ def test_preflight_route_dispatch_gate_confirmation_events_and_cli(tmp_path, sol
         assert sy["auv-a"]["gps"]["valid_pos"] and not sy["auv-b"]["gps"]["valid_pos"]
         assert sy["auv-a"]["clock_rate"] == pytest.approx(5.0, rel=0.03) and sy["auv-b"]["clock_offset_s"] > 0
 
-        r = c.post(f"/api/plans/{pid}/preflight", json=contract)
+        assert c.post(f"/api/plans/{pid}/preflight", json=contract).status_code == 401  # it asks the vehicles
+        r = c.post(f"/api/plans/{pid}/preflight", json=contract, headers=op)
         assert r.status_code == 200, r.text
         rep = r.json()
         assert rep["status"] == "fail" and rep["plan_id"] == pid
         assert rep["failures"] and rep["failures"][0].startswith("auv-2 (auv-b) gps: ")
         assert {v["vehicle"]: v["status"] for v in rep["vehicles"]} == {"auv-1": "pass", "auv-2": "fail"}
-        assert c.post(f"/api/plans/{pid}/preflight", json={"vehicles": bindings()}).status_code == 422  # fleet sim
-        r = c.post(f"/api/plans/{pid}/preflight", json={"fleet": "imc", "vehicles": {"auv-1": "auv-a"}})
+        assert c.post(f"/api/plans/{pid}/preflight", json={"vehicles": bindings()}, headers=op).status_code == 422  # fleet sim
+        r = c.post(f"/api/plans/{pid}/preflight", json={"fleet": "imc", "vehicles": {"auv-1": "auv-a"}}, headers=op)
         assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "vehicles", "auv-2"]
-        assert c.post("/api/plans/p-none/preflight", json=contract).status_code == 404
+        assert c.post("/api/plans/p-none/preflight", json=contract, headers=op).status_code == 404
 
         # the CLI says the same: a fail is exit 1
         capsys.readouterr()
-        assert main(["preflight", pid, "--bind", "auv-1=auv-a", "--bind", "auv-2=auv-b", "--server", url]) == 1
+        assert main(["preflight", pid, "--bind", "auv-1=auv-a", "--bind", "auv-2=auv-b", "--server", url, "--token", token]) == 1
         out = capsys.readouterr().out
         assert "FAIL gps" in out and "auv-2 -> auv-b: fail" in out and "refused" in out
 
@@ -509,10 +510,10 @@ def test_preflight_route_dispatch_gate_confirmation_events_and_cli(tmp_path, sol
 
         b.gps_valid = True  # now only a warning: auv-b has no CTD entity
         deadline = time.monotonic() + 10
-        while c.post(f"/api/plans/{pid}/preflight", json=contract).json()["status"] == "fail":
+        while c.post(f"/api/plans/{pid}/preflight", json=contract, headers=op).json()["status"] == "fail":
             assert time.monotonic() < deadline, "the fix did not come"
             time.sleep(0.3)
-        assert main(["preflight", pid, "--bind", "auv-1=auv-a", "--bind", "auv-2=auv-b", "--server", url]) == 3
+        assert main(["preflight", pid, "--bind", "auv-1=auv-a", "--bind", "auv-2=auv-b", "--server", url, "--token", token]) == 3
         assert "WARN entities" in capsys.readouterr().out
         r = c.post(f"/api/plans/{pid}/executions", json=contract, headers=op)
         assert r.status_code == 409 and "need the operator's confirmation" in r.json()["detail"]

@@ -523,7 +523,7 @@ def main(argv: list[str] | None = None) -> int:
     pf.add_argument("--json", action="store_true", help="print the report as JSON")
     pf.add_argument("--server", default=DEFAULT_SERVER)
     pf.add_argument("--token", default=os.environ.get("PIERSIDE_OPERATOR_TOKEN"),
-                    help="token (default: PIERSIDE_OPERATOR_TOKEN; off loopback a reader's is needed)")
+                    help="operator token (default: PIERSIDE_OPERATOR_TOKEN): the check asks the vehicles")
     pf.set_defaults(fn=cmd_preflight)
     d = sub.add_parser("dispatch", help="run a stored plan on real vehicles over IMC (after its pre-flight check)")
     d.add_argument("plan_id")

@@ -208,8 +208,9 @@ def _options(body: ExecutionRequest, mgr: ExecutionManager) -> FleetOptions:
                         confirm_warnings=body.confirm_warnings, confirmed_by=body.confirmed_by)
 
 
-@router.post("/api/plans/{plan_id}/preflight", response_model=PreflightReport,
-             responses={404: {"description": "no such plan"}, 409: {"description": "plan not solved"},
+@router.post("/api/plans/{plan_id}/preflight", response_model=PreflightReport, dependencies=[Operator],
+             responses={401: {"description": "no or wrong operator token (it asks the vehicles for their entities)"},
+                        404: {"description": "no such plan"}, 409: {"description": "plan not solved"},
                         422: {"description": ("invalid body; not fleet imc, or no IMC link; a plan vehicle left "
                                               "unbound is named in `loc`")}})
 async def preflight_plan(plan_id: PlanId, mgr: _MGR, body: ExecutionRequest) -> PreflightReport:
