@@ -174,7 +174,10 @@ SHALLOW_WARNING = "water column not deep enough"
 def test_a_plan_that_knows_the_water_gets_no_shallow_water_warning(dune_factory, tmp_path):
     """Leixões' area-4 lies in 2.2-5 m of water in the APDL soundings DUNE simulates: surveyed at a
     sidescan's 5 m altitude DUNE warns "water column not deep enough for altitude control"; with
-    the examples' chart the plan works there at a depth and DUNE has nothing to say."""
+    the examples' chart the plan works there at a depth and DUNE has nothing to say. The vehicle
+    needs 3 m of water: DUNE's bottom tracking (Control.Path.VectorField) holds 2.5 m above the
+    bottom near it and warns the same words in less water at any depth (seen at min depth 2 m:
+    "( 2.38 < 2.50 )")."""
     require("dune")
     import json
     import os
@@ -185,7 +188,7 @@ def test_a_plan_that_knows_the_water_gets_no_shallow_water_warning(dune_factory,
     example = load_example("leixoes-phase1.json")
     area = next(t for t in example["tasks"] if t["id"] == "area-4")
     doc = {"name": "dune-harbour", "vehicles": [{"id": "auv", "depot": DEPOT, "speed_mps": 1.0, "battery_wh": 700,
-                                                  "payloads": ["sidescan"], "min_depth_m": 2.0,
+                                                  "payloads": ["sidescan"], "min_depth_m": 3.0,
                                                   "entities": {"sidescan": None}}],
            "tasks": [area], "settings": {"communicate_s": 30},
            "keep_out": example["keep_out"], "depth": example["depth"]}
