@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, WebSocket, status
@@ -282,14 +282,7 @@ async def abort_execution(execution_id: ExecutionId, mgr: _MGR, body: AbortReque
     """Stop it (or only `vehicles`): each vehicle's plan ends where it is (real vehicles: PlanControl
     STOP), recorded as a `stopped` event. The emergency (IMC Abort: stop and surface) is
     `POST /api/executions/{id}/emergency-abort`."""
-    try:
-        return await mgr.abort(execution_id, body.vehicles if body else None)
-    except KeyError as e:
-        raise HTTPException(404, detail=_msg(e)) from None
-    except ConflictError as e:
-        raise HTTPException(409, detail=str(e)) from None
-    except UnknownVehicle as e:
-        raise _body_422("vehicles", str(e), e.index) from None
+    return await _stopping(mgr.abort(execution_id, body.vehicles if body else None))
 
 
 @router.post("/api/executions/{execution_id}/emergency-abort", response_model=ExecutionView, dependencies=[Operator],
@@ -303,8 +296,13 @@ async def emergency_abort_execution(execution_id: ExecutionId, mgr: _MGR,
     part is doing: DUNE stops at once and surfaces. Each is recorded as an `emergency_abort` event with
     what the vehicle said; all of them ends the execution `aborted`. A stop (PlanControl STOP, the
     vehicle ends its plan where it is) is `POST /api/executions/{id}/abort`."""
+    return await _stopping(mgr.emergency_abort(execution_id, body.vehicles if body else None))
+
+
+async def _stopping(call: Awaitable[ExecutionView]) -> ExecutionView:
+    """A stop or an emergency abort, its errors as the routes answer them (one mapping for both)."""
     try:
-        return await mgr.emergency_abort(execution_id, body.vehicles if body else None)
+        return await call
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
     except ConflictError as e:
