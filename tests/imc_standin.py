@@ -32,6 +32,8 @@ from typing import Any
 
 import imcpy
 
+from pierside.models.mission import Mission
+
 R = 6378137.0
 NOISE_ID = 281  # ServoPosition: DUNE's most frequent message, never used by Pierside
 
@@ -364,3 +366,15 @@ class VehicleStandIn:
                 n = int(noise_debt)
                 noise_debt -= n
                 self._noise(n)
+
+
+def small_mission(n: int = 2) -> Mission:
+    """n vehicles off Leixões with a CTD cast each: the missions the stand-in tests fly."""
+    vehicles, tasks = [], []
+    for i in range(n):
+        lon, lat = -8.704 + 0.0006 * i, 41.186 + 0.0003 * i
+        vehicles.append({"id": f"auv-{i + 1}", "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700,
+                         "move_w": 14, "payloads": ["ctd", "sidescan"]})
+        tasks.append({"id": f"ctd-{i + 1}", "type": "sample", "payload": "ctd", "point": [lon + 0.0012, lat - 0.0004]})
+    return Mission.model_validate({"name": "imc-small", "vehicles": vehicles, "tasks": tasks,
+                                   "settings": {"communicate_s": 30, "sample_s": 40}})

@@ -9,7 +9,7 @@ import time
 from collections.abc import AsyncIterator, Callable, Iterator
 
 import pytest
-from imc_standin import VehicleStandIn
+from imc_standin import VehicleStandIn, small_mission
 from waiting import until
 
 from pierside.core.planner import plan_mission
@@ -22,17 +22,6 @@ from pierside.models.plan import PlanDocument
 
 LINK_PORT = 6102  # Pierside's side in these tests (6101-6110 are this suite's)
 OWN_ID = 0x4F50
-
-
-def small_mission(n: int = 2) -> Mission:
-    vehicles, tasks = [], []
-    for i in range(n):
-        lon, lat = -8.704 + 0.0006 * i, 41.186 + 0.0003 * i
-        vehicles.append({"id": f"auv-{i + 1}", "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700,
-                         "move_w": 14, "payloads": ["ctd", "sidescan"]})
-        tasks.append({"id": f"ctd-{i + 1}", "type": "sample", "payload": "ctd", "point": [lon + 0.0012, lat - 0.0004]})
-    return Mission.model_validate({"name": "imc-small", "vehicles": vehicles, "tasks": tasks,
-                                   "settings": {"communicate_s": 30, "sample_s": 40}})
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 import pytest
-from imc_standin import VehicleStandIn, free_udp_port
+from imc_standin import VehicleStandIn, free_udp_port, small_mission
 from waiting import until
 
 from pierside.core.planner import plan_mission
@@ -33,17 +33,6 @@ from pierside.store.sqlite import SqliteStore
 LINK_PORT = 6121  # 6121-6129 are this file's
 OWN_ID = 0x4F52
 HEALTHY = ("Daemon", "Attitude", "Path Control", "CTD")
-
-
-def small_mission(n: int = 2) -> Mission:
-    vehicles, tasks = [], []
-    for i in range(n):
-        lon, lat = -8.704 + 0.0006 * i, 41.186 + 0.0003 * i
-        vehicles.append({"id": f"auv-{i + 1}", "depot": [lon, lat], "speed_mps": 1.0, "battery_wh": 700,
-                         "move_w": 14, "payloads": ["ctd", "sidescan"]})
-        tasks.append({"id": f"ctd-{i + 1}", "type": "sample", "payload": "ctd", "point": [lon + 0.0012, lat - 0.0004]})
-    return Mission.model_validate({"name": "imc-safety", "vehicles": vehicles, "tasks": tasks,
-                                   "settings": {"communicate_s": 30, "sample_s": 40}})
 
 
 @pytest.fixture(scope="module")
