@@ -729,18 +729,24 @@ class ExecutionManager:
             self._say(run, EventMessage(**self._next(run), kind=kind, vehicle=v, plan_id=run.plan_id, actual_s=t,
                                         sim_time_s=t, message=words[v] if isinstance(words, dict) else words))
 
-    async def emergency_abort(self, execution_id: str, vehicles: list[str] | None = None) -> ExecutionView:
-        """The emergency: the named vehicles (all by default) are sent IMC Abort (they stop and
-        surface) whatever their part's state; each is recorded as an `emergency_abort` event in the
-        vehicle's words. All of them: the execution ends `aborted`. An execution no longer followed
-        here (over, and the server restarted since) cannot: ConflictError."""
+    async def _followed(self, execution_id: str, otherwise: str) -> _Run:
+        """The run this server follows; KeyError for no such execution, ConflictError (ending in
+        `otherwise`) for one that is over and no longer followed here."""
         run = self.runs.get(execution_id)
         if run is None:
             rec = await asyncio.to_thread(self.store.get_execution, execution_id)
             if rec is None:
                 raise KeyError(f"no execution {execution_id!r}")
-            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer followed by this "
-                                "server: abort the vehicles from their own console")
+            sep = "" if otherwise.startswith(":") else " "
+            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer followed{sep}{otherwise}")
+        return run
+
+    async def emergency_abort(self, execution_id: str, vehicles: list[str] | None = None) -> ExecutionView:
+        """The emergency: the named vehicles (all by default) are sent IMC Abort (they stop and
+        surface) whatever their part's state; each is recorded as an `emergency_abort` event in the
+        vehicle's words. All of them: the execution ends `aborted`. An execution no longer followed
+        here (over, and the server restarted since) cannot: ConflictError."""
+        run = await self._followed(execution_id, "by this server: abort the vehicles from their own console")
         known = run.fleet.vehicle_views()
         for i, v in enumerate(vehicles or []):
             if v not in known:
@@ -815,13 +821,7 @@ class ExecutionManager:
                      tasks: list[Task] | None = None) -> PlanOutcome:
         """Plan again from the fleet's state; switch to the plan when solved. A mission the tasks
         make invalid raises pydantic's ValidationError (the route's 422 naming `tasks`)."""
-        run = self.runs.get(execution_id)
-        if run is None:
-            rec = await asyncio.to_thread(self.store.get_execution, execution_id)
-            if rec is None:
-                raise KeyError(f"no execution {execution_id!r}")
-            raise ConflictError(f"execution {execution_id} is {rec.status} and no longer followed: "
-                                "plan its mission again instead")
+        run = await self._followed(execution_id, ": plan its mission again instead")
         if run.replanning:
             raise ConflictError(f"execution {execution_id} is already replanning")
         time_limit_s = min(float(time_limit_s), self.max_time_limit_s)
