@@ -54,11 +54,7 @@ class _Checker:
         vehicles = {v.id: v for v in m.vehicles}
         tasks = {t.id: t for t in m.tasks}
         if self.chart is not None:
-            for v in m.vehicles:
-                for what, where in (("depot", v.depot), ("position", v.position)):
-                    zone = None if where is None else self.chart.zone_at(self.frame.to_xy(where))
-                    if zone is not None:
-                        self.err(f"vehicle {v.id}: its {what} is inside keep-out area {zone.id!r}")
+            self._vehicles_on_chart()
         clock = {v.id: 0.0 for v in m.vehicles}
         where = {v.id: tuple(v.start) for v in m.vehicles}
         battery = {v.id: float(v.battery_wh) for v in m.vehicles}
@@ -183,6 +179,15 @@ class _Checker:
             delivered.add(t.id)
         return 0.0
 
+    def _vehicles_on_chart(self) -> None:
+        """No depot or position inside a keep-out area (shrunk by the contract's metre)."""
+        assert self.chart is not None
+        for v in self.m.vehicles:
+            for what, where in (("depot", v.depot), ("position", v.position)):
+                zone = None if where is None else self.chart.zone_at(self.frame.to_xy(where))
+                if zone is not None:
+                    self.err(f"vehicle {v.id}: its {what} is inside keep-out area {zone.id!r}")
+
     def _on_chart(self, tag: str, path: list, min_depth: float) -> None:
         """The chart's rules for a path: out of every keep-out area (shrunk by 1 m), and never in
         water known to be shallower than the vehicle's min_depth_m (every 5 m, 0.1 m tolerance)."""
@@ -252,11 +257,7 @@ def chart_problems(mission: Mission, plan: PlanDocument) -> list[str]:
     if c.chart is None:
         return []
     vehicles = {v.id: v for v in mission.vehicles}
-    for v in mission.vehicles:
-        for what, where in (("depot", v.depot), ("position", v.position)):
-            zone = None if where is None else c.chart.zone_at(c.frame.to_xy(where))
-            if zone is not None:
-                c.err(f"vehicle {v.id}: its {what} is inside keep-out area {zone.id!r}")
+    c._vehicles_on_chart()
     for i, s in enumerate(plan.steps):
         v = vehicles.get(s.vehicle)
         if v is None:
