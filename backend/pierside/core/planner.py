@@ -16,11 +16,13 @@ from typing import TYPE_CHECKING
 from ..models.mission import Mission
 from ..models.plan import Diagnosis, DiagnosisIssue, PlanDocument
 from . import diagnosis
+from .chart import Chart
 from .checker import check_plan
 from .deadline import MIN_ENGINE_S, Deadline, engine_budget_s, finish_reserve_s
 from .decode import DecodeError, build_steps, makespan
 from .engines import registry
 from .engines.base import EngineResult, Improvement, ProgressFn
+from .geo import LocalFrame
 from .instance import Instance, compile_mission
 from .working_z import working_z_notes
 
@@ -215,11 +217,16 @@ def _plan(
             return finish("error", name, "the engine's plan breaks the rules: " + "; ".join(report.problems[:5]),
                           check=report, **common)
         return finish("solved", name, result.message, makespan_s=doc.makespan_s, steps=steps, check=report,
-                      notes=[*inst.notes, *working_z_notes(mission, steps)], **common)
+                      notes=[*inst.notes, *working_z_notes(mission, steps, _depth_chart(inst))], **common)
 
     diag = _diagnose_failure(mission, inst, result, due) if diagnose else None
     lap("diagnosis_s")
     return finish(result.status, name, result.message, diagnosis=diag, **common)
+
+
+def _depth_chart(inst: Instance) -> tuple[Chart, LocalFrame] | None:
+    """The compiled chart where it knows depth, for the working-depth notes (not built again)."""
+    return (inst.chart, inst.frame) if inst.chart is not None and inst.chart.knows_depth else None
 
 
 def _start_bound(inst: Instance, budget_s: float, hold_s: float, stop_at: float) -> BoundJob | None:

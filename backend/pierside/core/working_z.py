@@ -58,7 +58,8 @@ def working_z(mission: Mission, vehicle: Vehicle, payload: str | None) -> tuple[
     return TRANSIT_DEPTH_M, "DEPTH"
 
 
-def working_z_notes(mission: Mission, steps: list[PlanStep]) -> list[str]:
+def working_z_notes(mission: Mission, steps: list[PlanStep],
+                    chart: tuple[Chart, LocalFrame] | None | bool = True) -> list[str]:
     """The plan's words about working depths: a vehicle without an altimeter that works at a
     depth instead of its payload's altitude, and shallow water under an altitude."""
     notes: list[str] = []
@@ -79,7 +80,8 @@ def working_z_notes(mission: Mission, steps: list[PlanStep]) -> list[str]:
                          f"{NO_ALTIMETER_DEPTH_M:g} m depth instead of {alt:g} m altitude")
         else:
             at_altitude[veh.id] = min(alt, at_altitude.get(veh.id, alt))
-    chart = mission_chart(mission)
+    if chart is True:  # not handed in: read from the mission (the planner hands in its compiled one)
+        chart = mission_chart(mission)
     if chart is not None:
         for s in steps:
             if s.action not in ("survey", "sample") or s.task is None or s.vehicle not in at_altitude:
