@@ -3366,6 +3366,13 @@ export interface operations {
                     "application/json": components["schemas"]["PreflightReport"];
                 };
             };
+            /** @description no or wrong operator token (it asks the vehicles for their entities) */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
             /** @description no such plan */
             404: {
                 headers: {
