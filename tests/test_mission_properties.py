@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from conftest import load_example
-from pierside.core.catalogue import BUILTIN_PAYLOADS
+from pierside.models.catalogue import BUILTIN_PAYLOADS
 from pierside.models.mission import Mission
 
 PAYLOADS = sorted(BUILTIN_PAYLOADS)

@@ -23,7 +23,7 @@ from shapely.geometry import MultiPolygon as ShapelyMultiPolygon
 from shapely.geometry import Polygon as ShapelyPolygon
 from shapely.validation import explain_validity
 
-from ..core.catalogue import BUILTIN_PAYLOADS, PayloadSpec
+from .catalogue import BUILTIN_PAYLOADS, PayloadSpec
 
 Identifier = Annotated[
     str,

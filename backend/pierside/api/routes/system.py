@@ -8,10 +8,10 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from ...core import catalogue
 from ...core.coverage import plan_coverage
 from ...core.engines import registry
 from ...core.geo import LocalFrame
+from ...models import catalogue
 from ...models.mission import PayloadName, PolygonGeometry
 from ..deps import Reader, RoleDep, State
 
