@@ -210,13 +210,61 @@ def test_preflight_passes_healthy_vehicles_and_says_what_is_not_reported(solved)
     assert report.status == "pass" and not report.failures and not report.warnings, report
     for vid in ("auv-1", "auv-2"):
         items = _items(report, vid)
-        assert list(items) == ["heard", "op_mode", "plan", "gps", "fuel", "entities", "position", "clock"]
-        assert {k for k, i in items.items() if i.status != "pass"} == {"fuel"}
+        assert list(items) == ["heard", "op_mode", "plan", "gps", "fuel", "entities", "position", "clock", "chart"]
+        assert {k for k, i in items.items() if i.status != "pass"} == {"fuel", "chart"}
+        # a mission without a chart: Pierside says it does not know, neither a warning nor a fail
+        assert items["chart"].status == "not_reported" and "no chart" in items["chart"].message
         assert items["fuel"].status == "not_reported" and "not reported" in items["fuel"].message
         assert items["gps"].value == 9 and "STANDALONE" in items["gps"].message
         assert items["entities"].message.startswith("switches CTD")
         assert items["position"].value < 5 and items["position"].unit == "m"
         assert abs(items["clock"].value) < 1.0
+
+
+def _charted(mission: Mission, keep_out: list[dict[str, Any]], soundings: list[list[float]]) -> Mission:
+    doc = mission.model_dump(mode="json", by_alias=True, exclude_none=True)
+    doc["keep_out"] = keep_out
+    if soundings:
+        doc["depth"] = {"soundings": soundings, "source": "test grid"}
+    for v in doc["vehicles"]:
+        v["min_depth_m"] = 3.0
+    return Mission.model_validate(doc)
+
+
+def _grid(depth_of) -> list[list[float]]:
+    """Soundings every ~80 m over the stand-in missions' water (41.1845-41.1875 N, 8.7055-8.7010 W)."""
+    return [[round(-8.7055 + 0.001 * i, 6), round(41.1845 + 0.0007 * j, 6), depth_of(i, j)]
+            for i in range(6) for j in range(6)]
+
+
+def test_preflight_reads_each_part_against_the_chart(solved):
+    """The `chart` item: the water found along each part, a fail where the part crosses what the chart
+    of the mission it is dispatched under forbids (charted after planning), and where depth is not
+    known, said so. Broken once (the item always passing): the fail and not_reported asserts failed."""
+    plan, mission = solved
+    deep = _charted(mission, [], _grid(lambda i, j: 12.0 + i))
+    items = {v: _items(asyncio.run(_report(plan, deep, {})), v)["chart"] for v in ("auv-1", "auv-2")}
+    for it in items.values():
+        assert it.status == "pass", it
+        assert it.unit == "m" and 12.0 <= it.value <= 17.0 and it.limit == 3.0
+        assert "clear of 0 keep-out area(s)" in it.message and "needs 3 m" in it.message
+    # a zone across auv-1's cast, drawn after planning: its part is refused, auv-2's is not
+    cast = next(t.point for t in mission.tasks if t.id == "ctd-1")
+    box = [[cast[0] - 0.0003, cast[1] - 0.0003], [cast[0] + 0.0003, cast[1] - 0.0003],
+           [cast[0] + 0.0003, cast[1] + 0.0003], [cast[0] - 0.0003, cast[1] + 0.0003], [cast[0] - 0.0003, cast[1] - 0.0003]]
+    zone = {"id": "dredger", "reason": "works", "area": {"type": "Polygon", "coordinates": [box]}}
+    report = asyncio.run(_report(plan, _charted(mission, [zone], _grid(lambda i, j: 12.0)), {}))
+    bad = _items(report, "auv-1")["chart"]
+    assert report.status == "fail" and bad.status == "fail" and "'dredger'" in bad.message, bad
+    assert any(f.startswith("auv-1 (auv-a) chart:") for f in report.failures), report.failures
+    assert _items(report, "auv-2")["chart"].status == "pass"
+    # shallow water across the parts, and a chart with keep-out areas but no depth
+    shallow = _items(asyncio.run(_report(plan, _charted(mission, [], _grid(lambda i, j: 1.5)), {})), "auv-2")["chart"]
+    assert shallow.status == "fail" and "1.5 m of water" in shallow.message, shallow
+    far = {"id": "far", "reason": "land", "area": {"type": "Polygon", "coordinates": [
+        [[-8.60, 41.10], [-8.59, 41.10], [-8.59, 41.11], [-8.60, 41.10]]]}}
+    blind = _items(asyncio.run(_report(plan, _charted(mission, [far], []), {})), "auv-1")["chart"]
+    assert blind.status == "not_reported" and "no depth data" in blind.message and "clear of 1" in blind.message
 
 
 @pytest.mark.parametrize("item,faulty,words", [

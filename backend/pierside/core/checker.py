@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point
 
-from ..models.mission import Mission, SampleTask, SurveyTask
+from ..models.mission import Mission, SampleTask, SurveyTask, Vehicle
 from ..models.plan import CheckReport, PlanDocument, PlanStep
 from .chart import Chart
 from .geo import LocalFrame, distance_m, path_length_m
@@ -271,6 +272,58 @@ def chart_problems(mission: Mission, plan: PlanDocument) -> list[str]:
             if zone is not None:
                 c.err(f"{tag}: samples inside keep-out area {zone.id!r}")
     return c.problems
+
+
+@dataclass(frozen=True)
+class PartWater:
+    """What the chart says of one vehicle's part (the pre-flight's `chart` item)."""
+
+    charted: bool  # the mission has keep-out areas or depth at all
+    knows_depth: bool
+    zones: int  # keep-out areas on the chart
+    path_m: float  # length of the part's moves and surveys
+    unknown_m: float  # of which no depth is known (outside the soundings)
+    least_m: float | None  # least known water along them
+    min_depth_m: float
+    problems: list[str]
+
+
+def parts_water(mission: Mission, plan: PlanDocument, vehicles: list[str]) -> dict[str, PartWater]:
+    """The chart's rules (as `chart_problems`) and the water along each vehicle's paths, read every
+    DEPTH_STEP_M: what a dispatch shows the operator was checked, and where depth is not known.
+    One chart for all of them (its triangulation is the cost)."""
+    c = _Checker(mission, plan)
+    return {vid: _part_water(c, mission.vehicle(vid), plan) for vid in vehicles}
+
+
+def _part_water(c: _Checker, v: Vehicle, plan: PlanDocument) -> PartWater:
+    c.problems = []
+    paths = [list(s.path) for s in plan.steps if s.vehicle == v.id and s.action in ("move", "survey")
+             and s.path and len(s.path) > 1]
+    total = sum(path_length_m(p) for p in paths)
+    chart = c.chart
+    if chart is None:
+        return PartWater(False, False, 0, total, total, None, v.min_depth_m, [])
+    for k, p in enumerate(paths):
+        c._on_chart(f"path {k + 1} of {len(paths)}", p, v.min_depth_m)
+    for what, where in (("depot", v.depot), ("position", v.position)):
+        zone = None if where is None else chart.zone_at(c.frame.to_xy(where))
+        if zone is not None:
+            c.err(f"its {what} is inside keep-out area {zone.id!r}")
+    unknown, least = total, None
+    if chart.knows_depth and paths:
+        unknown, lows = 0.0, []
+        for p in paths:
+            line = LineString(c.frame.to_xy_array([tuple(q) for q in p]))
+            n = max(2, int(line.length / DEPTH_STEP_M) + 1)
+            pts = shapely.get_coordinates(shapely.line_interpolate_point(line, np.linspace(0.0, line.length, n)))
+            depth = chart.depth_at(pts)
+            known = np.isfinite(depth)
+            unknown += line.length * float((~known).sum()) / n
+            if known.any():
+                lows.append(float(np.nanmin(depth)))
+        least = min(lows) if lows else None
+    return PartWater(True, chart.knows_depth, len(chart.zones), total, unknown, least, v.min_depth_m, list(c.problems))
 
 
 def check_plan(mission: Mission, plan: PlanDocument) -> CheckReport:

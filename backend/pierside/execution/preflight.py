@@ -11,6 +11,7 @@ vehicle's own IMC messages (what the link heard), each item pass / warn / fail w
 | entities | every payload entity the part switches is in its EntityList (or it switches none) | a label missing (DUNE then only warns and runs the maneuver without the payload), or no EntityList | |
 | position | within POSITION_WARN_M of the part's start | up to POSITION_FAIL_M | farther, or no position |
 | clock | its timestamps within CLOCK_WARN_S of our clock | farther | |
+| chart | its paths clear of every keep-out area and of water shallower than its min_depth_m, with the least water found | | a path into a keep-out area or too shallow water, a depot or position inside one |
 
 `fuel` is `not_reported` where the vehicle sends no FuelLevel (DUNE's simulation sends none):
 said, neither a warning nor a fail. FuelLevel is read as a percentage of the mission's
@@ -19,6 +20,11 @@ is not ours (a simulated DUNE's runs at its `--mult`, measured 9.999 at x10) is 
 time: it passes, with its rate and offset said, since every time of an execution on real
 vehicles is taken from the vehicle's own clock; a clock at our rate farther than CLOCK_WARN_S
 from ours (a vehicle whose clock is not set) is a warning.
+
+`chart` is `not_reported` where Pierside does not know: a mission without a chart, without depth
+data, or paths partly outside the soundings (how far is said). It is the same reading of the chart
+as the rule checker's (`core.checker.parts_water`), against the mission the plan is dispatched
+under (its chart may have changed since planning).
 
 A `fail` refuses the dispatch (409 naming the vehicle and the item); a `warn` needs the operator's
 confirmation (`confirm_warnings` and `confirmed_by`), recorded in the execution's events.
@@ -30,6 +36,7 @@ import asyncio
 import time
 from datetime import UTC, datetime
 
+from ..core.checker import DEPTH_STEP_M, PartWater, parts_water
 from ..core.geo import distance_m
 from ..models.execution import PreflightItem, PreflightReport, PreflightStatus, PreflightVehicle
 from ..models.mission import Mission
@@ -234,10 +241,35 @@ def _clock(s: ImcSystemState) -> PreflightItem:
                  CLOCK_WARN_S)
 
 
-def _unheard(vehicle: str, system: str) -> PreflightVehicle:
+def _km(m: float) -> str:
+    return f"{m / 1000:.1f} km" if m >= 1000 else f"{m:.0f} m"
+
+
+def _chart(w: PartWater) -> PreflightItem:
+    """The part against the chart: a fail where it crosses what the chart forbids, and where the
+    depth is not known, said so (the operator sees what was checked and what could not be)."""
+    if w.problems:
+        return _item("chart", "fail", f"{len(w.problems)} problem(s) on the chart: " + "; ".join(w.problems[:3]))
+    if not w.charted:
+        return _item("chart", "not_reported", f"the mission has no chart (no keep-out areas, no depth): its "
+                     f"{_km(w.path_m)} of paths are not checked against the sea")
+    zones = f"clear of {w.zones} keep-out area(s)"
+    if not w.knows_depth:
+        return _item("chart", "not_reported", f"{zones}; the mission has no depth data: the water along its "
+                     f"{_km(w.path_m)} of paths is not known and min_depth_m {w.min_depth_m:g} m is not checked")
+    water = ("no depth known along its paths" if w.least_m is None else
+             f"least water {w.least_m:.1f} m along its {_km(w.path_m)} of paths (needs {w.min_depth_m:g} m)")
+    if w.unknown_m >= DEPTH_STEP_M:
+        return _item("chart", "not_reported", f"{zones}; {water}; depth not known along {_km(w.unknown_m)} "
+                     "(outside the soundings)", w.least_m, "m", w.min_depth_m)
+    return _item("chart", "pass", f"{zones}; {water}", w.least_m, "m", w.min_depth_m)
+
+
+def _unheard(vehicle: str, system: str, chart: PreflightItem) -> PreflightVehicle:
     items = [_item("heard", "fail", f"{system} is not heard")]
     items += [_item(k, "not_reported", f"{system} is not heard")
               for k in ("op_mode", "plan", "gps", "fuel", "entities", "position", "clock")]
+    items.append(chart)
     return PreflightVehicle(vehicle=vehicle, system=system, imc_id=None, status="fail", items=items)
 
 
@@ -259,8 +291,8 @@ async def check(plan: PlanDocument, mission: Mission, options: FleetOptions, lin
         labels = await asyncio.to_thread(lambda: {
             vid: part_labels(plan, mission, vid, timed=options.timed, padding_s=options.padding_s)
             for vid in vehicles})
-    else:
-        await asyncio.sleep(0)  # what the link handed to the loop meanwhile is folded in first
+    # the chart's reading of each part: a triangulation of the soundings, so in a thread too
+    charts = {vid: _chart(w) for vid, w in (await asyncio.to_thread(parts_water, mission, plan, vehicles)).items()}
     systems = {vid: link.system_named(bindings[vid]) for vid in vehicles}
     waiting = [s for vid, s in systems.items() if s is not None and labels[vid] and s.entities is None]
     for s in waiting:
@@ -273,12 +305,12 @@ async def check(plan: PlanDocument, mission: Mission, options: FleetOptions, lin
     for vid in vehicles:
         s = systems[vid]
         if s is None:
-            out.append(_unheard(vid, bindings[vid]))
+            out.append(_unheard(vid, bindings[vid], charts[vid]))
             continue
         need = sum(float(st.energy_wh) for st in plan.steps if st.vehicle == vid)
         items = [_heard(s, now), _op_mode(s), _plan(s), _gps(s, now),
                  _fuel(s, need, float(mission.vehicle(vid).battery_wh), now), _entities(s, labels[vid]),
-                 _position(s, part_start(plan, mission, vid)), _clock(s)]
+                 _position(s, part_start(plan, mission, vid)), _clock(s), charts[vid]]
         worst = max(items, key=lambda i: _RANK[i.status]).status
         out.append(PreflightVehicle(vehicle=vid, system=bindings[vid], imc_id=s.imc_id,
                                     status="pass" if worst == "not_reported" else worst, items=items))

@@ -154,7 +154,7 @@ class PlanSwitch(_Model):
 
 # -- pre-flight (real vehicles) ----------------------------------------------------------------------
 PreflightStatus = Literal["pass", "warn", "fail", "not_reported"]
-PreflightItemName = Literal["heard", "op_mode", "plan", "gps", "fuel", "entities", "position", "clock"]
+PreflightItemName = Literal["heard", "op_mode", "plan", "gps", "fuel", "entities", "position", "clock", "chart"]
 
 
 class PreflightItem(_Model):
@@ -164,7 +164,8 @@ class PreflightItem(_Model):
         "heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running "
         "(PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: "
         "the payload entities the part switches are in its EntityList; position: near the part's start; "
-        "clock: its message timestamps near our clock"))
+        "clock: its message timestamps near our clock; chart: the part's paths against the mission's chart (keep-out "
+        "areas, the water against its min_depth_m; not_reported where depth is not known)"))
     status: PreflightStatus = Field(description=(
         "pass; warn (dispatch needs the operator's confirmation); fail (dispatch is refused); not_reported "
         "(the vehicle does not send it: said, neither a warning nor a fail)"))

@@ -1835,7 +1835,7 @@ export interface components {
              * @description heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running (PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: the payload entities the part switches are in its EntityList; position: near the part's start; clock: its message timestamps near our clock
              * @enum {string}
              */
-            item: "heard" | "op_mode" | "plan" | "gps" | "fuel" | "entities" | "position" | "clock";
+            item: "heard" | "op_mode" | "plan" | "gps" | "fuel" | "entities" | "position" | "clock" | "chart";
             /**
              * Status
              * @description pass; warn (dispatch needs the operator's confirmation); fail (dispatch is refused); not_reported (the vehicle does not send it: said, neither a warning nor a fail)
