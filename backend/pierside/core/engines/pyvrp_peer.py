@@ -36,6 +36,12 @@ ENERGY_SCALE = 10_000  # 1/10 mWh
 FIRST_SHARE = 0.25  # of the limit for the first, unconstrained solve
 MIN_SLICE_S = 0.15
 BISECT_STOP = 0.002  # stop when the bracket is within 0.2 % of the best makespan
+# Building its per-vehicle duration and energy matrices (V x N^2 each) and PyVRP's first pass
+# (its neighbourhoods and a first local search, which no MaxRuntime interrupts) take about this
+# many matrix entries a second here (measured: t1000v30, 30 x 1460^2 = 64 M entries, took 7.8 s to
+# build and 10.2 s more in the first solve, answering after 21 s on a 10-s limit). A mission over
+# ENTRIES_PER_S x the limit is refused at once, saying why, instead of answering late.
+ENTRIES_PER_S = 2_500_000
 
 
 class PyVrpEngine:
@@ -76,6 +82,12 @@ class PyVrpEngine:
         nodes = peer_nodes(m)
         node_task, node_code, groups = nodes.task, nodes.code, nodes.groups
         N = nodes.n
+        entries = V * N * N
+        if entries > ENTRIES_PER_S * limit:
+            return EngineResult("error", message=(
+                f"mission too large for the PyVRP peer in {limit:g} s ({V} vehicles x {N} nodes: {entries / 1e6:.0f} M "
+                f"matrix entries, about {entries / ENTRIES_PER_S:.0f} s to build and start its search here); "
+                "use the fleet engine or a longer time limit"))
         tasks = node_task
         is_task = tasks >= 0
         big = int(np.ceil(float(m.battery_wh.max()) * ENERGY_SCALE)) * 4 + 1
@@ -159,6 +171,10 @@ class PyVrpEngine:
         def left() -> float:
             return limit - (time.perf_counter() - t0) - 0.05
 
+        if left() < MIN_SLICE_S:
+            return EngineResult("timeout", message=(
+                f"PyVRP peer: building its {V} matrices of {N} x {N} took {time.perf_counter() - t0:.1f} s of the "
+                f"{limit:g} s; no time was left to search"))
         res = pyvrp.solve(data, MaxRuntime(max(MIN_SLICE_S, min(left(), FIRST_SHARE * limit))), seed=0,
                           collect_stats=False, display=False)
         consider(res)
