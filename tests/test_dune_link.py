@@ -48,6 +48,11 @@ def mission() -> Mission:
                                    "settings": {"communicate_s": 20, "sample_s": 30}})
 
 
+# DUNE's refusals of a loaded machine, which an operator sends again (docs/dune.md); any other
+# refusal is the test's failure at once, not a retry
+TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
+
+
 async def _dispatch(fleet: ImcFleet) -> list[str]:
     """Dispatch as an operator would: a refusal right after DUNE's start ("CPU usage is too high") is sent again."""
     refusals = []
@@ -56,6 +61,8 @@ async def _dispatch(fleet: ImcFleet) -> list[str]:
             await fleet.dispatch()
             return refusals
         except DispatchError as e:
+            if not any(w in e.reason for w in TRANSIENT):
+                raise
             refusals.append(e.reason)
             await asyncio.sleep(3.0)
     raise AssertionError(f"DUNE kept refusing: {refusals}")

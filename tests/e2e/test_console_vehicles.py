@@ -71,11 +71,9 @@ def test_the_vehicles_panel_on_a_server_with_no_imc_link(console, tmp_path):
     page = console.open().login().page
     empty = page.wait_for_selector("[data-testid=systems-empty]")
     answer = page.evaluate("() => fetch('api/systems').then(async (r) => [r.status, await r.text()])")
-    if answer[0] == 200:
-        assert json.loads(answer[1]) == []  # no IMC link configured: nothing heard
-        assert "PIERSIDE_IMC_PEERS" in empty.inner_text()
-    else:
-        assert "404" in empty.inner_text()  # a server without the IMC link at all
+    # this server has no IMC link configured: the list is there and empty, and the panel says how
+    assert answer[0] == 200 and json.loads(answer[1]) == []
+    assert "PIERSIDE_IMC_PEERS" in empty.inner_text()
 
     console.import_mission(tmp_path, MISSION)
     console.plan(time_limit=3)
@@ -111,13 +109,11 @@ def test_the_vehicles_panel_on_a_server_with_no_imc_link(console, tmp_path):
             page.click("[data-testid=confirm-ok]")
         sent = json.loads(resp.value.request.post_data)
         assert sent["fleet"] == "imc" and sent["vehicles"] == {"auv-1": "lauv-noptilus-1"}
-        assert resp.value.status in (409, 422)
+        # no IMC link on this server: 422 naming the fleet, shown in the server's words
+        assert resp.value.status == 422
         detail = resp.value.json()["detail"]
+        assert [d["loc"] for d in detail] == [["body", "fleet"]] and "no IMC link" in detail[0]["msg"], detail
         page.wait_for_selector("[data-testid=fleet-dispatch-error]", state="visible")
         shown = page.inner_text("[data-testid=fleet-dispatch-error-text]")
-        if isinstance(detail, str):
-            assert shown == detail
-        else:
-            for item in detail:
-                assert item["msg"] in shown
+        assert detail[0]["msg"] in shown, shown
     assert page.evaluate("window.pierside.executionId") is None
