@@ -295,13 +295,17 @@ def test_evaluate_monte_carlo(solved):
 
 def test_prefer_robust(solved):
     plan, mission = solved
-    other = plan_mission(mission, engine="lpg", time_limit_s=3.0).plan
+    # a second solved candidate whatever LPG-TD does: another engine's plan of the same mission
+    other = plan_mission(mission, engine="ortools", time_limit_s=2.0).plan
+    assert other.status == "solved", other.message
     failed = plan.model_copy(update={"status": "error", "steps": []})
-    cands = [failed, plan] + ([other] if other.status == "solved" else [])
+    cands = [failed, plan, other]
     ranked = robustness.rank_robust(cands, mission, runs=8)
-    assert all(p.status == "solved" for p, _ in ranked)
+    # the failed one is left out; the two solved ones are ranked by their 90th-percentile makespan
+    assert sorted(p.id for p, _ in ranked) == sorted([plan.id, other.id])
+    p90 = [r["p90_makespan_s"] for _, r in ranked]
+    assert p90 == sorted(p90)
     best = robustness.prefer_robust(cands, mission, runs=8)
     assert best.id == ranked[0][0].id
-    assert ranked[0][1]["p90_makespan_s"] == min(r["p90_makespan_s"] for _, r in ranked)
     with pytest.raises(ValueError):
         robustness.prefer_robust([], mission)
