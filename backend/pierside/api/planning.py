@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 from ..core.planner import PlanOutcome, new_plan_id
@@ -37,20 +38,24 @@ async def solve_and_store(store: Store, bus: EventBus, pool: SolverPool, *, miss
         bus.publish_threadsafe(topic, wire(PlanningProgress(plan_id=plan_id, engine=engine, t_s=round(t_s, 3),
                                                             makespan_s=round(makespan_s, 3))))
 
-    pool.ensure_capacity(time_limit_s)
+    # counted by the pool now (Busy otherwise), so the placeholder's write may take the time it takes
+    admission = pool.admit(time_limit_s)
     bus.publish(topic, wire(PlanningStarted(plan_id=plan_id, engine=engine, time_limit_s=time_limit_s)))
-    # a placeholder row: a server killed mid-solve leaves it, and start-up marks it interrupted
-    # on the loop on purpose: nothing may run between the capacity check and the pool taking the solve
-    store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "solving", "engine": engine,
-                     "solve_time_s": 0.0})
     try:
+        # a placeholder row: a server killed mid-solve leaves it, and start-up marks it interrupted
+        await asyncio.to_thread(store.save_plan, {"id": plan_id, "mission_id": mission_id, "status": "solving",
+                                                  "engine": engine, "solve_time_s": 0.0})
         out = await pool.solve(mission, engine=engine, time_limit_s=time_limit_s, mission_id=mission_id,
-                               plan_id=plan_id, on_progress=on_progress)
+                               plan_id=plan_id, on_progress=on_progress, admission=admission)
     except BaseException:
-        # written whole even when this task is being cancelled (shutdown): the row must not stay "solving"
-        store.save_plan({"id": plan_id, "mission_id": mission_id, "status": "error", "engine": engine,
-                         "solve_time_s": round(time.monotonic() - t0, 3),
-                         "message": "the solve did not run (server busy or shutting down)"})
+        pool.end(admission)
+        # written whole even when this task is being cancelled (shutdown): the row must not stay
+        # "solving". Shielded, in a thread: a second cancellation leaves the write to finish there
+        with contextlib.suppress(BaseException):
+            await asyncio.shield(asyncio.to_thread(
+                store.save_plan, {"id": plan_id, "mission_id": mission_id, "status": "error", "engine": engine,
+                                  "solve_time_s": round(time.monotonic() - t0, 3),
+                                  "message": "the solve did not run (server busy or shutting down)"}))
         raise
     await asyncio.to_thread(store.save_plan, out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
     bus.publish(topic, wire(PlanningDone(plan_id=plan_id, status=out.plan.status, makespan_s=out.plan.makespan_s)))
@@ -82,14 +87,17 @@ async def prefer_robust(state: AppState, *, mission: Mission, mission_id: str, n
     candidates: dict[str, PlanDocument] = {}
     if new.status == "solved":
         candidates[new.id] = new
-    for summary in state.store.list_plans(mission_id):
-        if summary["status"] != "solved" or summary["id"] in candidates:
-            continue
-        doc = state.store.get_plan(summary["id"])
-        plan = PlanDocument.model_validate(doc) if doc else None
-        # a plan made before the mission was edited may no longer fit it
-        if plan is not None and check_plan(mission, plan).valid:
-            candidates[plan.id] = plan
+    def stored_candidates() -> None:  # in a thread: store reads and a rule check per plan
+        for summary in state.store.list_plans(mission_id):
+            if summary["status"] != "solved" or summary["id"] in candidates:
+                continue
+            doc = state.store.get_plan(summary["id"])
+            plan = PlanDocument.model_validate(doc) if doc else None
+            # a plan made before the mission was edited may no longer fit it
+            if plan is not None and check_plan(mission, plan).valid:
+                candidates[plan.id] = plan
+
+    await asyncio.to_thread(stored_candidates)
     if not candidates:
         return new
     ranked = await asyncio.to_thread(robustness.rank_robust, list(candidates.values()), mission, runs=runs,
@@ -103,5 +111,5 @@ async def prefer_robust(state: AppState, *, mission: Mission, mission_id: str, n
         "runs": runs, "sea": sea, "candidates": len(ranked), "rank": rank_of[best.id] + 1,
         "preferred_over": ", ".join(p.id for p, _ in ranked[1:]) or None,
     }})
-    state.store.save_plan(chosen.model_dump(mode="json", by_alias=True))
+    await asyncio.to_thread(state.store.save_plan, chosen.model_dump(mode="json", by_alias=True))
     return chosen

@@ -203,6 +203,16 @@ def solve_in_child(
     return failed("error", f"the planner process {how} without a plan (out of memory or a crash)")
 
 
+@dataclass
+class Admission:
+    """A solve the pool has taken on: counted against its capacity from `admit` until it ends.
+    The operator's limit counts from admission: time waiting for a free slot comes out of it."""
+
+    due: Deadline
+    time_limit_s: float
+    ended: bool = False
+
+
 class SolverPool:
     def __init__(self, max_solves: int = 2, max_queue: int = 4) -> None:
         self.max_solves = max(1, max_solves)
@@ -219,6 +229,19 @@ class SolverPool:
     def ensure_capacity(self, time_limit_s: float) -> None:
         if self._pending >= self.max_solves + self.max_queue:
             raise Busy(retry_after_s=max(1, int(time_limit_s)))
+
+    def admit(self, time_limit_s: float) -> Admission:
+        """Busy when over capacity; else the solve is counted now (synchronously, so nothing can
+        come between the check and the count), to be run by `solve(..., admission=)`."""
+        self.ensure_capacity(time_limit_s)
+        self._pending += 1
+        return Admission(Deadline.after(time_limit_s), time_limit_s)
+
+    def end(self, admission: Admission) -> None:
+        """Its place freed (by `solve` when it ends; by the caller if it never calls `solve`)."""
+        if not admission.ended:
+            admission.ended = True
+            self._pending -= 1
 
     def cancel(self, plan_id: str) -> bool:
         r = self._running.get(plan_id)
@@ -237,11 +260,10 @@ class SolverPool:
         mission_id: str,
         plan_id: str,
         on_progress: Callable[[float, float], None] | None = None,
+        admission: Admission | None = None,
     ) -> PlanOutcome:
-        # the operator's limit counts from now: time waiting for a free slot comes out of it
-        due = Deadline.after(time_limit_s)
-        self.ensure_capacity(time_limit_s)
-        self._pending += 1
+        admission = admission or self.admit(time_limit_s)
+        due = admission.due
         try:
             async with self._sem:
                 if due.left() < MIN_SOLVE_S:
@@ -260,7 +282,7 @@ class SolverPool:
                 finally:
                     self._running.pop(plan_id, None)
         finally:
-            self._pending -= 1
+            self.end(admission)
 
 
 _warm = threading.Event()

@@ -62,12 +62,12 @@ def load_mission(store: StoreDep, mission_id: str) -> tuple[MissionRecord, Missi
              responses={201: {"description": "Stored", "links": MISSION_LINKS},
                         401: {"description": "no or wrong operator token"},
                         422: {"description": "invalid mission; the error names the field"}})
-async def create_mission(body: Mission, store: StoreDep) -> MissionOut:
+def create_mission(body: Mission, store: StoreDep) -> MissionOut:
     return _out(store.create_mission(new_mission_id(), mission_doc(body)))
 
 
 @router.get("", response_model=list[MissionSummary])
-async def list_missions(store: StoreDep, limit: int = Query(200, ge=1, le=1000),
+def list_missions(store: StoreDep, limit: int = Query(200, ge=1, le=1000),
                         offset: int = Query(0, ge=0, le=1_000_000_000)) -> list[MissionSummary]:
     return [MissionSummary(id=r.id, name=r.doc.get("name", ""), vehicles=len(r.doc.get("vehicles", [])),
                            tasks=len(r.doc.get("tasks", [])), created_at=r.created_at, updated_at=r.updated_at)
@@ -75,7 +75,7 @@ async def list_missions(store: StoreDep, limit: int = Query(200, ge=1, le=1000),
 
 
 @router.get("/{mission_id}", response_model=MissionOut, responses={404: {"description": "no such mission"}})
-async def get_mission(mission_id: MissionId, store: StoreDep) -> MissionOut:
+def get_mission(mission_id: MissionId, store: StoreDep) -> MissionOut:
     rec, _ = load_mission(store, mission_id)
     return _out(rec)
 
@@ -83,7 +83,7 @@ async def get_mission(mission_id: MissionId, store: StoreDep) -> MissionOut:
 @router.put("/{mission_id}", response_model=MissionOut, dependencies=[Operator],
             responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"},
                        422: {"description": "invalid mission"}})
-async def replace_mission(mission_id: MissionId, body: Mission, store: StoreDep) -> MissionOut:
+def replace_mission(mission_id: MissionId, body: Mission, store: StoreDep) -> MissionOut:
     try:
         return _out(store.update_mission(mission_id, mission_doc(body)))
     except NotFound:
@@ -92,7 +92,7 @@ async def replace_mission(mission_id: MissionId, body: Mission, store: StoreDep)
 
 @router.delete("/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[Operator],
                responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such mission"}})
-async def delete_mission(mission_id: MissionId, store: StoreDep) -> Response:
+def delete_mission(mission_id: MissionId, store: StoreDep) -> Response:
     if not store.delete_mission(mission_id):
         raise HTTPException(404, detail=f"no mission {mission_id!r}")
     return Response(status_code=204)

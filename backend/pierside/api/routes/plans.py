@@ -84,7 +84,7 @@ def busy_response(e: Busy) -> JSONResponse:
                         503: {"description": "planner busy; see Retry-After"}})
 async def plan(mission_id: MissionId, state: State, body: PlanRequest | None = None) -> PlanDocument | JSONResponse:
     body = body or PlanRequest()
-    _, mission = load_mission(state.store, mission_id)
+    _, mission = await asyncio.to_thread(load_mission, state.store, mission_id)
     engine = await asyncio.to_thread(engine_or_422, body.engine)
     try:
         out = await run_plan(state, mission=mission, mission_id=mission_id, engine=engine,
@@ -99,7 +99,7 @@ async def plan(mission_id: MissionId, state: State, body: PlanRequest | None = N
 
 @router.get("/api/missions/{mission_id}/plans", response_model=list[PlanSummary],
             responses={404: {"description": "no such mission"}})
-async def list_plans(mission_id: MissionId, store: StoreDep) -> list[PlanSummary]:
+def list_plans(mission_id: MissionId, store: StoreDep) -> list[PlanSummary]:
     load_mission(store, mission_id)
     return [PlanSummary(**p) for p in store.list_plans(mission_id)]
 
@@ -114,7 +114,7 @@ def _plan_or_404(store: StoreDep, plan_id: str) -> dict:
 @router.get("/api/plans/{plan_id}", response_model=PlanDocument, response_model_by_alias=True,
             responses={202: {"model": Solving, "description": "still being solved"},
                        404: {"description": "no such plan"}})
-async def get_plan(plan_id: PlanId, store: StoreDep) -> PlanDocument | JSONResponse:
+def get_plan(plan_id: PlanId, store: StoreDep) -> PlanDocument | JSONResponse:
     doc = _plan_or_404(store, plan_id)
     if doc["status"] == "solving":
         return JSONResponse(Solving(id=plan_id).model_dump(), status_code=202)
@@ -125,7 +125,7 @@ async def get_plan(plan_id: PlanId, store: StoreDep) -> PlanDocument | JSONRespo
              responses={401: {"description": "no or wrong operator token"}, 404: {"description": "no such plan"},
                         409: {"description": "not being solved"}})
 async def cancel_plan(plan_id: PlanId, state: State) -> dict:
-    doc = _plan_or_404(state.store, plan_id)
+    doc = await asyncio.to_thread(_plan_or_404, state.store, plan_id)
     if doc["status"] != "solving" or not state.pool.cancel(plan_id):
         raise HTTPException(409, detail=f"plan {plan_id} is not being solved")
     return {"id": plan_id, "cancelling": True}
@@ -134,18 +134,18 @@ async def cancel_plan(plan_id: PlanId, state: State) -> dict:
 @router.get("/api/plans/{plan_id}/pddl", response_model=PddlTexts,
             responses={404: {"description": "no such plan"}, 409: {"description": "still being solved"}})
 async def get_pddl(plan_id: PlanId, store: StoreDep) -> PddlTexts:
-    doc = _plan_or_404(store, plan_id)
+    doc = await asyncio.to_thread(_plan_or_404, store, plan_id)
     if doc["status"] == "solving":
         raise HTTPException(409, detail="the plan is still being solved")
-    texts = store.get_pddl(plan_id) or {}
+    texts = await asyncio.to_thread(store.get_pddl, plan_id) or {}
     if "domain" not in texts or "problem" not in texts or ("plan" not in texts and doc["status"] == "solved"):
-        rec = store.get_mission(doc["mission_id"])
+        rec = await asyncio.to_thread(store.get_mission, doc["mission_id"])
         if rec is None:
             raise HTTPException(404, detail="the plan's mission was deleted")
         plan_doc = PlanDocument.model_validate(doc)
         made = await asyncio.to_thread(pddl_texts, Mission.model_validate(rec.doc), plan_doc)
         texts = {**made, **texts}
-        store.save_plan(doc, texts)
+        await asyncio.to_thread(store.save_plan, doc, texts)
     return PddlTexts(**texts)
 
 
