@@ -240,9 +240,12 @@ def test_every_operation_conforms(api_schema, live):
     _, ids, counters = live
     t0 = time.monotonic()
     failures: list[str] = []
+    limited: dict[str, str] = {}
+    unsent: list[str] = []
     for result in api_schema.get_all_operations():
         operation = result.ok()
         t_op = time.monotonic()
+        sent_before = counters[f"op {operation.method.upper()} {operation.path}"]
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
 
             @given(case=operation.as_strategy(generation_mode=mode))
@@ -261,12 +264,18 @@ def test_every_operation_conforms(api_schema, live):
                 # schemathesis 4.32's generator gives up on some invalid arrays ("Cannot generate an
                 # array with 1 demanded elements"): a limit of the generator, not an answer of the app
                 counters["generator limits"] += 1
-                print(f"{operation.label} ({mode}): generator limit: {e}")
+                limited[f"{operation.label} ({mode})"] = str(e).splitlines()[0]
             except Exception as e:  # noqa: BLE001 - every operation gets its turn; all are reported
                 failures.append(f"{operation.label} ({mode}): {e}")
+        if counters[f"op {operation.method.upper()} {operation.path}"] == sent_before:
+            unsent.append(operation.label)
         print(f"{operation.label}: {time.monotonic() - t_op:.1f} s")
     counters["seconds"] += round(time.monotonic() - t0)
+    print(f"generator limits (negative cases it could not make): {limited}")
     assert not failures, "\n\n".join(failures)
+    # every operation got requests: none left out in silence by a generator that gave up
+    assert not unsent, f"operations fuzzed with no request at all: {unsent}; generator limits: {limited}"
+    assert counters["cases"] >= 300 and counters["5xx"] == 0, dict(counters)
 
 
 def test_stateful_phase_walks_the_links(api_schema, live):
@@ -311,12 +320,13 @@ def test_stateful_phase_walks_the_links(api_schema, live):
 
 
 def test_the_fuzzing_reached_the_stored_objects(live):
-    """Runs after the fuzzing of its store: it ran at all, and the running executions still run."""
+    """The running executions the fuzzing was pointed at still run (run alone, before any fuzzing,
+    it holds too: the counts are asserted where the cases are sent)."""
     server, ids, counters = live
     print(f"fuzzed {counters['cases']} cases: {counters['2xx']} 2xx, {counters['4xx']} 4xx, "
           f"{counters['5xx']} 5xx over {sum(1 for k in counters if k.startswith('op '))} operations "
           f"in {counters['seconds']} s")
-    assert counters["cases"] >= 300 and counters["5xx"] == 0
+    assert counters["5xx"] == 0
     for eid in ids["running"]:
         assert server.request("GET", f"/api/executions/{eid}")[1]["status"] == "running"
 

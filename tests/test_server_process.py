@@ -389,6 +389,12 @@ def test_sigkill_mid_execution_resumes_it_to_the_same_end(servers, tmp_path):
     snapshot_seq = killed.state["seq"]
 
     s.start()
+    # a resume, not a re-run from t = 0 with the same seed (whose events would be the same): the
+    # first view after the restart is already at the snapshot's time
+    snap_t = killed.state["fleet_state"]["t"]
+    assert snap_t > 0
+    first = s.request("GET", f"/api/executions/{eid}")[1]
+    assert first["sim_time_s"] >= snap_t - 1e-6, (first["sim_time_s"], snap_t)
     done = _wait_execution(s, eid, lambda v: v["status"] != "running")
     assert done["status"] == "done", done
     assert done["sim_time_s"] > seen
