@@ -324,3 +324,45 @@ def stop_vehicles(procs: list[subprocess.Popen]) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait(5)
+
+
+# -- DUNE on a loaded machine ------------------------------------------------------------------------
+# what an operator sends again after: DUNE's own refusals under load, and a DUNE too busy to answer in 15 s
+TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
+# what a DUNE starved of CPU fails a running plan with (seen in a full run with other work on
+# the machine: "Path Control: entity state timeout", "vehicle state timeout"); the execution then
+# ends `failed` in those words, as it should, and the operator runs it again
+OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported",
+            "along-track divergence")  # the last: a CI run, the boxes' deep water, a starved control loop
+RUNS = 3
+
+
+class Overloaded(Exception):
+    """DUNE failed the plan for want of CPU (OVERLOAD): the run is tried again."""
+
+
+def check_overload(ex: dict) -> dict:
+    """An execution view; Overloaded when DUNE failed it for want of CPU."""
+    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
+        raise Overloaded(ex["message"])
+    return ex
+
+
+def overload_retried(test):  # noqa: ANN001, ANN201 - a test function, wrapped
+    """Run the test again (up to RUNS times) when DUNE failed its plan for want of CPU; after RUNS,
+    a failure (never a skip: a test that gives up half-way would pass broken)."""
+    import functools
+
+    import pytest
+
+    @functools.wraps(test)
+    def run(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        said: list[str] = []
+        for _ in range(RUNS):
+            try:
+                return test(*args, **kwargs)
+            except Overloaded as e:
+                said.append(str(e))
+                print("DUNE failed the plan under load, running again:", e)
+        pytest.fail(f"DUNE failed the plan under load {RUNS} times: {said}")
+    return run

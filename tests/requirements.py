@@ -19,8 +19,9 @@ SHARED = Path(os.environ.get("PIERSIDE_SHARED_DIR", ROOT.parent / "shared"))
 CONTRACT = Path(os.environ.get("PIERSIDE_CONTRACT_DIR", SHARED / "contract"))
 DUNE_DIR = Path(os.environ.get("PIERSIDE_DUNE_DIR", SHARED / "dune"))
 CHROMIUM = Path("/usr/bin/chromium")
-PARTS = ("checker", "dune", "chromium", "console", "postgresql")
+PARTS = ("checker", "dune", "chromium", "console", "console-tools", "postgresql")
 CONSOLE_DIST = ROOT / "frontend" / "dist"
+TYPES_GENERATOR = ROOT / "frontend" / "node_modules" / ".bin" / "openapi-typescript"
 
 
 def in_ci() -> bool:
@@ -54,6 +55,9 @@ def _missing(part: str) -> str | None:
     if part == "console":
         p = CONSOLE_DIST / "index.html"
         return None if p.is_file() else f"the console is not built at {p.parent} (make frontend)"
+    if part == "console-tools":
+        p = TYPES_GENERATOR
+        return None if p.is_file() else f"the console's tools are not installed ({p} is missing: make setup)"
     if part == "postgresql":
         return _postgres()
     raise ValueError(f"unknown part {part!r}")

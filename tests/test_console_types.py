@@ -8,24 +8,14 @@ import json
 import subprocess
 from pathlib import Path
 
-import pytest
-from requirements import in_ci
+from requirements import TYPES_GENERATOR as GENERATOR
+from requirements import require
 
 from pierside.api.openapi_dump import openapi_json
 
 ROOT = Path(__file__).resolve().parents[1]
 FRONTEND = ROOT / "frontend"
 SCHEMA = FRONTEND / "src" / "api" / "schema.d.ts"
-GENERATOR = FRONTEND / "node_modules" / ".bin" / "openapi-typescript"
-
-
-def _generator() -> Path:
-    if not GENERATOR.is_file():
-        why = f"the console's tools are not installed ({GENERATOR} is missing: make setup)"
-        if in_ci():
-            pytest.fail(why, pytrace=False)
-        pytest.skip(why)
-    return GENERATOR
 
 
 def _generate(openapi: str, tmp_path: Path) -> str:
@@ -39,14 +29,14 @@ def _generate(openapi: str, tmp_path: Path) -> str:
 
 
 def test_generated_types_match_the_server(tmp_path: Path) -> None:
-    _generator()
+    require("console-tools")
     generated = _generate(openapi_json(), tmp_path)
     assert generated == SCHEMA.read_text(), (
         "frontend/src/api/schema.d.ts differs from the server's OpenAPI document: run make api-types")
 
 
 def test_a_renamed_server_field_is_caught(tmp_path: Path) -> None:
-    _generator()
+    require("console-tools")
     doc = json.loads(openapi_json())
     plan = doc["components"]["schemas"]["PlanDocument"]
     plan["properties"]["makespan_seconds"] = plan["properties"].pop("makespan_s")

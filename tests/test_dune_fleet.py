@@ -11,7 +11,6 @@ Every DUNE and server started here is stopped by its PID in the fixtures. Loopba
 
 from __future__ import annotations
 
-import functools
 import json
 import subprocess
 import sys
@@ -19,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from dune_harness import start_vehicles, stop_vehicles
+from dune_harness import TRANSIENT, check_overload, overload_retried, start_vehicles, stop_vehicles
 from requirements import CONTRACT, require
 from test_server_process import Server
 
@@ -27,42 +26,11 @@ from conftest import load_example
 
 MULT = 10  # at x20 on this loaded machine DUNE's Logger missed its 5 s (0.25 s wall) status deadline
 # ("Logger: entity state timeout"): the vehicle went to ERROR and refused or stopped plans
-# what an operator sends again after: DUNE's own refusals under load, and a DUNE too busy to answer in 15 s
-TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
-# what a DUNE starved of CPU fails a running plan with (seen in a full run with other work on
-# the machine: "Path Control: entity state timeout", "vehicle state timeout"); the execution then
-# ends `failed` in those words, as it should, and the operator runs it again
-OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported",
-            "along-track divergence")  # the last: a CI run, the boxes' deep water, a starved control loop
-RUNS = 3
-
-
-class Overloaded(Exception):
-    """DUNE failed the plan for want of CPU (OVERLOAD): the run is tried again."""
-
-
-def overload_retried(test):
-    """Run the test again (up to RUNS times) when DUNE failed its plan for want of CPU."""
-    @functools.wraps(test)
-    def run(*args, **kwargs):
-        said: list[str] = []
-        for _ in range(RUNS):
-            try:
-                return test(*args, **kwargs)
-            except Overloaded as e:
-                said.append(str(e))
-                print("DUNE failed the plan under load, running again:", e)
-        pytest.fail(f"DUNE failed the plan under load {RUNS} times: {said}")
-    return run
-
-
 def _execution(s, eid: str, steps: bool = False) -> dict:
     """GET the execution; Overloaded when DUNE failed it for want of CPU."""
     status, ex, _ = s.request("GET", f"/api/executions/{eid}" + ("?steps=true" if steps else ""))
     assert status == 200, (status, ex)
-    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
-        raise Overloaded(ex["message"])
-    return ex
+    return check_overload(ex)
 IMC_BIND = "127.0.0.1:6001"
 NAMES = {"noptilus-1": "lauv-noptilus-1", "noptilus-2": "lauv-noptilus-2", "noptilus-3": "lauv-noptilus-3"}
 TOKEN = "dune-fleet-test-token-" + "d" * 20

@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from dune_harness import start_vehicles, stop_vehicles
+from dune_harness import TRANSIENT, start_vehicles, stop_vehicles
 from requirements import require
 from waiting import until
 
@@ -48,11 +48,6 @@ def mission() -> Mission:
                                    "settings": {"communicate_s": 20, "sample_s": 30}})
 
 
-# DUNE's refusals of a loaded machine, which an operator sends again (docs/dune.md); any other
-# refusal is the test's failure at once, not a retry
-TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
-
-
 async def _dispatch(fleet: ImcFleet) -> list[str]:
     """Dispatch as an operator would: a refusal right after DUNE's start ("CPU usage is too high") is sent again."""
     refusals = []
@@ -61,7 +56,7 @@ async def _dispatch(fleet: ImcFleet) -> list[str]:
             await fleet.dispatch()
             return refusals
         except DispatchError as e:
-            if not any(w in e.reason for w in TRANSIENT):
+            if not any(w in e.reason for w in TRANSIENT):  # any other refusal fails at once
                 raise
             refusals.append(e.reason)
             await asyncio.sleep(3.0)

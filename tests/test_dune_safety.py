@@ -16,7 +16,7 @@ import statistics
 import time
 
 import pytest
-from dune_harness import Watch, start_vehicles, stop_vehicles
+from dune_harness import TRANSIENT, Watch, check_overload, overload_retried, start_vehicles, stop_vehicles
 from requirements import require
 from test_server_process import Server
 
@@ -28,8 +28,6 @@ VEHICLES = {10: ("lauv-noptilus-1", "noptilus-1", (-8.704, 41.186), 0x001A),
 NAMES = {vid: name for name, vid, _, _ in VEHICLES.values()}
 IDS = {vid: imc for _, vid, _, imc in VEHICLES.values()}
 TOKEN = "dune-safety-test-token-" + "s" * 20
-TRANSIENT = ("CPU usage is too high", "entity state timeout", "no answer from lauv-noptilus-")
-OVERLOAD = ("entity state timeout", "vehicle state timeout", "CPU usage is too high", "status not reported")
 
 
 def mission(entities: bool = True, far: bool = False) -> dict:
@@ -135,9 +133,7 @@ def _dispatch(s: Server, plan: dict, body: dict) -> dict:
 def _wait_over(s: Server, eid: str, timeout: float = 300.0) -> dict:
     ex = _until(lambda: (x := _get(s, f"/api/executions/{eid}?steps=true"))["status"] != "running" and x, timeout, 1.0)
     assert ex, _get(s, f"/api/executions/{eid}")
-    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
-        pytest.skip(f"DUNE failed the plan for want of CPU: {ex['message']}")
-    return ex
+    return check_overload(ex)
 
 
 def test_preflight_on_dune_passes_and_a_vehicle_off_its_start_is_refused(server):
@@ -184,6 +180,7 @@ def _dune_steps(watch: Watch, plan: dict, vid: str, t0: float) -> dict[int, tupl
     return {k: (t, firsts[i + 1][1] if i + 1 < len(firsts) else end - t0) for i, (k, t) in enumerate(firsts)}
 
 
+@overload_retried
 def test_the_contracts_body_alone_is_timed_by_dunes_own_clock(server, watch):
     """Dispatched with the contract's body alone (no time_scale: its default is the simulator's 60), the
     execution's makespan and every step are DUNE's own clock. (Broken once, with wall seconds times
@@ -233,6 +230,7 @@ def test_the_contracts_body_alone_is_timed_by_dunes_own_clock(server, watch):
         assert rows[key]["mean_s"] == pytest.approx(dune_mean, abs=1.0)
 
 
+@overload_retried
 def test_a_warning_is_confirmed_and_recorded_then_a_failed_part_leaves_the_other_watched(server, watch):
     """Its CTD entity missing on DUNE is a warning: refused without confirmation, sent with it (recorded
     with who confirmed). Mid-plan noptilus-1 is aborted from another console (DUNE fails its plan "got
