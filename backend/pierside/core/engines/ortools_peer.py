@@ -28,7 +28,7 @@ from ..instance import Instance
 from .base import EngineResult, Improvement, ProgressFn
 from .fleet.model import ENERGY_TOL_WH
 from .fleet.steps import routes_to_steps
-from .peer_nodes import model_or_answer, peer_nodes
+from .peer_nodes import RoutingPeer, model_or_answer, peer_nodes
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -36,9 +36,10 @@ SPAN_COEFF = 100
 MAX_MATRIX_ENTRIES = 40_000_000  # per-vehicle time and energy matrices, V * N^2 each
 
 
-class OrToolsEngine:
+class OrToolsEngine(RoutingPeer):
     name = "ortools"
-    proves_unsolvable = False
+    label = "OR-Tools"
+    modules = ("ortools", "ortools.constraint_solver.pywrapcp")
     description = (
         "OR-Tools vehicle routing (multi-depot, per-vehicle speeds and batteries, payload "
         "capability, makespan via global span cost, guided local search)"
@@ -46,21 +47,6 @@ class OrToolsEngine:
 
     def __init__(self, first_solution: str = "PARALLEL_CHEAPEST_INSERTION") -> None:
         self.first_solution = first_solution
-
-    def probe(self) -> tuple[bool, str]:
-        try:
-            import ortools
-            from ortools.constraint_solver import pywrapcp  # noqa: F401
-        except Exception as e:  # noqa: BLE001
-            return False, f"OR-Tools is not installed: {e}"
-        return True, f"OR-Tools {ortools.__version__} routing solver"
-
-    def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
-        t0 = time.perf_counter()
-        try:
-            return self._solve(inst, float(time_limit_s), on_progress, t0)
-        except Exception as e:  # noqa: BLE001 - the protocol: answer, never raise
-            return EngineResult("error", message=f"OR-Tools peer failed: {type(e).__name__}: {e}")
 
     def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2

@@ -7,13 +7,46 @@ Both leave a mission early the same way: nothing to do, or a task no vehicle can
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..instance import Instance
-from .base import EngineResult
+from .base import EngineResult, ProgressFn
 from .fleet.model import FleetModel
+
+
+class RoutingPeer:
+    """What both routing peers are alike as engines: a probe that imports their package, and a
+    solve that answers whatever happens (the engine protocol: answer, never raise)."""
+
+    name: str
+    description: str
+    label: str  # the solver's name in words
+    modules: tuple[str, ...]  # what the probe imports; the first is the distribution whose version is said
+    proves_unsolvable = False
+
+    def probe(self) -> tuple[bool, str]:
+        try:
+            for mod in self.modules:
+                importlib.import_module(mod)
+            version = importlib.metadata.version(self.modules[0])
+        except Exception as e:  # noqa: BLE001 - any failure to load is "cannot run here", said
+            return False, f"{self.label} is not installed: {e}"
+        return True, f"{self.label} {version}"
+
+    def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
+        t0 = time.perf_counter()
+        try:
+            return self._solve(inst, float(time_limit_s), on_progress, t0)
+        except Exception as e:  # noqa: BLE001 - the protocol: answer, never raise
+            return EngineResult("error", message=f"{self.label} peer failed: {type(e).__name__}: {e}")
+
+    def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
+        raise NotImplementedError
 
 
 @dataclass

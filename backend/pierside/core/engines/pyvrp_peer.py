@@ -29,7 +29,7 @@ from .base import EngineResult, Improvement, ProgressFn
 from .fleet.bound import trivial_bound
 from .fleet.model import ENERGY_TOL_WH
 from .fleet.steps import routes_to_steps
-from .peer_nodes import model_or_answer, peer_nodes
+from .peer_nodes import RoutingPeer, model_or_answer, peer_nodes
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -44,31 +44,14 @@ BISECT_STOP = 0.002  # stop when the bracket is within 0.2 % of the best makespa
 ENTRIES_PER_S = 2_500_000
 
 
-class PyVrpEngine:
+class PyVrpEngine(RoutingPeer):
     name = "pyvrp"
-    proves_unsolvable = False
+    label = "PyVRP"
+    modules = ("pyvrp",)
     description = (
         "PyVRP (hybrid genetic search) peer: per-vehicle profiles for speed, energy as distance "
         "against the battery, makespan by bisection on the routes' maximum duration"
     )
-
-    def probe(self) -> tuple[bool, str]:
-        try:
-            import importlib.metadata
-
-            import pyvrp  # noqa: F401
-
-            version = importlib.metadata.version("pyvrp")
-        except Exception as e:  # noqa: BLE001
-            return False, f"PyVRP is not installed: {e}"
-        return True, f"PyVRP {version}"
-
-    def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
-        t0 = time.perf_counter()
-        try:
-            return self._solve(inst, float(time_limit_s), on_progress, t0)
-        except Exception as e:  # noqa: BLE001 - the protocol: answer, never raise
-            return EngineResult("error", message=f"PyVRP peer failed: {type(e).__name__}: {e}")
 
     def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
         import pyvrp
