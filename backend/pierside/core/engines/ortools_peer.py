@@ -24,11 +24,10 @@ import time
 
 import numpy as np
 
-from ..instance import Instance
 from .base import EngineResult, Improvement, ProgressFn
-from .fleet.model import ENERGY_TOL_WH
+from .fleet.model import ENERGY_TOL_WH, FleetModel
 from .fleet.steps import routes_to_steps
-from .peer_nodes import RoutingPeer, model_or_answer, peer_nodes
+from .peer_nodes import PeerNodes, RoutingPeer
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -48,15 +47,12 @@ class OrToolsEngine(RoutingPeer):
     def __init__(self, first_solution: str = "PARALLEL_CHEAPEST_INSERTION") -> None:
         self.first_solution = first_solution
 
-    def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
+    def _solve(self, m: FleetModel, nodes: PeerNodes, limit: float, on_progress: ProgressFn | None,
+               t0: float) -> EngineResult:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-        m, answer = model_or_answer(inst, time.perf_counter() - t0)
-        if answer is not None:
-            return answer
         V = m.n_vehicles
         ok = m.usable()
-        nodes = peer_nodes(m)
         node_task, node_code, groups = nodes.task, nodes.code, nodes.groups
         N = nodes.n
         if V * N * N > MAX_MATRIX_ENTRIES:

@@ -41,11 +41,16 @@ class RoutingPeer:
     def solve(self, inst: Instance, time_limit_s: float, on_progress: ProgressFn | None = None) -> EngineResult:
         t0 = time.perf_counter()
         try:
-            return self._solve(inst, float(time_limit_s), on_progress, t0)
+            m, answer = model_or_answer(inst, time.perf_counter() - t0)
+            if answer is not None:
+                return answer
+            return self._solve(m, peer_nodes(m), float(time_limit_s), on_progress, t0)
         except Exception as e:  # noqa: BLE001 - the protocol: answer, never raise
             return EngineResult("error", message=f"{self.label} peer failed: {type(e).__name__}: {e}")
 
-    def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
+    def _solve(self, m: FleetModel, nodes: PeerNodes, limit: float, on_progress: ProgressFn | None,
+               t0: float) -> EngineResult:
+        """The peer's own model and search, on the fleet model's nodes; `t0` is when the solve began."""
         raise NotImplementedError
 
 

@@ -24,12 +24,11 @@ import warnings
 
 import numpy as np
 
-from ..instance import Instance
 from .base import EngineResult, Improvement, ProgressFn
 from .fleet.bound import trivial_bound
-from .fleet.model import ENERGY_TOL_WH
+from .fleet.model import ENERGY_TOL_WH, FleetModel
 from .fleet.steps import routes_to_steps
-from .peer_nodes import RoutingPeer, model_or_answer, peer_nodes
+from .peer_nodes import PeerNodes, RoutingPeer
 
 TIME_SCALE = 100  # 1/100 s
 ENERGY_SCALE = 10_000  # 1/10 mWh
@@ -53,16 +52,13 @@ class PyVrpEngine(RoutingPeer):
         "against the battery, makespan by bisection on the routes' maximum duration"
     )
 
-    def _solve(self, inst: Instance, limit: float, on_progress: ProgressFn | None, t0: float) -> EngineResult:
+    def _solve(self, m: FleetModel, nodes: PeerNodes, limit: float, on_progress: ProgressFn | None,
+               t0: float) -> EngineResult:
         import pyvrp
         from pyvrp.stop import MaxRuntime
 
-        m, answer = model_or_answer(inst, time.perf_counter() - t0)
-        if answer is not None:
-            return answer
         V = m.n_vehicles
         ok = m.usable()
-        nodes = peer_nodes(m)
         node_task, node_code, groups = nodes.task, nodes.code, nodes.groups
         N = nodes.n
         entries = V * N * N
