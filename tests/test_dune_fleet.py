@@ -21,6 +21,8 @@ import pytest
 from dune_harness import TRANSIENT, check_overload, overload_retried, start_vehicles, stop_vehicles
 from requirements import CONTRACT, require
 from test_server_process import Server
+from waiting import get_ok as _get
+from waiting import poll as _until
 
 from conftest import load_example
 
@@ -94,23 +96,8 @@ def server(server_proc, dune):
     return server_proc
 
 
-def _get(s: Server, path: str):
-    status, body, _ = s.request("GET", path)
-    assert status == 200, (path, status, body)
-    return body
-
-
 def _systems(s: Server) -> dict[str, dict]:
     return {x["name"]: x for x in _get(s, "/api/systems")}
-
-
-def _until(cond, timeout: float, every: float = 0.5):
-    end = time.monotonic() + timeout
-    while True:
-        got = cond()
-        if got or time.monotonic() > end:
-            return got
-        time.sleep(every)
 
 
 def _heard(s: Server) -> dict[str, dict]:

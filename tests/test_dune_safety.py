@@ -19,6 +19,8 @@ import pytest
 from dune_harness import TRANSIENT, Watch, check_overload, overload_retried, start_vehicles, stop_vehicles
 from requirements import require
 from test_server_process import Server
+from waiting import get_ok as _get
+from waiting import poll as _until
 
 MULT = 10
 LINK = "127.0.0.1:6421"
@@ -88,21 +90,6 @@ def server(tmp_path_factory, watch):
     finally:
         stop_vehicles(procs)
         s.cleanup()
-
-
-def _get(s: Server, path: str):
-    status, body, _ = s.request("GET", path)
-    assert status == 200, (path, status, body)
-    return body
-
-
-def _until(cond, timeout: float, every: float = 0.5):
-    end = time.monotonic() + timeout
-    while True:
-        got = cond()
-        if got or time.monotonic() > end:
-            return got
-        time.sleep(every)
 
 
 def _ready(s: Server) -> dict[str, dict]:
