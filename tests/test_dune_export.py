@@ -162,10 +162,18 @@ def test_timed_plan_keeps_the_planned_pace_when_late(dune_factory):
     # the holds release the vehicle at their planned (padded) times, in the vehicle's clock
     holds = [m for m in mans if isinstance(m, mv.ScheduledGoto) and m.role == "wait"]
     assert holds
+    late = 0
     for m in holds:
         start, end = run.maneuvers[m.man_id]
         if start < m.arrival_s:  # reached early: held until its time
             assert abs(end - m.arrival_s) <= HOLD_TOL_S, (m.man_id, start, end, m.arrival_s)
+        else:  # reached late: no waiting on top of the delay, only the drive back from the loiter
+            # circle to the hold's point (measured 15.6 s at 1 m/s; a wait for the padding is 60 s)
+            late += 1
+            assert end - start <= dune_timing.LOITER_JOIN_M / 1.0 + 5.0, (m.man_id, start, end, m.arrival_s)
+    # dispatched 150 s late with 60 s of padding an action: the run met a hold late (measured: its one
+    # hold, 29 s late), the case this test is about, checked above and not skipped by an `if`
+    assert late >= 1, [(m.man_id, run.maneuvers[m.man_id], m.arrival_s) for m in holds]
 
 
 SHALLOW_WARNING = "water column not deep enough"
