@@ -134,8 +134,9 @@ def test_preflight_on_dune_passes_and_a_vehicle_off_its_start_is_refused(server)
     assert rep["status"] == "pass" and not rep["warnings"] and not rep["failures"], rep
     for v in rep["vehicles"]:
         items = {i["item"]: i for i in v["items"]}
-        assert {k for k, i in items.items() if i["status"] != "pass"} == {"fuel"}  # DUNE's simulation sends none
-        assert items["fuel"]["status"] == "not_reported"
+        # DUNE's simulation sends no FuelLevel; this mission has no chart: both said, neither blocks
+        assert {k for k, i in items.items() if i["status"] != "pass"} == {"fuel", "chart"}
+        assert items["fuel"]["status"] == "not_reported" and items["chart"]["status"] == "not_reported"
         assert items["clock"]["value"] == pytest.approx(MULT, rel=0.03) and items["clock"]["unit"] == "x"
         assert items["gps"]["value"] >= 6 and items["position"]["value"] < 20
         assert items["op_mode"]["message"] == "SERVICE" and items["heard"]["value"] < 3
