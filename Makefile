@@ -49,6 +49,7 @@ bench: $(VENV)/.installed frontend/dist/index.html
 	$(PY) bench/walltime.py --out docs/benchmarks-walltime.md
 	$(PY) bench/chart_bench.py --into docs/benchmarks.md
 	$(PY) bench/simulator_speed.py
+	$(PY) bench/jobs_bench.py --into docs/load.md
 
 bench-quick: $(VENV)/.installed
 	$(PY) bench/run.py --quick

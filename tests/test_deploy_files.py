@@ -42,9 +42,35 @@ def test_compose_services_health_volumes_and_settings():
     assert re.search(r"^PIERSIDE_OPERATOR_TOKEN=", example, re.M)
     # the database password is interpolated from the environment, never written here
     assert "${PIERSIDE_DB_PASSWORD" in db["environment"]["POSTGRES_PASSWORD"]
-    # published on the host's loopback only
-    assert all(str(p).startswith("127.0.0.1:") for p in app["ports"])
+    # the servers publish nothing: the proxy is the one address, on the host's loopback by default
+    assert "ports" not in app
     assert app["build"]["context"] == "." and app["build"]["dockerfile"] == "Dockerfile"
+
+
+def test_compose_two_servers_two_workers_one_proxy():
+    services = compose()["services"]
+    assert {"app", "app2", "worker1", "worker2", "proxy"} <= set(services)
+    app, app2 = services["app"], services["app2"]
+    assert app2 == app  # the same server twice
+    assert app["environment"]["PIERSIDE_CLUSTER"] == "1"
+    url = app["environment"]["PIERSIDE_DATABASE_URL"]
+    for name in ("worker1", "worker2"):
+        w = services[name]
+        assert w["command"][-1] == "worker" and "pierside.cli" in w["command"]
+        assert w["environment"]["PIERSIDE_DATABASE_URL"] == url  # one database for all
+        assert w["depends_on"]["db"]["condition"] == "service_healthy"
+        assert "ports" not in w and "env_file" not in w  # a worker needs no token and opens no port
+        assert int(w["environment"]["PIERSIDE_WORKER_SLOTS"]) >= 1
+    proxy = services["proxy"]
+    assert re.fullmatch(r"caddy:2(\.\d+)*(-alpine)?", proxy["image"]), proxy["image"]
+    assert {proxy["depends_on"][s]["condition"] for s in ("app", "app2")} == {"service_healthy"}
+    assert [str(p) for p in proxy["ports"]] == ["${PIERSIDE_PUBLISH:-127.0.0.1}:8000:80"]
+    mount = next(v for v in proxy["volumes"] if v.endswith(":/etc/caddy/Caddyfile:ro"))
+    caddyfile = (ROOT / mount.split(":")[0]).read_text()
+    assert re.search(r"reverse_proxy app:8000 app2:8000", caddyfile)
+    assert "health_uri /api/health" in caddyfile
+    # no access log: WebSockets carry the token in their query
+    assert not re.search(r"^\s*log\b", caddyfile, re.M)
 
 
 def test_dockerfile_stages():

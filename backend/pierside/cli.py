@@ -367,6 +367,12 @@ def cmd_serve(_: argparse.Namespace) -> int:
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 
 
+def cmd_worker(a: argparse.Namespace) -> int:
+    from .worker import main as worker_main
+
+    return worker_main(a.slots)
+
+
 def _request(method: str, url: str, token: str | None = None, body: dict | None = None) -> tuple[int, object]:
     import httpx
 
@@ -512,6 +518,9 @@ def main(argv: list[str] | None = None) -> int:
     ca.add_argument("-o", "--output", required=True)
     ca.set_defaults(fn=cmd_chart_attach)
     sub.add_parser("serve", help="serve the console and the API").set_defaults(fn=cmd_serve)
+    w = sub.add_parser("worker", help="solve the plan requests of the servers on PIERSIDE_DATABASE_URL (PostgreSQL)")
+    w.add_argument("--slots", type=int, default=None, help="solves at once (default PIERSIDE_WORKER_SLOTS or 2)")
+    w.set_defaults(fn=cmd_worker)
     sy = sub.add_parser("systems", help="the IMC systems (real vehicles) a running server hears")
     sy.add_argument("--server", default=DEFAULT_SERVER)
     sy.set_defaults(fn=cmd_systems)

@@ -31,6 +31,9 @@ class Settings:
     imc_bind: tuple[str, int] = ("127.0.0.1", 6001)
     imc_peers: list[tuple[str, int]] = field(default_factory=list)  # none: no IMC link is started
     imc_id: int = DEFAULT_IMC_ID
+    # several servers and `pierside worker`s on one PostgreSQL database (PIERSIDE_CLUSTER=1): solves
+    # are jobs for the workers, the bus fans out through the database, executions are leased
+    cluster: bool = False
 
     @property
     def loopback(self) -> bool:
@@ -77,6 +80,9 @@ def load_settings(env: dict[str, str] | None = None) -> Settings:
         max_queue=int(env.get("PIERSIDE_MAX_QUEUE", "4")),
     )
     s.imc_bind, s.imc_peers, s.imc_id = _imc_settings(env)
+    s.cluster = env.get("PIERSIDE_CLUSTER", "").strip().lower() in ("1", "true", "yes", "on")
+    if s.cluster and not (s.database_url or "").startswith(("postgres://", "postgresql://")):
+        raise SystemExit("PIERSIDE_CLUSTER needs PIERSIDE_DATABASE_URL=postgresql://... (the servers share it)")
     dist = env.get("PIERSIDE_FRONTEND_DIST")
     s.frontend_dist = Path(dist) if dist else Path(__file__).resolve().parents[2] / "frontend" / "dist"
     token = env.get("PIERSIDE_OPERATOR_TOKEN")

@@ -9,6 +9,7 @@ import re
 import threading
 from collections.abc import AsyncIterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -22,6 +23,7 @@ from .. import __version__
 from ..config import Settings, load_settings
 from ..execution.fleets import Fleets
 from ..execution.imc_link import ImcLink
+from ..execution.leased import LeasedExecutionManager
 from ..execution.manager import ExecutionManager
 from ..store import open_store
 from .bus import EventBus
@@ -29,7 +31,10 @@ from .deps import AppState, Reader
 from .openapi import with_message_schemas
 from .planning import PoolPlanner
 from .routes import chart, executions, missions, plans, system, systems, tools
-from .solver_pool import SolverPool, warm_up
+from .solver_pool import SolverPool, Solves, warm_up
+
+if TYPE_CHECKING:
+    from .cluster import Cluster
 
 log = logging.getLogger("pierside")
 MAX_BODY_BYTES = 8 * 1024 * 1024
@@ -126,12 +131,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         store = open_store(settings.data_dir, settings.database_url)
-        stale = store.mark_stale_solves()
+        # with workers (cluster), a solve left "solving" may be another server's, under way: the
+        # workers' reapers answer the ones whose worker died
+        stale = 0 if settings.cluster else store.mark_stale_solves()
         if stale:
             log.warning("marked %d interrupted solve(s) from a previous run", stale)
         bus = EventBus()
         bus.bind(asyncio.get_running_loop())
-        pool = SolverPool(settings.max_solves, settings.max_queue)
+        cluster: Cluster | None = None
+        if settings.cluster:
+            from .cluster import join as join_cluster  # Procrastinate only where it is used
+
+            assert settings.database_url is not None
+            cluster = await join_cluster(store, bus, settings.database_url, settings.max_queue)
+        pool: Solves = cluster.pool if cluster else SolverPool(settings.max_solves, settings.max_queue)
         link: ImcLink | None = None
         if settings.imc_peers:  # only then: tests build many apps, none may take the IMC port by accident
             link = ImcLink(settings.imc_bind, settings.imc_peers, settings.imc_id)
@@ -141,16 +154,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 store.close()
                 raise SystemExit(f"cannot take IMC on {settings.imc_bind[0]}:{settings.imc_bind[1]}: {e}") from e
         # the executive gets its parts here; it knows nothing of the api
-        executions = ExecutionManager(store=store, publisher=bus, planner=PoolPlanner(store, bus, pool),
-                                      fleets=Fleets(link), max_time_limit_s=settings.max_time_limit_s)
+        parts = dict(store=store, publisher=bus, planner=PoolPlanner(store, bus, pool), fleets=Fleets(link),
+                     max_time_limit_s=settings.max_time_limit_s)
+        executions = (LeasedExecutionManager(leases=cluster.leases, **parts) if cluster
+                      else ExecutionManager(**parts))
         state = AppState(settings=settings, store=store, bus=bus, pool=pool, executions=executions, imc=link)
         app.state.pierside = state
-        threading.Thread(target=warm_up, daemon=True, name="forkserver-warm-up").start()
+        if cluster is None:  # with workers, this server solves nothing itself
+            threading.Thread(target=warm_up, daemon=True, name="forkserver-warm-up").start()
         await executions.startup()
         try:
             yield
         finally:
             await executions.shutdown()
+            if cluster is not None:
+                await cluster.close()
             if link is not None:
                 await link.close()
             store.close()

@@ -4,13 +4,16 @@ Topics are strings (`execution:<id>`, `progress:<mission id>`); messages are the
 (`models.execution.wire`) of the `models.execution` message models, so what a subscriber gets is
 sent as it is. A slow subscriber loses its oldest messages rather than slowing the producer: a
 console that lags sees fewer frames.
+
+With several servers on one PostgreSQL database, `relay` is set (`fanout.PgFanout.publish`): what
+is published here is also sent to the others, and what they send comes in through `deliver`.
 """
 
 from __future__ import annotations
 
 import asyncio
 from collections import defaultdict
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager, suppress
 from typing import Any
 
@@ -21,12 +24,20 @@ class EventBus:
     def __init__(self) -> None:
         self._subs: dict[str, set[asyncio.Queue[dict[str, Any]]]] = defaultdict(set)
         self._loop: asyncio.AbstractEventLoop | None = None
+        # the other servers' share of what is published here (None: this process alone)
+        self.relay: Callable[[str, dict[str, Any]], None] | None = None
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
 
     def publish(self, topic: str, message: dict[str, Any]) -> None:
         """Call from the event loop's thread."""
+        self.deliver(topic, message)
+        if self.relay is not None:
+            self.relay(topic, message)
+
+    def deliver(self, topic: str, message: dict[str, Any]) -> None:
+        """To this process's subscribers only (what another server published comes in here)."""
         for q in list(self._subs.get(topic, ())):
             if q.full():
                 with suppress(asyncio.QueueEmpty):

@@ -35,7 +35,7 @@ from ..execution.imc_link import ImcLink
 from ..execution.manager import ExecutionManager
 from ..store import Store
 from .bus import EventBus
-from .solver_pool import SolverPool
+from .solver_pool import Solves
 
 Role = Literal["operator", "observer", "anonymous"]
 TOKENS_FILE = "tokens.json"
@@ -48,7 +48,7 @@ class AppState:
     settings: Settings
     store: Store
     bus: EventBus
-    pool: SolverPool
+    pool: Solves  # this process's SolverPool, or the workers' queue (PIERSIDE_CLUSTER)
     executions: ExecutionManager
     # the IMC link to real vehicles, started when PIERSIDE_IMC_PEERS names any (else None)
     imc: ImcLink | None = None

@@ -13,7 +13,7 @@ from ..models.plan import PlanDocument
 from ..store import Store
 from .bus import EventBus
 from .deps import AppState
-from .solver_pool import SolverPool
+from .solver_pool import Solves
 
 
 def progress_topic(mission_id: str) -> str:
@@ -28,7 +28,7 @@ async def run_plan(
                                  engine=engine, time_limit_s=time_limit_s)
 
 
-async def solve_and_store(store: Store, bus: EventBus, pool: SolverPool, *, mission: Mission, mission_id: str,
+async def solve_and_store(store: Store, bus: EventBus, pool: Solves, *, mission: Mission, mission_id: str,
                           engine: str, time_limit_s: float) -> PlanOutcome:
     plan_id = new_plan_id()
     topic = progress_topic(mission_id)
@@ -57,8 +57,10 @@ async def solve_and_store(store: Store, bus: EventBus, pool: SolverPool, *, miss
                                   "solve_time_s": round(time.monotonic() - t0, 3),
                                   "message": "the solve did not run (server busy or shutting down)"}))
         raise
-    await asyncio.to_thread(store.save_plan, out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
-    bus.publish(topic, wire(PlanningDone(plan_id=plan_id, status=out.plan.status, makespan_s=out.plan.makespan_s)))
+    if not pool.stores_plans:  # a worker (solve jobs) stored it and said `done` already
+        await asyncio.to_thread(store.save_plan, out.plan.model_dump(mode="json", by_alias=True), out.pddl or None)
+        bus.publish(topic, wire(PlanningDone(plan_id=plan_id, status=out.plan.status,
+                                             makespan_s=out.plan.makespan_s)))
     return out
 
 
@@ -66,7 +68,7 @@ class PoolPlanner:
     """The executive's planner (`execution.manager.Planner`): the solver pool, plans stored and
     their progress published as for any other solve."""
 
-    def __init__(self, store: Store, bus: EventBus, pool: SolverPool) -> None:
+    def __init__(self, store: Store, bus: EventBus, pool: Solves) -> None:
         self.store, self.bus, self.pool = store, bus, pool
 
     async def plan(self, mission: Mission, mission_id: str, engine: str, time_limit_s: float) -> PlanOutcome:

@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from ..core.deadline import Deadline
 from ..core.planner import PlanOutcome, _now
@@ -213,7 +213,26 @@ class Admission:
     ended: bool = False
 
 
+class Solves(Protocol):
+    """Where the server's solves go: this process's `SolverPool`, or the workers' queue
+    (`solve_jobs.JobPool`, several servers on PostgreSQL)."""
+
+    stores_plans: bool  # True: the solver stores the plan and says `done` itself
+
+    @property
+    def load(self) -> dict[str, int]: ...
+    def ensure_capacity(self, time_limit_s: float) -> None: ...
+    def admit(self, time_limit_s: float) -> Admission: ...
+    def end(self, admission: Admission) -> None: ...
+    async def cancel_solve(self, plan_id: str) -> bool: ...
+    async def solve(self, mission: Mission, *, engine: str, time_limit_s: float, mission_id: str, plan_id: str,
+                    on_progress: Callable[[float, float], None] | None = None,
+                    admission: Admission | None = None) -> PlanOutcome: ...
+
+
 class SolverPool:
+    stores_plans = False
+
     def __init__(self, max_solves: int = 2, max_queue: int = 4) -> None:
         self.max_solves = max(1, max_solves)
         self.max_queue = max(0, max_queue)
@@ -250,6 +269,9 @@ class SolverPool:
         r.cancelled = True
         r.proc.kill()
         return True
+
+    async def cancel_solve(self, plan_id: str) -> bool:
+        return self.cancel(plan_id)
 
     async def solve(
         self,

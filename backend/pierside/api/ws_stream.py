@@ -30,18 +30,31 @@ async def stream_topic(
     *,
     first: Callable[[], Awaitable[list[dict[str, Any]]]] | None = None,
     last: Callable[[dict[str, Any]], bool] = lambda m: False,
+    once_per_seq: bool = False,
 ) -> None:
-    """`first` runs after subscribing, so nothing published in between is missed."""
+    """`first` runs after subscribing, so nothing published in between is missed. `once_per_seq`:
+    a numbered message (`seq`) at or below one already sent is not sent again (an execution resumed
+    from its snapshot, after a restart or on another server, says its last messages again, the same)."""
+    sent_seq = 0
     async with bus.subscribe(topic) as q:
+
+        async def send(m: dict[str, Any]) -> None:
+            nonlocal sent_seq
+            seq = m.get("seq")
+            if once_per_seq and isinstance(seq, int):
+                if seq <= sent_seq:
+                    return
+                sent_seq = seq
+            await ws.send_json(m)
 
         async def pump() -> None:
             for m in await first() if first else ():
-                await ws.send_json(m)
+                await send(m)
                 if last(m):
                     return
             while True:
                 m = await q.get()
-                await ws.send_json(m)
+                await send(m)
                 if last(m):
                     return
 

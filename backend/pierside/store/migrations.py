@@ -3,6 +3,10 @@
 
 4: an execution's summary (what GET /api/executions lists, without parsing its whole state) and
 its steps' actual/planned ratios once finished (what the learnt duration factors are made of).
+
+5: executions' leases (several servers on one PostgreSQL database: the server driving an execution
+holds its lease and renews it; a lapsed one is taken over). Times are seconds since the epoch on
+the database's clock. SQLite gets the table too (one list of steps) and leaves it empty.
 """
 
 _STEPS: list[tuple[int, str]] = [
@@ -65,6 +69,18 @@ _STEPS: list[tuple[int, str]] = [
         ALTER TABLE executions ADD COLUMN summary TEXT;
         ALTER TABLE executions ADD COLUMN ratios TEXT;
         CREATE INDEX executions_by_created ON executions (created_at);
+        """,
+    ),
+    (
+        5,
+        """
+        CREATE TABLE execution_leases (
+            execution_id TEXT PRIMARY KEY,
+            owner TEXT NOT NULL,
+            expires_at {real} NOT NULL,
+            renewed_at {real} NOT NULL
+        );
+        CREATE INDEX execution_leases_by_owner ON execution_leases (owner);
         """,
     ),
 ]

@@ -126,7 +126,7 @@ def get_plan(plan_id: PlanId, store: StoreDep) -> PlanDocument | JSONResponse:
                         409: {"description": "not being solved"}})
 async def cancel_plan(plan_id: PlanId, state: State) -> dict:
     doc = await asyncio.to_thread(_plan_or_404, state.store, plan_id)
-    if doc["status"] != "solving" or not state.pool.cancel(plan_id):
+    if doc["status"] != "solving" or not await state.pool.cancel_solve(plan_id):
         raise HTTPException(409, detail=f"plan {plan_id} is not being solved")
     return {"id": plan_id, "cancelling": True}
 
