@@ -54,8 +54,10 @@ NAMES = {
     "Matosinhos": ("land-matosinhos", "land (Matosinhos)"),
 }
 # the least water each LAUV moves or surveys in: the depots are in 3.9-4.4 m of water (noptilus-3's
-# is north of the soundings, depth unknown); noptilus-2 carries the EdgeTech and works deepest
-MIN_DEPTH_M = {"noptilus-1": 2.0, "noptilus-2": 3.0, "noptilus-3": 2.5}
+# is north of the soundings, depth unknown). At least 3 m: near the bottom DUNE's bottom tracking
+# (Control.Path.VectorField) holds 2.5 m of altitude whatever the maneuver's z and warns "water
+# column not deep enough" in less water (docs/dune.md); noptilus-2 carries the EdgeTech and works deepest
+MIN_DEPTH_M = {"noptilus-1": 3.0, "noptilus-2": 3.5, "noptilus-3": 3.0}
 SOURCE = (
     "LSTS DUNE, etc/simulation/bathymetry-apdl.ini: APDL (Administração dos Portos do Douro, Leixões e "
     "Viana do Castelo) soundings of the port of Leixões, metres of water, distributed with DUNE "

@@ -51,7 +51,8 @@ class Dune:
     """One DUNE (start-dune) on instance K, its telemetry to 127.0.0.1:`own_port`."""
 
     def __init__(self, vehicle: str, instance: int, own_port: int, *, mult: float = 10,
-                 altimeter: bool = True, lat: float = 41.186, lon: float = -8.704) -> None:
+                 altimeter: bool = True, lat: float = 41.186, lon: float = -8.704,
+                 ini: tuple[Path, ...] = ()) -> None:
         self.vehicle, self.mult = vehicle, float(mult)
         self.addr = ("127.0.0.1", 6002 + instance)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -63,7 +64,8 @@ class Dune:
         self.proc = subprocess.Popen(
             [str(DUNE_DIR / "start-dune"), "--vehicle", vehicle, "--instance", str(instance),
              "--peer", f"127.0.0.1:{own_port}", "--mult", f"{mult:g}", "--altimeter",
-             "true" if altimeter else "false", "--lat", str(lat), "--lon", str(lon), "--workdir", self.workdir],
+             "true" if altimeter else "false", "--lat", str(lat), "--lon", str(lon), "--workdir", self.workdir,
+             *(x for f in ini for x in ("--ini", str(f)))],
             stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
         self.imc_id: int | None = None
         self._last_beat = 0.0
@@ -184,6 +186,14 @@ class Dune:
                     self._close_current(run, current, now, t0)
                     run.result = "completed"
                     return run
+            elif (m.msg_name == "PlanControlState" and not loaded and m.plan_id == spec.plan_id  # type: ignore[attr-defined]
+                  and m.state == imcpy.PlanControlState.StateEnum.EXECUTING):
+                # it runs our plan though its answer was not read yet (a starved reader): sending
+                # START again would restart the plan from where the vehicle is now (seen: 3 s in)
+                loaded, t0 = True, (now if fixed_t0 is None else fixed_t0)
+                current = m.man_id or None
+                if current:
+                    run.maneuvers.setdefault(current, [now - t0])
             elif m.msg_name == "PlanControlState" and loaded and t0 is not None:
                 if m.state == imcpy.PlanControlState.StateEnum.EXECUTING and m.man_id and m.man_id != current:
                     self._close_current(run, current, now, t0)
@@ -212,10 +222,10 @@ class Dune:
 
 
 def start_vehicles(vehicles: list[tuple[int, str, float, float]], peer: str, mult: float,
-                   work: Path, more_peers: tuple[str, ...] = ()) -> list[subprocess.Popen]:
+                   work: Path, more_peers: tuple[str, ...] = (), args: tuple[str, ...] = ()) -> list[subprocess.Popen]:
     """One start-dune per (instance, vehicle, lon, lat), telemetry to `peer` (and `more_peers`, all
-    on loopback), logs and work dirs in `work`. The caller stops them with `stop_vehicles`, by their
-    PIDs, whatever happens."""
+    on loopback), logs and work dirs in `work`, more start-dune `args` (e.g. "--lost-comms", "30").
+    The caller stops them with `stop_vehicles`, by their PIDs, whatever happens."""
     assert all(p.startswith("127.0.0.1:") for p in (peer, *more_peers)), "loopback only"
     extra = [x for p in more_peers for x in ("--peer", p)]
     procs: list[subprocess.Popen] = []
@@ -224,7 +234,8 @@ def start_vehicles(vehicles: list[tuple[int, str, float, float]], peer: str, mul
             with open(work / f"dune-{k}.log", "wb") as log:
                 procs.append(subprocess.Popen(
                     [str(DUNE_DIR / "start-dune"), "--vehicle", name, "--instance", str(k), "--peer", peer, *extra,
-                     "--lat", str(lat), "--lon", str(lon), "--mult", f"{mult:g}", "--workdir", str(work / f"run-{k}")],
+                     "--lat", str(lat), "--lon", str(lon), "--mult", f"{mult:g}", "--workdir", str(work / f"run-{k}"),
+                     *args],
                     stdout=log, stderr=subprocess.STDOUT))
     except BaseException:
         stop_vehicles(procs)

@@ -404,7 +404,7 @@ def test_leixoes_examples_carry_a_sensible_harbour_chart(name: str):
     assert next(z for z in m.keep_out if z.id == "north-breakwater").reason == "breakwater (Quebra-mar Norte)"
     assert len(m.depth.soundings) == 13_137
     assert all(s in m.depth.source for s in ("bathymetry-apdl.ini", "DUNE", "APDL", "EUPL v1.1"))
-    assert all(v.min_depth_m >= 2.0 for v in m.vehicles)
+    assert all(v.min_depth_m >= 3.0 for v in m.vehicles)  # DUNE's bottom tracking needs 3 m (docs/dune.md)
     # the land is clipped near the mission: small polygons
     for z in m.keep_out:
         minx, miny, maxx, maxy = z.area.to_shapely().bounds

@@ -125,7 +125,8 @@ def test_planned_popups_and_loiters_match_dune(dune_factory):
     mission = _mission(survey=False)
     plan = _plan(mission)
     mans = mv.vehicle_maneuvers(plan, mission, "auv")
-    assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "Goto", "StationKeeping"]
+    # out of the loiter a FollowPath from its point: DUNE goes back to it first (dune_timing)
+    assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "FollowPath", "StationKeeping"]
     run = _run(lambda: dune_factory("lauv-noptilus-1", 5, mult=10),
                lambda _at: imc_export.plan_specification(plan, mission, "auv"))
     assert run.result == "completed", (run.result, run.errors, run.info[-3:])
@@ -136,7 +137,7 @@ def test_planned_popups_and_loiters_match_dune(dune_factory):
             assert abs(actual - dune_timing.POPUP_S) <= POPUP_TOL_S, (m.man_id, actual)
         elif isinstance(m, mv.Loiter):  # the run-out and the time on the circle, both planned
             assert abs(actual - m.expected_s) <= LOITER_TOL_S, (m.man_id, actual, m.expected_s)
-        elif isinstance(m, mv.Goto):
+        elif isinstance(m, (mv.Goto, mv.FollowPath)):
             assert _move_ok(actual, m.expected_s), (m.man_id, actual, m.expected_s)
     # each plan step (a move with its PopUp) against the plan's duration for it
     for i, s in enumerate(plan.steps):

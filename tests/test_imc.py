@@ -61,14 +61,15 @@ def test_round_trip_matches_the_plan(solved):
                 assert g["duration"] == mv.POPUP_SURFACE_S
             if s.action == "move" and m.role == "step":
                 assert g["z_units"] == "DEPTH" and g["z"] == 3.0
-                assert math.degrees(g["lat"]) == pytest.approx(s.path[-1][1], abs=1e-9)
+                if g["type"] == "Goto":  # a FollowPath's points are checked below
+                    assert math.degrees(g["lat"]) == pytest.approx(s.path[-1][1], abs=1e-9)
             if g["type"] == "FollowPath":
                 # offsets in metres (x north, y east) from the reference point rebuild the path
                 frame = LocalFrame(math.degrees(g["lon"]), math.degrees(g["lat"]))
                 pts = [frame.to_lonlat((p["y"], p["x"])) for p in g["points"]]
                 assert len(pts) == len(s.path)
                 assert max(distance_m(a, b) for a, b in zip(pts, s.path, strict=True)) < 0.01
-                assert g["z_units"] == "ALTITUDE"
+                assert g["z_units"] == ("ALTITUDE" if s.action == "survey" else "DEPTH")
             if m.payload:
                 ent = mv.payload_entity(m.payload, mission.vehicle(vid))
                 assert g["start_actions"] == [{"type": "SetEntityParameters", "entity": ent,

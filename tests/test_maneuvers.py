@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from pierside.core import dune_timing
-from pierside.core.geo import distance_m, path_length_m
+from pierside.core.geo import LocalFrame, distance_m, path_length_m
 from pierside.execution import maneuvers as mv
 from pierside.models.mission import Mission, SampleTask
 from pierside.models.plan import PlanDocument, PlanStep
@@ -37,14 +37,21 @@ def test_translation_per_action(solved):
     tasks = {t.id: t for t in mission.tasks}
     kinds = set()
     for v in mission.vehicles:
-        for m in mv.vehicle_maneuvers(plan, mission, v.id):
+        mans = mv.vehicle_maneuvers(plan, mission, v.id)
+        for k, m in enumerate(mans):
             s = plan.steps[m.step]
             kinds.add((s.action, m.kind, m.role))
             if s.action == "move" and m.role == "step":
-                assert isinstance(m, mv.Goto)
                 assert (m.z, m.z_units) == (3.0, "DEPTH")
-                assert m.speed_mps == v.speed_mps
-                assert distance_m(m.lonlat, s.path[-1]) < 0.01
+                if k > 0 and isinstance(mans[k - 1], mv.Loiter):
+                    # out of a loiter: a FollowPath from the sample's point (DUNE goes back to it)
+                    assert isinstance(m, mv.FollowPath) and m.points[0] == tuple(s.path[0])
+                    assert m.points[-1] == tuple(s.path[-1])
+                    assert m.speed_mps == v.speed_mps  # the way back to the point makes it no faster
+                else:
+                    assert isinstance(m, mv.Goto)
+                    assert m.speed_mps == v.speed_mps
+                    assert distance_m(m.lonlat, s.path[-1]) < 0.01
             elif s.action == "survey":
                 assert isinstance(m, mv.FollowPath)
                 spec = catalogue[tasks[s.task].payload]
@@ -60,8 +67,11 @@ def test_translation_per_action(solved):
                 t = tasks[s.task]
                 assert isinstance(t, SampleTask)
                 assert distance_m(m.lonlat, t.point) < 0.01
-                # the step is the run out to the circle plus the task's time on it (DUNE counts from there)
-                assert s.loiter_join_s == pytest.approx(dune_timing.loiter_join_s(v.speed_mps))
+                # the step is the run out to the circle plus the task's time on it (DUNE counts from
+                # there); after a PopUp the vehicle comes back from where that left it, further
+                after_popup = k > 0 and isinstance(mans[k - 1], mv.PopUp)
+                assert s.loiter_join_s == pytest.approx(dune_timing.loiter_join_s(v.speed_mps)
+                                                        + (dune_timing.AFTER_POPUP_S if after_popup else 0.0))
                 assert m.duration_s == pytest.approx(s.duration_s - s.loiter_join_s)
                 assert m.duration_s == pytest.approx(t.duration_s or mission.settings.sample_s)
                 assert m.expected_s == pytest.approx(s.duration_s)
@@ -94,8 +104,17 @@ def test_popups_are_planned_after_long_transits_only(solved):
             assert len(popups) == (1 if want else 0), (v.id, i, path_length_m(s.path), nxt and nxt.action)
             # the plan carries the PopUp's time: the move lasts its transit plus the PopUp
             assert s.popup_s == (dune_timing.POPUP_S if want else 0.0)
+            # ... and its transit as DUNE flies it (bends, a start on a loiter circle or after a
+            # PopUp), never less than the path at the vehicle's speed
             transit = path_length_m(s.path) / v.speed_mps
-            assert s.duration_s == pytest.approx(transit + s.popup_s, rel=1e-3)
+            prev = steps[k - 1][1] if k > 0 else None
+            frame = LocalFrame(*s.path[0])
+            dune = dune_timing.move_time(frame.to_xy_array(s.path).tolist(), v.speed_mps,
+                                         from_loiter=prev is not None and prev.action == "sample",
+                                         after_popup=prev is not None and bool(prev.popup_s))
+            assert s.duration_s == pytest.approx(max(transit, dune.at(v.speed_mps)) + s.popup_s, rel=1e-3)
+            if prev is not None and prev.action == "sample":  # DUNE goes back to the point first
+                assert s.duration_s > transit + s.popup_s + 5.0
             assert s.energy_wh == pytest.approx(v.move_w * s.duration_s / 3600.0)
             goto = next(m for m in mans if m.step == i and m.role == "step")
             assert goto.expected_s == pytest.approx(s.duration_s - s.popup_s)
@@ -204,7 +223,7 @@ def test_long_holds_are_split_for_imc():
     # the payload goes on once at the start and off once at the end
     assert loiters[0].start_settings and not loiters[0].end_settings
     assert loiters[1].end_settings and not loiters[1].start_settings
-    assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "Loiter", "Goto", "StationKeeping"]
+    assert [m.kind for m in mans] == ["Goto", "PopUp", "Loiter", "Loiter", "FollowPath", "StationKeeping"]
 
 
 def test_unknown_vehicle():

@@ -7,8 +7,11 @@ start that respects: the vehicle's previous step, and at every place the vehicle
 before having left before the next one arrives.
 
 Durations include what DUNE takes beyond distance / speed (`dune_timing`): a move that the
-export ends with a PopUp lasts its transit plus the PopUp, and a sample lasts the run out to its
-loiter circle plus the task's time on it; energy follows the durations, as the contract says.
+export ends with a PopUp lasts its transit plus the PopUp, a sample lasts the run out to its
+loiter circle plus the task's time on it, a move out of a loiter the way back to its point, the
+step after a PopUp the way back from where it left the vehicle, and a path whose bends DUNE flies
+slower than its length (reversals through short legs) DUNE's time for it; energy follows the
+durations, as the contract says.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class _Step:
     start: float = 0.0
     popup_s: float = 0.0  # move: planned PopUp at its end (included in duration)
     join_s: float = 0.0  # sample: planned run out to the loiter circle (included in duration)
+    after_s: float = 0.0  # the way back from where a PopUp left the vehicle (included in duration)
 
     @property
     def end(self) -> float:
@@ -122,17 +126,44 @@ def _held(inst: Instance, task_id: str | None) -> bool:
 
 
 def _add_dune_time(inst: Instance, seq: list[_Step]) -> None:
-    """One vehicle's steps in order: add the PopUps and loiter run-outs the vehicle will do."""
+    """One vehicle's steps in order: add the PopUps and loiter run-outs the vehicle will do, and
+    time moves and surveys as DUNE flies their paths (bends, a start on a loiter circle or after
+    a PopUp), never shorter than the path at the vehicle's speed (the export paces those)."""
+    popped = from_loiter = False  # what the vehicle's previous step left it doing
     for k, st in enumerate(seq):
         r = st.raw
+        speed = inst.vehicles[r.vehicle].speed
+        st.after_s = dune_timing.AFTER_POPUP_S if popped and r.action != "communicate" else 0.0
+        if r.action in ("move", "survey"):
+            # what the fleet model charges too (the way back to a loiter's point, after a PopUp);
+            # DUNE's estimate on the path only where it is longer (a reversal through a short leg)
+            out_of_loiter = from_loiter and r.action == "move"
+            base = st.duration + st.after_s + (float(dune_timing.loiter_exit_s(speed)) if out_of_loiter else 0.0)
+            path = _step_path(inst, r)
+            dune = dune_timing.move_time(inst.frame.to_xy_array(path).tolist(), speed,
+                                         from_loiter=out_of_loiter, after_popup=bool(st.after_s))
+            st.duration = max(base, dune.at(speed))
         if r.action == "move":
             nxt = seq[k + 1].raw.action if k + 1 < len(seq) else None
             if dune_timing.needs_popup(inst.move_m(r.vehicle, r.frm, r.to), nxt):
                 st.popup_s = dune_timing.POPUP_S
         elif r.action == "sample" and not _held(inst, r.task):
             # a held task's sample is instantaneous bookkeeping: the vehicle does not loiter for it
-            st.join_s = dune_timing.loiter_join_s(inst.vehicles[r.vehicle].speed)
+            st.join_s = dune_timing.loiter_join_s(speed) + st.after_s
+        elif r.action == "sample":
+            st.after_s = 0.0
         st.duration += st.popup_s + st.join_s
+        if r.action != "sample" or st.join_s > 0:
+            popped, from_loiter = st.popup_s > 0, st.join_s > 0
+
+
+def _step_path(inst: Instance, r: RawStep) -> list[tuple[float, float]]:
+    """The polyline a move or survey step follows, from `frm` to `to`."""
+    if r.action == "move":
+        return inst.move_path(r.vehicle, r.frm, r.to)
+    task = inst.tasks[r.task or ""]
+    pts = list(task.path) if r.frm == task.locs[0] else list(reversed(task.path))
+    return [inst.lonlat(r.frm), *pts[1:-1], inst.lonlat(r.to)]
 
 
 def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
@@ -147,8 +178,7 @@ def build_steps(inst: Instance, raw: list[RawStep]) -> list[PlanStep]:
         elif r.action == "survey":
             task = inst.tasks[r.task or ""]
             energy = (veh.move_w + task.power_w) * st.duration / 3600.0
-            pts = list(task.path) if r.frm == task.locs[0] else list(reversed(task.path))
-            path = [inst.lonlat(r.frm), *pts[1:-1], inst.lonlat(r.to)]
+            path = _step_path(inst, r)
         elif r.action == "sample":
             energy = inst.tasks[r.task or ""].power_w * st.duration / 3600.0
         else:

@@ -7,8 +7,12 @@ and end against the plan.
 The translation (NEPTUS's planner plugin, paper section IV):
 
 - move          -> `Goto` to the step's last point at the transit depth (3 m), at the vehicle's
-                   speed; a move whose path has intermediate points becomes a `FollowPath` at the
-                   transit depth. A move whose plan step has `popup_s` > 0 (the planner puts it after
+                   speed; a move whose path has intermediate points, or that leaves a loiter (DUNE
+                   then goes back to the sample's point first, the same time every run), becomes a
+                   `FollowPath` at the transit depth. A FollowPath (moves and surveys) that DUNE
+                   would fly faster than its planned time (it cuts bends: `core.dune_timing`; the
+                   contract lets no step be shorter than its path at the vehicle's speed) is sent
+                   at the speed that makes it take that time, never below 80 % of the vehicle's. A move whose plan step has `popup_s` > 0 (the planner puts it after
                    a transit longer than 300 m unless the next action is a communicate or there is
                    none, `core.dune_timing`) ends with a surfacing `PopUp` for a GPS fix; its time is
                    part of the step. Plans made before `popup_s` existed get the same rule here.
@@ -24,6 +28,8 @@ The translation (NEPTUS's planner plugin, paper section IV):
                    the step's minus its planned run-out (`loiter_join_s`). A torpedo-shaped LAUV
                    cannot hover: underwater "station keeping" is a loiter.
 - communicate   -> `StationKeeping` at the surface (z = 0) at the vehicle's depot for the duration.
+- a replan's hand-over (a sample of a task `held_by` this vehicle: its data is on board) -> no
+                   maneuver: the step is done as the vehicle's next maneuver starts.
 
 Payload entities: DUNE switches a payload by its entity label. `PAYLOAD_ENTITIES` holds the
 labels a real LAUV's DUNE configuration gives them (etc/hardware/lctr-a6xx: Imagenex 872 and
@@ -59,7 +65,7 @@ from typing import Literal
 
 from ..core import dune_timing
 from ..core.dune_timing import LOITER_RADIUS_M, POPUP_AFTER_M
-from ..core.geo import distance_m, path_length_m
+from ..core.geo import LocalFrame, distance_m, path_length_m
 from ..core.working_z import TRANSIT_DEPTH_M, ZUnits, least_water, mission_chart, step_z
 from ..models.mission import Mission, SampleTask, SurveyTask, Vehicle
 from ..models.plan import PlanDocument, PlanStep
@@ -321,9 +327,14 @@ def vehicle_maneuvers(
             popup = _popup_s(s, path, nxt, popup_after_m)
             transit = max(0.0, dur - popup)
             tz, _ = step_z(mission, veh, None, least_water(chart, path), transit=True)
-            if len(path) > 2:
+            last = out[-1] if out else None
+            if len(path) > 2 or isinstance(last, Loiter):
+                # out of a loiter a FollowPath from the point: DUNE goes back to it first, the
+                # same +12 s every time (a Goto from wherever the circle ended: -15 to +15 s)
+                pace = _paced(path, speed, transit, from_loiter=isinstance(last, Loiter),
+                              after_popup=isinstance(last, PopUp))
                 out.append(FollowPath(man_id=mid(i, "move"), lon=path[0][0], lat=path[0][1],
-                                      z=tz, z_units="DEPTH", speed_mps=speed,
+                                      z=tz, z_units="DEPTH", speed_mps=pace,
                                       points=path, expected_s=transit, **common))
             else:
                 out.append(Goto(man_id=mid(i, "move"), lon=end_ll[0], lat=end_ll[1], z=tz,
@@ -339,12 +350,18 @@ def vehicle_maneuvers(
             path = [(float(p[0]), float(p[1])) for p in (s.path or [start_ll, end_ll])]
             z, zu = step_z(mission, veh, payload, least_water(chart, path))
             on, off = _payload_on(payload, veh)
+            pace = _paced(path, speed, dur, from_loiter=False, after_popup=bool(out) and isinstance(out[-1], PopUp))
             out.append(FollowPath(man_id=mid(i, "survey"), lon=path[0][0], lat=path[0][1], z=z, z_units=zu,
-                                  speed_mps=speed, points=path, payload=payload, start_settings=on,
+                                  speed_mps=pace, points=path, payload=payload, start_settings=on,
                                   end_settings=off, expected_s=dur, **common))
             prev_z = (z, zu)
         elif s.action == "sample":
             task = tasks.get(s.task or "")
+            if isinstance(task, SampleTask) and task.held_by == vehicle:
+                # a replan's hand-over of data already on board: nothing to do at sea (a Loiter of
+                # its 1 ms would be DUNE's duration 0, "loiter until told otherwise"); the step ends
+                # as the next maneuver starts
+                continue
             payload = task.payload if isinstance(task, SampleTask) else None
             point = tuple(task.point) if isinstance(task, SampleTask) else start_ll
             z, zu = step_z(mission, veh, payload, least_water(chart, [point]))
@@ -381,6 +398,16 @@ def build_maneuvers(
     return {v.id: vehicle_maneuvers(plan, mission, v.id, timed=timed, padding_s=padding_s,
                                     popup_after_m=popup_after_m, schedule=schedule)
             for v in mission.vehicles}
+
+
+def _paced(path: list[tuple[float, float]], speed: float, planned_s: float, *, from_loiter: bool,
+           after_popup: bool) -> float:
+    """The speed at which DUNE flies this path in its planned time: the vehicle's, or a little
+    less where DUNE would be early (bends cut: the plan may not be shorter than the path at the
+    vehicle's speed, `core.dune_timing`)."""
+    frame = LocalFrame(*path[0])
+    xy = frame.to_xy_array(path).tolist()
+    return dune_timing.move_time(xy, speed, from_loiter=from_loiter, after_popup=after_popup).pace(speed, planned_s)
 
 
 def _chunks(duration_s: float) -> list[float]:

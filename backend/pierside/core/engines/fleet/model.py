@@ -22,7 +22,10 @@ engine's plan) is in the model too, so a plan the engines call feasible stays so
 
 - a sample's loiter run-out and join, (radius + 2 m) / speed, is part of its `task_s` (and its
   payload energy, `task_wh`), held samples excepted (the data is on board: no loiter);
-- a move longer than `popup_after_m` that leads to a task ends with a PopUp (`popup_s` at the
+- a move out of a sample's loiter goes back to the point first (`dune_timing.loiter_exit_s`): an
+  allowance on the arcs out of such a place, charged at its speed class's slowest speed;
+- a move longer than `popup_after_m` that leads to a task ends with a PopUp, and the task then
+  starts where the PopUp left the vehicle (`popup_s` = `dune_timing.POPUP_STEP_S`, at the
   vehicle's propulsion power). A vehicle's `cost_of(v)` is `dist_high` plus that allowance in
   metres on such arcs, `popup_s` times its speed class's speed: vehicles are grouped into at most
   `MAX_SPEED_CLASSES` classes of speed (fewer when the matrices would not fit `CLASS_ENTRIES`), each
@@ -101,6 +104,8 @@ class FleetModel:
     costs: list[np.ndarray] = field(init=False, repr=False)  # per class: (L, L) metres charged a move
     cost_class: np.ndarray = field(init=False, repr=False)  # (V,) index into costs
     popups: list[np.ndarray] = field(init=False, repr=False)  # per depth class: `popup`
+    exits: np.ndarray = field(init=False, repr=False)  # (L, L) bool: a move a -> b leaves a loiter
+    exit_m: np.ndarray = field(init=False, repr=False)  # (V,) the allowance on such a move, metres
     _nested: list[list[list[float]] | None] = field(init=False, repr=False)  # costs as nested lists
 
     def __post_init__(self) -> None:
@@ -126,8 +131,13 @@ class FleetModel:
         dur_survey = self.length_m[None, :] / sv
         dur_sample = self.sample_s[None, :] + self.join_m[None, :] / np.where(sv > 0, sv, np.inf)
         self.task_s = np.where(surv, dur_survey, dur_sample)
-        wh_survey = self.wh_per_m[:, None] * self.length_m[None, :] + self.power_w[None, :] * dur_survey / 3600.0
-        wh_sample = self.power_w[None, :] * dur_sample / 3600.0
+        # a task reached by a PopUp starts with the way back from where it left the vehicle: its time
+        # is on the PopUp's arc (`popup_s`, at propulsion power), the payload's power over it here,
+        # charged to every task (never optimistic: a few hundredths of a Wh)
+        after_wh = self.power_w[None, :] * dune_timing.AFTER_POPUP_S / 3600.0
+        wh_survey = (self.wh_per_m[:, None] * self.length_m[None, :] + self.power_w[None, :] * dur_survey / 3600.0
+                     + after_wh)
+        wh_sample = self.power_w[None, :] * dur_sample / 3600.0 + after_wh
         self.task_wh = np.where(surv, wh_survey, wh_sample)
         node_in = np.empty(2 * T, dtype=np.int64)
         node_out = np.empty(2 * T, dtype=np.int64)
@@ -156,15 +166,29 @@ class FleetModel:
             np.fill_diagonal(pop, False)
             self.popups.append(pop)
         self.popup = self.popups[0]
+        # a move out of a place where a sample loiters goes back to its point first
+        # (dune_timing.loiter_exit_s): an allowance on every arc out of such a place
+        loiters = np.zeros(L, dtype=bool)
+        for t, locs in enumerate(self.task_locs):
+            if not self.is_survey[t] and self.join_m[t] > 0:
+                loiters[locs[0]] = True
+        self.exits = loiters[:, None] & ~np.eye(L, dtype=bool)
         n_depth = len(highs)
         n_classes = max(1, min(MAX_SPEED_CLASSES, CLASS_ENTRIES // max(1, L * L * n_depth)))
         self.speed_class, self.class_speed = speed_classes(self.speed, n_classes)
+        # the exit is LOITER_EXIT_M / speed - ARRIVAL_S: charged at the class's slowest speed, so
+        # never less than a member's (exact for a vehicle alone in its class or with its speed)
+        slowest = np.array([self.speed[self.speed_class == c].min() if np.any(self.speed_class == c) else s
+                            for c, s in enumerate(self.class_speed)], dtype=float)
+        exit_m = np.maximum(0.0, dune_timing.LOITER_EXIT_M - dune_timing.ARRIVAL_S * slowest)
+        self.exit_m = exit_m[self.speed_class]  # (V,) metres charged on an arc out of a loiter
         # a vehicle's cost matrix: its class of speed (PopUps) and of depth (the ways it may take)
         pairs = sorted({(int(a), int(b)) for a, b in zip(self.speed_class, self.depth_class, strict=True)})
         which = {p: i for i, p in enumerate(pairs)}
         self.cost_class = np.array([which[(int(a), int(b))] for a, b in zip(self.speed_class, self.depth_class,
                                                                              strict=True)], dtype=np.int64)
-        self.costs = [highs[d] + self.popups[d] * (self.popup_s * float(self.class_speed[c])) for c, d in pairs]
+        self.costs = [highs[d] + self.popups[d] * (self.popup_s * float(self.class_speed[c]))
+                      + self.exits * float(exit_m[c]) for c, d in pairs]
         self._nested = [None] * len(self.costs)
 
     # -- what a move costs ----------------------------------------------------------------------
@@ -175,6 +199,10 @@ class FleetModel:
     def high_of(self, v: int) -> np.ndarray:
         """(L, L) metres of vehicle v's ways (never less than what it flies), PopUps aside."""
         return self.class_dist_high[int(self.depth_class[v])]  # type: ignore[index]
+
+    def exit_s(self, v: int) -> float:
+        """Seconds vehicle v is charged for leaving a loiter (the way back to its point)."""
+        return float(self.exit_m[v]) / float(self.speed[v])
 
     def popup_of(self, v: int) -> np.ndarray:
         return self.popups[int(self.depth_class[v])]
@@ -373,7 +401,7 @@ class FleetModel:
             comm_s=float(inst.communicate_s),
             blocked=frozenset(parked - {index[v.start] for v in vs}),
             join_m=np.array([_join_m(t.is_survey, t.payload) for t in tasks], dtype=float),
-            popup_s=dune_timing.POPUP_S,
+            popup_s=dune_timing.POPUP_STEP_S,
             popup_after_m=dune_timing.POPUP_AFTER_M,
         )
 
@@ -490,7 +518,7 @@ class FleetModel:
             comm_s=comm,
             blocked=frozenset(occupied - {int(s) for s in start}),
             join_m=np.array([_join_m(bool(survey[t]), payload_of[t]) for t in range(T)], dtype=float),
-            popup_s=dune_timing.POPUP_S,
+            popup_s=dune_timing.POPUP_STEP_S,
             popup_after_m=dune_timing.POPUP_AFTER_M,
         )
 

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ... import dune_timing
 from ..base import RawStep
 from .model import FleetModel
 
 
 def move_s(model: FleetModel, v: int, a: int, b: int) -> float:
-    """A move's seconds as the decoder times it (never less): transit, and the PopUp at its end if any."""
-    return float(model.high_of(v)[a, b]) / float(model.speed[v]) + model.popup_s * bool(model.popup_of(v)[a, b])
+    """A move's seconds as the decoder times it (never less): transit, the way back to a loiter's
+    point first, and the PopUp at its end if any."""
+    return (float(model.high_of(v)[a, b]) / float(model.speed[v]) + model.popup_s * bool(model.popup_of(v)[a, b])
+            + model.exit_s(v) * bool(model.exits[a, b]))
 
 
 def routes_to_steps(model: FleetModel, routes: list[list[int]]) -> list[RawStep]:
@@ -101,6 +104,13 @@ def schedule(model: FleetModel, routes: list[list[int]], gap: float = 0.0) -> li
             if here != depot:
                 seq.append(Timed(v, "move", -1, here, depot, move_s(model, v, here, depot)))
             seq.extend(Timed(v, "communicate", n >> 1, depot, depot, model.comm_s) for n in route)
+        for st, nxt in zip(seq, seq[1:], strict=False):
+            # the decoder times the way back from a PopUp's spot on the task after it: the move
+            # arrives that much earlier (it matters where vehicles share a place)
+            if st.action == "move" and nxt.action in ("survey", "sample") and model.popup_of(v)[st.frm, st.to]:
+                back = min(st.duration, model.popup_s - dune_timing.POPUP_S)
+                st.duration -= back
+                nxt.duration += back
         t = 0.0
         for st in seq:
             st.start = t
