@@ -10,7 +10,14 @@ loaded", or FAILURE with `refuse` words, or no answer with `answer=False`) and r
 in order with simple kinematics: straight lines at the maneuver's speed (Goto, ScheduledGoto,
 FollowPath points), loiter / station-keeping durations after the run to the point, a PopUp of
 `popup_s`, all sped up by `mult`; "plan completed" at the end. `fail_at` aborts the plan at that
-maneuver with `fail_words` (op mode ERROR, outcome FAILURE) as DUNE does. STOP stops it. `Abort`
+maneuver with `fail_words` (op mode ERROR, outcome FAILURE) as DUNE does. STOP stops it. A plan
+database as DUNE's (PlanDB SET stores a PlanSpecification and answers IN_PROGRESS then SUCCESS with
+the md5 of its fields, GET answers it, GET_INFO its md5, DEL removes it; FAILURE "undefined plan"
+for an unknown id; `db_answer=False`: no answer, `db_refuse`: FAILURE in those words), and START
+with no arg runs the plan of that id from it (FAILURE "undefined plan" when there is none).
+OperationalLimits are kept and said back on GetOperationalLimits (`limits_answer=False`: no
+answer; `limits_skew`: said back with max depth that much off, as a vehicle that does not keep them
+would). `Abort`
 does what DUNE does (measured): PlanControl FAILURE "got abort request from ..." to a running plan's
 START, op mode ERROR then SERVICE, outcome FAILURE, and the vehicle surfaces.
 
@@ -22,6 +29,7 @@ Only ever binds 127.0.0.1, on a free port.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import random
 import socket
@@ -54,7 +62,8 @@ class VehicleStandIn:
                  fail_words: str = "Attitude: no valid altitude measurements", popup_s: float = 30.0,
                  noise_per_s: float = 200.0, port: int | None = None, fuel_pct: float | None = None,
                  answer_delay_s: float = 0.0, clock_rate: float | None = None, clock_offset_s: float = 0.0,
-                 gps_valid: bool = True, satellites: int = 9, mode: str = "SERVICE") -> None:
+                 gps_valid: bool = True, satellites: int = 9, mode: str = "SERVICE", db_answer: bool = True,
+                 db_refuse: str | None = None, limits_answer: bool = True, limits_skew: float = 0.0) -> None:
         assert all(h == "127.0.0.1" for h, _ in peers), "loopback only"
         self.name, self.imc_id, self.peers = name, imc_id, list(peers)
         self.mult, self.announce, self.entities = mult, announce, entities
@@ -68,6 +77,12 @@ class VehicleStandIn:
         self._clock0 = (time.time(), time.monotonic())
         self.gps_valid, self.satellites = gps_valid, satellites
         self.aborts = 0
+        self.db_answer, self.db_refuse = db_answer, db_refuse
+        self.limits_answer, self.limits_skew = limits_answer, limits_skew
+        self.db: dict[str, Any] = {}  # plan id -> PlanSpecification, its plan database
+        self.db_requests: list[tuple[str, int, str]] = []  # (op, request_id, plan_id) of every PlanDB REQUEST
+        self.limits = imcpy.OperationalLimits()  # what it holds (none set, as DUNE's stock AUV but max depth)
+        self.limits.mask, self.limits.max_depth = int(imcpy.OpLimitsMask.MAX_DEPTH), 50.0
         self.specs: list[tuple[float, Any]] = []  # (its clock, the PlanSpecification) of every START run
         self.man_log: list[tuple[float, str]] = []  # (its clock, maneuver id or "completed") as it ran them
         self.answer_start: Any = None  # the PlanControl START being run (its answers go to its sender)
@@ -238,6 +253,15 @@ class VehicleStandIn:
                     self.state = "READY"
 
             threading.Timer(0.2, serviced).start()
+        elif m.msg_name == "OperationalLimits":
+            self.limits = m
+        elif m.msg_name == "GetOperationalLimits":
+            if self.limits_answer:
+                said = imcpy.Packet.deserialize(bytes(imcpy.Packet.serialize(self.limits)))
+                said.max_depth += self.limits_skew
+                self._send(said, m.src)
+        elif m.msg_name == "PlanDB" and int(m.type) == int(imcpy.PlanDB.TypeEnum.REQUEST):
+            self._plan_db(m)
         elif m.msg_name == "PlanControl" and int(m.type) == int(imcpy.PlanControl.TypeEnum.REQUEST):
             op = m.op.name
             self.requests.append((op, int(m.request_id), m.plan_id))
@@ -248,7 +272,10 @@ class VehicleStandIn:
                 if self.refuse:
                     self._plan_reply(m, False, self.refuse)
                     return
-                spec = m.arg
+                spec = m.arg if m.arg is not None else self.db.get(m.plan_id)
+                if spec is None:
+                    self._plan_reply(m, False, "plan load failed: undefined plan")
+                    return
                 self.specs.append((self.vclock(), spec))
                 mans = {pm.maneuver_id: pm.data for pm in spec.maneuvers}
                 nxt = {t.source_man: t.dest_man for t in spec.transitions}
@@ -273,6 +300,51 @@ class VehicleStandIn:
                 self.state, self.outcome, self.op_mode = "READY", "FAILURE", "SERVICE"
                 self.man_id, self.speed = "", 0.0
                 self._plan_reply(m, True, "plan stopped")
+
+    def _plan_db(self, m: Any) -> None:
+        op = m.op.name
+        self.db_requests.append((op, int(m.request_id), m.plan_id))
+        if not self.db_answer:
+            return
+
+        def reply(ok: bool, info: str, arg: Any = None) -> None:
+            r = imcpy.PlanDB()
+            r.type = imcpy.PlanDB.TypeEnum.SUCCESS if ok else imcpy.PlanDB.TypeEnum.FAILURE
+            r.op, r.request_id, r.plan_id, r.info = m.op, m.request_id, m.plan_id, info
+            if arg is not None:
+                r.arg = arg
+            self._send(r, m.src)
+
+        def info(spec: Any) -> Any:
+            i = imcpy.PlanDBInformation()
+            fields = bytes(spec.serialize_fields())
+            i.plan_id, i.plan_size, i.md5 = spec.plan_id, len(fields), hashlib.md5(fields).digest()
+            return i
+
+        if self.db_refuse:
+            reply(False, self.db_refuse)
+        elif op == "SET":
+            if m.arg is None or m.arg.plan_id != m.plan_id:
+                reply(False, "plan id mismatch" if m.arg is not None else "no plan specification given")
+                return
+            r = imcpy.PlanDB()
+            r.type, r.op, r.request_id, r.plan_id, r.info = (imcpy.PlanDB.TypeEnum.IN_PROGRESS, m.op, m.request_id,
+                                                             m.plan_id, "in progress")
+            self._send(r, m.src)
+            new = m.plan_id not in self.db
+            self.db[m.plan_id] = m.arg
+            reply(True, "OK (new entry)" if new else "OK (updated)", info(m.arg))
+        elif m.plan_id not in self.db:
+            reply(False, "undefined plan")
+        elif op == "GET":
+            reply(True, "OK", self.db[m.plan_id])
+        elif op == "GET_INFO":
+            reply(True, "OK", info(self.db[m.plan_id]))
+        elif op == "DEL":
+            del self.db[m.plan_id]
+            reply(True, "OK")
+        else:
+            reply(False, "unsupported operation")
 
     # -- kinematics ---------------------------------------------------------------------------------
     def _begin(self) -> None:

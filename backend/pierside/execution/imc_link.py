@@ -3,7 +3,7 @@
 What is taken: datagrams from the configured peers only (host and source port: DUNE sends from
 the port it listens on, measured: a vehicle on udp 6005 sends from 127.0.0.1:6005), and of those
 only the messages used (`USED`): Announce, EstimatedState, PlanControlState, VehicleState,
-PlanControl, EntityList, FuelLevel, GpsFix, LogBookEntry. Everything else is dropped on its 20-byte
+PlanControl, EntityList, FuelLevel, GpsFix, LogBookEntry, OperationalLimits, PlanDB. Everything else is dropped on its 20-byte
 header (sync 0xFE54, mgid, size, timestamp, src, src_ent, dst, dst_ent; little endian) without
 being decoded. Our own messages echoed back by a vehicle (src == our id) are dropped too.
 
@@ -24,7 +24,14 @@ What is sent, only to the peers: `Announce` (sys_name "pierside", CCU) at start 
 a `Heartbeat` at 1 Hz to every peer (NEPTUS beats to every system it holds a connection with;
 the peers are exactly those here); `EntityList` QUERY to a system whose entity list was not heard
 (every 5 s until it is); `PlanControl` REQUEST START/STOP with a fresh request id, re-sent every
-1.5 s until the vehicle's SUCCESS or FAILURE with that request id, or the deadline; `Abort` (the
+1.5 s until the vehicle's SUCCESS or FAILURE with that request id, or the deadline (START either with
+the PlanSpecification as arg or, `start_plan_by_id`, naming a plan of the vehicle's database);
+`PlanDB` REQUEST SET / GET / GET_INFO / DEL with a fresh request id, re-sent the same way until its
+SUCCESS or FAILURE (DUNE answers IN_PROGRESS first, then SUCCESS "OK (new entry)" / "OK (updated)"
+with a PlanDBInformation whose md5 is that of the plan's serialized fields; a GET's SUCCESS carries
+the PlanSpecification); `OperationalLimits` followed by `GetOperationalLimits` (as NEPTUS's
+OperationLimits panel does), both re-sent until the vehicle's OperationalLimits says back exactly
+what was sent, or the deadline (`set_limits`; `read_limits` only asks); `Abort` (the
 emergency: DUNE stops its plan, goes to ERROR then SERVICE, and surfaces), re-sent every 0.5 s
 until the vehicle says it took it or the deadline.
 
@@ -80,8 +87,9 @@ BROADCAST = 0xFFFF
 ID_ANNOUNCE, ID_HEARTBEAT, ID_ENTITY_LIST = 151, 150, 5
 ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE = 350, 560, 500
 ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK, ID_GPS_FIX, ID_ABORT = 559, 279, 103, 253, 550
+ID_OPERATIONAL_LIMITS, ID_PLAN_DB = 504, 556
 USED = frozenset({ID_ANNOUNCE, ID_ENTITY_LIST, ID_ESTIMATED_STATE, ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE,
-                  ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK, ID_GPS_FIX})
+                  ID_PLAN_CONTROL, ID_FUEL_LEVEL, ID_LOGBOOK, ID_GPS_FIX, ID_OPERATIONAL_LIMITS, ID_PLAN_DB})
 DEDUPED = frozenset({ID_PLAN_CONTROL_STATE, ID_VEHICLE_STATE})  # repeated ~29/s unchanged
 ESTIMATED_STATE_MIN_S = 0.2  # decode at most 5 EstimatedState per second per system
 GPS_FIX_MIN_S = 1.0  # and one GpsFix a second (DUNE sends 10 a second)
@@ -124,6 +132,8 @@ _PLAN_STATES = {int(v): k for k, v in imcpy.PlanControlState.StateEnum.__members
 _OUTCOMES = {int(v): k for k, v in imcpy.PlanControlState.LastPlanOutcomeEnum.__members__.items()}
 _PC_TYPES = {int(v): k for k, v in imcpy.PlanControl.TypeEnum.__members__.items()}
 _PC_OPS = {int(v): k for k, v in imcpy.PlanControl.OperationEnum.__members__.items()}
+_DB_TYPES = {int(v): k for k, v in imcpy.PlanDB.TypeEnum.__members__.items()}
+_DB_OPS = {int(v): k for k, v in imcpy.PlanDB.OperationEnum.__members__.items()}
 EARTH_RADIUS_M = 6378137.0
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 
@@ -198,6 +208,7 @@ class ImcSystemState:
     fuel_confidence: float | None = None
     fuel_at: float | None = None  # time.monotonic() of the last FuelLevel
     gps: GpsState | None = None
+    limits: dict[str, Any] | None = None  # its last OperationalLimits (`_to_dict`), when heard
     entity_query_at: float = -1e9
     # the vehicle's clock: the newest header timestamp heard and when (monotonic) it came
     clock_ts: float | None = None
@@ -254,6 +265,7 @@ class CommandResult:
     attempts: int
     answered: bool
     vehicle_ts: float | None = None  # the answer's timestamp (the vehicle's clock), when it answered
+    data: dict[str, Any] | None = None  # PlanDB: the answer (`_to_dict`); limits: the OperationalLimits read back
 
 
 @dataclass(frozen=True)
@@ -287,6 +299,8 @@ class ImcLink:
         self._events: deque[LinkEvent] = deque(maxlen=EVENTS_KEPT)
         self._seq = 0
         self._pending: dict[tuple[int, int], asyncio.Future[tuple[bool, str, float]]] = {}
+        self._db_pending: dict[tuple[int, str, int], asyncio.Future[tuple[dict[str, Any], float]]] = {}
+        self._limits_waiters: dict[int, list[asyncio.Future[tuple[dict[str, Any], float]]]] = {}
         self._request_id = random.Random().randrange(1, 60000)
         self.commanded: set[int] = set()  # systems a plan was sent to (for the record)
 
@@ -328,10 +342,13 @@ class ImcLink:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-        for fut in self._pending.values():
+        for fut in [*self._pending.values(), *self._db_pending.values(),
+                    *(f for fs in self._limits_waiters.values() for f in fs)]:
             if not fut.done():
                 fut.cancel()
         self._pending.clear()
+        self._db_pending.clear()
+        self._limits_waiters.clear()
 
     @property
     def running(self) -> bool:
@@ -362,6 +379,12 @@ class ImcLink:
     async def start_plan(self, system_name: str, spec: Any, *, deadline_s: float = 15.0) -> CommandResult:
         """PlanControl REQUEST START with `spec` (an imcpy PlanSpecification) as arg."""
         return await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.START, spec.plan_id, spec,
+                                        deadline_s)
+
+    async def start_plan_by_id(self, system_name: str, plan_id: str, *, deadline_s: float = 15.0) -> CommandResult:
+        """PlanControl REQUEST START naming a plan of the vehicle's own database (no arg): DUNE's Plan
+        Engine loads it from its PlanDB (FAILURE "undefined plan" when it has none of that id)."""
+        return await self._plan_command(system_name, imcpy.PlanControl.OperationEnum.START, plan_id, None,
                                         deadline_s)
 
     async def stop_plan(self, system_name: str, plan_id: str = "", *, deadline_s: float = 6.0) -> CommandResult:
@@ -401,8 +424,8 @@ class ImcLink:
             while True:
                 # a START the vehicle already runs (its PlanControlState names the plan) is not sent
                 # again: DUNE restarts a plan on every START, and a busy DUNE answers late
-                taken = arg is not None and attempts > 0 and sysinfo.plan.plan_id == plan_id and \
-                    sysinfo.plan.state in ("INITIALIZING", "EXECUTING")
+                taken = op == imcpy.PlanControl.OperationEnum.START and attempts > 0 and \
+                    sysinfo.plan.plan_id == plan_id and sysinfo.plan.state in ("INITIALIZING", "EXECUTING")
                 if not taken:
                     attempts += 1
                     sent_at = time.monotonic()
@@ -426,6 +449,102 @@ class ImcLink:
             self._pending.pop(key, None)
         return CommandResult(False, f"no answer from {system_name} in {deadline_s:g} s ({attempts} tries)",
                              rid, attempts, False)
+
+    async def plan_db(self, system_name: str, op: str, plan_id: str, spec: Any = None, *,
+                      deadline_s: float = 5.0) -> CommandResult:
+        """PlanDB REQUEST `op` (SET with `spec`, an imcpy PlanSpecification; GET, GET_INFO, DEL) for
+        `plan_id`, re-sent every RETRY_EVERY_S with the same request id until the vehicle's SUCCESS or
+        FAILURE to it (its IN_PROGRESS is no answer), or the deadline. `data` is the answer: its
+        `info`, and for SET / GET_INFO the `md5` DUNE computed, for GET the plan's serialized fields
+        (`spec_fields`)."""
+        sysinfo = self.system_named(system_name)
+        self._request_id = self._request_id % 65535 + 1
+        rid = self._request_id
+        if sysinfo is None or self._loop is None:
+            return CommandResult(False, f"{system_name} is not heard", rid, 0, False)
+        msg = imcpy.PlanDB()
+        msg.type = imcpy.PlanDB.TypeEnum.REQUEST
+        msg.op = imcpy.PlanDB.OperationEnum.__members__[op]
+        msg.request_id = rid
+        msg.plan_id = plan_id
+        if spec is not None:
+            msg.arg = spec
+        key = (sysinfo.imc_id, op, rid)
+        fut: asyncio.Future[tuple[dict[str, Any], float]] = self._loop.create_future()
+        self._db_pending[key] = fut
+        self.commanded.add(sysinfo.imc_id)
+        end = time.monotonic() + deadline_s
+        attempts = 0
+        try:
+            while True:
+                attempts += 1
+                self._send(msg, sysinfo.imc_id, sysinfo.address)
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    d, ts = await asyncio.wait_for(asyncio.shield(fut), min(RETRY_EVERY_S, left))
+                    return CommandResult(d["type"] == "SUCCESS", d["info"], rid, attempts, True, ts, d)
+                except TimeoutError:
+                    if time.monotonic() >= end:
+                        break
+        finally:
+            self._db_pending.pop(key, None)
+        return CommandResult(False, f"no PlanDB answer from {system_name} in {deadline_s:g} s ({attempts} tries)",
+                             rid, attempts, False)
+
+    async def read_limits(self, system_name: str, *, deadline_s: float = 5.0) -> CommandResult:
+        """GetOperationalLimits, re-sent every RETRY_EVERY_S until the vehicle's OperationalLimits
+        (DUNE's Monitors.OperationalLimits answers with the limits it holds), or the deadline."""
+        return await self._limits(system_name, None, deadline_s)
+
+    async def set_limits(self, system_name: str, limits: Any, *, deadline_s: float = 5.0) -> CommandResult:
+        """`limits` (an imcpy OperationalLimits) then GetOperationalLimits, both re-sent every
+        RETRY_EVERY_S until an OperationalLimits from the vehicle says back exactly what was sent (its
+        serialized fields, as NEPTUS compares their MD5), or the deadline. ok False with the last one
+        read back in `data` when it never matched."""
+        return await self._limits(system_name, limits, deadline_s)
+
+    async def _limits(self, system_name: str, limits: Any, deadline_s: float) -> CommandResult:
+        sysinfo = self.system_named(system_name)
+        if sysinfo is None or self._loop is None:
+            return CommandResult(False, f"{system_name} is not heard", 0, 0, False)
+        want = bytes(limits.serialize_fields()) if limits is not None else None
+        waiters = self._limits_waiters.setdefault(sysinfo.imc_id, [])
+        self.commanded.add(sysinfo.imc_id)
+        end = time.monotonic() + deadline_s
+        attempts = 0
+        last: tuple[dict[str, Any], float] | None = None
+        while time.monotonic() < end:
+            attempts += 1
+            if limits is not None:
+                self._send(limits, sysinfo.imc_id, sysinfo.address)
+            fut: asyncio.Future[tuple[dict[str, Any], float]] = self._loop.create_future()
+            waiters.append(fut)
+            self._send(imcpy.GetOperationalLimits(), sysinfo.imc_id, sysinfo.address)
+            step_end = min(end, time.monotonic() + RETRY_EVERY_S)
+            try:
+                while True:  # the vehicle's OperationalLimits until this step's end: any, or ours
+                    left = step_end - time.monotonic()
+                    if left <= 0:
+                        break
+                    try:
+                        last = await asyncio.wait_for(asyncio.shield(fut), left)
+                    except TimeoutError:
+                        break
+                    if want is None or last[0]["fields"] == want:
+                        return CommandResult(True, "read back" if want is not None else "read", 0, attempts, True,
+                                             last[1], last[0])
+                    fut = self._loop.create_future()  # an older one, or another console's: wait on
+                    waiters.append(fut)
+            finally:
+                if fut in waiters:
+                    waiters.remove(fut)
+        if last is not None:
+            return CommandResult(False, f"{system_name} holds other operational limits than those sent "
+                                        f"({attempts} tries in {deadline_s:g} s)", 0, attempts, True, last[1], last[0])
+        return CommandResult(False, f"no OperationalLimits from {system_name} in {deadline_s:g} s ({attempts} "
+                                    "GetOperationalLimits)", 0, attempts, False)
 
     async def abort(self, system_name: str, *, deadline_s: float = 5.0) -> AbortResult:
         """IMC `Abort` to the system: the emergency. DUNE stops the plan at once (PlanControl FAILURE
@@ -695,6 +814,18 @@ class ImcLink:
                     fut.set_result((d["type"] == "SUCCESS", d["info"], ts))
             if d["type"] != "REQUEST":
                 self._event(s, "plan_control", wall, d, ts)
+        elif mgid == ID_PLAN_DB:
+            if d["type"] in ("SUCCESS", "FAILURE"):
+                fut = self._db_pending.get((s.imc_id, d["op"], d["request_id"]))
+                if fut is not None and not fut.done():
+                    fut.set_result((d, ts))
+        elif mgid == ID_OPERATIONAL_LIMITS:
+            s.limits = d
+            waiting = self._limits_waiters.get(s.imc_id, [])
+            for fut in waiting:
+                if not fut.done():
+                    fut.set_result((d, ts))
+            waiting.clear()  # in place: a `_limits` under way holds this list
         elif mgid == ID_ENTITY_LIST:
             if d["op"] == "REPORT":
                 s.entities = d["entities"]
@@ -764,4 +895,17 @@ def _to_dict(mgid: int, m: Any) -> dict[str, Any]:
         return {"sys_name": m.sys_name, "sys_type": m.sys_type.name}
     if mgid == ID_LOGBOOK:
         return {"text": m.text, "context": m.context}
+    if mgid == ID_OPERATIONAL_LIMITS:
+        return {"mask": int(m.mask), "max_depth": float(m.max_depth), "min_altitude": float(m.min_altitude),
+                "max_altitude": float(m.max_altitude), "min_speed": float(m.min_speed),
+                "max_speed": float(m.max_speed), "max_vrate": float(m.max_vrate), "lat": float(m.lat),
+                "lon": float(m.lon), "orientation": float(m.orientation), "width": float(m.width),
+                "length": float(m.length), "fields": bytes(m.serialize_fields())}
+    if mgid == ID_PLAN_DB:
+        arg = m.arg
+        name = arg.msg_name if arg is not None else None
+        return {"type": _DB_TYPES.get(int(m.type), str(int(m.type))), "op": _DB_OPS.get(int(m.op), str(int(m.op))),
+                "request_id": int(m.request_id), "plan_id": m.plan_id, "info": m.info, "arg": name,
+                "md5": bytes(arg.md5).hex() if name == "PlanDBInformation" else None,
+                "spec_fields": bytes(arg.serialize_fields()) if name == "PlanSpecification" else None}
     raise ValueError(f"unused message id {mgid}")
