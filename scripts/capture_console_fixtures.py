@@ -3,8 +3,9 @@
 Starts `python -m pierside.api` on a free loopback port with a temporary data dir, plans a small
 two-vehicle mission (listening to its planning progress), runs it on the simulated fleet at a high
 time scale in a rough sea with a low alert threshold (alerts and proposals), replans once with a
-task no vehicle can do (`replan_failed`) and once with a new contact (`replanned`), aborts one
-vehicle (`abandoned`) and lets the other run to `done`; every WebSocket message is kept as sent.
+task no vehicle can do (`replan_failed`) and once with a new contact (`replanned`), stops one
+vehicle (`abandoned`, `stopped`), brings it home (`home`) and lets them run to the end; every
+WebSocket message is kept as sent.
 The vitest suite (frontend/tests/messages.test.ts) sends each of them through the console's
 handlers; tests/test_console_fixtures.py checks each against the server's models.
 
@@ -120,6 +121,9 @@ async def _capture(base: str, ws_base: str) -> dict[str, list[dict[str, Any]]]:
     await asyncio.sleep(2)
     status, _ = _call(base, "POST", f"api/executions/{ex['id']}/abort", {"vehicles": ["auv-1"]})
     assert status == 200
+    # the stopped vehicle brought home (`home`), delivering what it holds
+    status, home = await asyncio.to_thread(_call, base, "POST", f"api/executions/{ex['id']}/vehicles/auv-1/home")
+    assert status == 200, home
     await asyncio.wait_for(listener, 600)
     # a finished execution, watched: the replayed stream (it ends with the same `done`)
     replay: list[dict[str, Any]] = []

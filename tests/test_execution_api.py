@@ -337,6 +337,146 @@ def test_replan_refusals(client, planned, monkeypatch):
     client.post(f"/api/executions/{eid}/abort", headers=OP)
 
 
+def _stop_holding(client, plan_id: str, vehicle: str = "noptilus-3", time_scale: float = 1000) -> tuple[str, dict]:
+    """An execution with `vehicle` stopped by the operator while it holds data not delivered."""
+    eid = start(client, plan_id, time_scale=time_scale)["id"]
+    wait_for(client, eid, lambda v: v["held_tasks"].get(vehicle) and v["vehicles"][vehicle]["status"] == "active",
+             timeout_s=60)
+    r = client.post(f"/api/executions/{eid}/abort", json={"vehicles": [vehicle]}, headers=OP)
+    assert r.status_code == 200, r.text
+    return eid, r.json()
+
+
+def test_a_replan_after_a_stop_gives_the_stopped_vehicle_nothing_unless_chosen(client, planned):
+    """Issue 20: the replan after stopping noptilus-3 surveyed and sampled again what noptilus-3 held, gave it
+    work at once, and the execution then said `done` with its data undelivered and `tasks_total` of the last
+    plan only. Now the preview names what each vehicle gets, gives the stopped one nothing unless named,
+    leaves its data on board (said so), collects nothing held again, waits for the confirmation; and the
+    execution ends `aborted` with the tasks left named."""
+    all_tasks = sorted(t["id"] for t in planned["mission"]["tasks"])
+    eid, stopped = _stop_holding(client, planned["plan_id"])
+    assert stopped["status"] == "running" and stopped["stopped"] == ["noptilus-3"]
+    held = {v: set(t) for v, t in stopped["held_tasks"].items()}
+    r = client.post(f"/api/executions/{eid}/replan/preview", json={"engine": "fleet", "time_limit_s": 5}, headers=OP)
+    assert r.status_code == 201, r.text
+    first = r.json()
+    prop, new = first["proposal"], first["plan"]
+    assert prop["preview"] and prop["vehicles"] == ["noptilus-1", "noptilus-2"]
+    gets = {a["vehicle"]: a for a in prop["assignments"]}
+    assert not gets["noptilus-3"]["takes_work"] and gets["noptilus-3"]["tasks"] == []
+    assert {x["task"] for x in prop["left"]} == held["noptilus-3"]
+    assert all("held by noptilus-3, stopped: bring it home to deliver" in x["message"] for x in prop["left"])
+    assert "noptilus-3" not in {st["vehicle"] for st in new["steps"]}
+    mission = client.get(f"/api/missions/{new['mission_id']}").json()["mission"]
+    handed = {t["id"]: t["held_by"] for t in mission["tasks"] if t.get("held_by")}
+    for st in new["steps"]:  # nothing on board anyone is collected again, but by its holder's hand-over
+        if st["action"] in ("survey", "sample") and st["task"] in set().union(*held.values()):
+            assert handed.get(st["task"]) == st["vehicle"], st
+    assert all(set(gets[v]["delivers"]) == held.get(v, set()) for v in ("noptilus-1", "noptilus-2"))
+    paused = client.get(f"/api/executions/{eid}").json()
+    assert paused["proposal"]["plan_id"] == new["id"] and paused["plan_id"] == planned["plan_id"], "not switched"
+    time.sleep(0.3)
+    assert client.get(f"/api/executions/{eid}").json()["sim_time_s"] == paused["sim_time_s"], "waits to be confirmed"
+    # ticked by the operator, the stopped vehicle gets work: the data it holds is its own to deliver
+    r = client.post(f"/api/executions/{eid}/replan/preview",
+                    json={"engine": "fleet", "time_limit_s": 5, "vehicles": ["noptilus-1", "noptilus-2", "noptilus-3"]},
+                    headers=OP)
+    assert r.status_code == 201, r.text
+    chosen = {a["vehicle"]: a for a in r.json()["proposal"]["assignments"]}
+    assert chosen["noptilus-3"]["takes_work"] and set(chosen["noptilus-3"]["delivers"]) == held["noptilus-3"]
+    assert r.json()["proposal"]["left"] == []
+    r = client.post(f"/api/executions/{eid}/switch", json={"plan_id": new["id"]}, headers=OP)
+    assert r.status_code == 409 and "not execution" in r.json()["detail"] and "latest proposal" in r.json()["detail"]
+    r = client.post(f"/api/executions/{eid}/replan/preview", json={"vehicles": ["nobody"]}, headers=OP)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "vehicles", 0], r.text
+    r = client.post(f"/api/executions/{eid}/replan/preview", json={"engine": "fleet", "time_limit_s": 5}, headers=OP)
+    again = r.json()["proposal"]
+    with client.websocket_connect(f"/ws/executions/{eid}") as ws:
+        assert ws.receive_json()["type"] == "state"
+        r = client.post(f"/api/executions/{eid}/switch", json={"plan_id": again["plan_id"]}, headers=OP)
+        assert r.status_code == 200, r.text
+        assert r.json()["plan_id"] == again["plan_id"] and r.json()["proposal"] is None
+        assert r.json()["replans"][-1]["vehicles"] == ["noptilus-1", "noptilus-2"]
+        msgs = []
+        while (m := ws.receive_json())["type"] != "done":
+            msgs.append(m)
+    after = [m for m in msgs if m["type"] == "event" and m["kind"] == "start" and m["plan_id"] == again["plan_id"]]
+    assert after and not any(m["vehicle"] == "noptilus-3" for m in after)
+    assert not any(m["action"] in ("survey", "sample") and m["task"] in held["noptilus-3"] for m in after)
+    end = client.get(f"/api/executions/{eid}").json()
+    left = sorted(held["noptilus-3"])
+    assert end["status"] == "aborted" and m["status"] == "aborted", end["message"]
+    assert end["message"] == f"ended with noptilus-3 stopped by the operator; tasks not delivered: {', '.join(left)}"
+    assert m["tasks_left"] == left == end["progress"]["tasks_left"]
+    assert end["progress"]["tasks_total"] == len(all_tasks), "the execution's tasks, not the last plan's"
+    assert sorted(end["delivered_tasks"] + left) == all_tasks
+
+
+def test_replan_the_others_then_bring_the_stopped_vehicle_home(client, planned):
+    """The contract's replan (switched at once) with the stopped vehicle left out, then "bring it home":
+    its own plan to its depot, delivering what it holds; the execution ends `done`, every task delivered."""
+    eid, stopped = _stop_holding(client, planned["plan_id"])
+    assert client.post(f"/api/executions/{eid}/vehicles/noptilus-1/home", headers=OP).json()["detail"] == (
+        "noptilus-1 is running its part: stop it first")
+    assert client.post(f"/api/executions/{eid}/vehicles/nobody/home", headers=OP).status_code == 404
+    assert client.post(f"/api/executions/{eid}/vehicles/noptilus-3/home").status_code == 401
+    # every task given again, as the console sent them (the held ones too): what is on board is handed over
+    r = client.post(f"/api/executions/{eid}/replan",
+                    json={"engine": "fleet", "time_limit_s": 5, "tasks": planned["mission"]["tasks"]}, headers=OP)
+    assert r.status_code == 201 and r.json()["status"] == "solved", r.text
+    assert "noptilus-3" not in {st["vehicle"] for st in r.json()["steps"]}
+    mission = client.get(f"/api/missions/{r.json()['mission_id']}").json()["mission"]
+    kinds = {t["id"]: (t["type"], t.get("held_by")) for t in mission["tasks"]}
+    for v, tids in stopped["held_tasks"].items():
+        for tid in tids:  # a hand-over by its holder (or delivered since the stop), never a task to do again
+            assert kinds.get(tid) in ({None} if v == "noptilus-3" else {("sample", v), None}), (tid, kinds.get(tid))
+    r = client.post(f"/api/executions/{eid}/vehicles/noptilus-3/home", headers=OP)
+    assert r.status_code == 200, r.text
+    home = r.json()
+    assert home["vehicles"]["noptilus-3"]["status"] == "active" and home["plans"][-1]["home"]
+    assert home["plans"][-1]["vehicles"] == ["noptilus-3"] and home["plan_id"] != home["plans"][-1]["plan_id"]
+    way = client.get(f"/api/plans/{home['plans'][-1]['plan_id']}").json()
+    assert [st["action"] for st in way["steps"] if st["action"] != "sample"] == (
+        ["move"] + ["communicate"] * len(stopped["held_tasks"]["noptilus-3"]))
+    assert way["steps"][-1]["to"] == "noptilus-3-depot" and way["check"]["valid"]
+    r = client.post(f"/api/executions/{eid}/vehicles/noptilus-3/home", headers=OP)
+    assert r.status_code == 409 and "its way home already" in r.json()["detail"]
+    events = client.get(f"/api/executions/{eid}/events").json()
+    said = [e for e in events if e.get("kind") == "home"]
+    assert len(said) == 1 and said[0]["vehicle"] == "noptilus-3" and "delivering" in said[0]["message"]
+    end = wait_for(client, eid, lambda v: v["status"] != "running", timeout_s=60)
+    assert end["status"] == "done", end["message"]
+    assert sorted(end["delivered_tasks"]) == sorted(t["id"] for t in planned["mission"]["tasks"])
+    assert end["progress"]["tasks_left"] == [] and end["progress"]["tasks_total"] == len(planned["mission"]["tasks"])
+
+
+def test_a_proposal_is_switched_to_only_while_the_fleet_is_as_it_was_planned(client, planned):
+    eid = start(client, planned["plan_id"], time_scale=200)["id"]
+    wait_for(client, eid, lambda v: v["sim_time_s"] > 60)
+    r = client.post(f"/api/executions/{eid}/replan/preview", json={"engine": "fleet", "time_limit_s": 5}, headers=OP)
+    assert r.status_code == 201, r.text
+    pid = r.json()["proposal"]["plan_id"]
+    assert client.post(f"/api/executions/{eid}/abort", json={"vehicles": ["noptilus-2"]}, headers=OP).status_code == 200
+    r = client.post(f"/api/executions/{eid}/switch", json={"plan_id": pid}, headers=OP)
+    assert r.status_code == 409 and "the fleet moved on" in r.json()["detail"] and "stopped" in r.json()["detail"]
+    assert client.post(f"/api/executions/{eid}/switch", json={"plan_id": pid}).status_code == 401
+    r = client.delete(f"/api/executions/{eid}/proposal", headers=OP)
+    assert r.status_code == 200 and r.json()["proposal"] is None
+    # the contract's replan with `switch: false`: its plan, kept as the proposal, not switched to
+    # (noptilus-2, stopped, alone carries the edgetech its area needs: named, it takes work again)
+    every = ["noptilus-1", "noptilus-2", "noptilus-3"]
+    r = client.post(f"/api/executions/{eid}/replan",
+                    json={"engine": "fleet", "time_limit_s": 5, "switch": False, "vehicles": every}, headers=OP)
+    assert r.status_code == 201 and r.json()["status"] == "solved", r.text
+    v = client.get(f"/api/executions/{eid}").json()
+    assert v["proposal"]["plan_id"] == r.json()["id"] and v["plan_id"] == planned["plan_id"]
+    assert v["proposal"]["vehicles"] == every and v["proposal"]["preview"]
+    r = client.delete(f"/api/executions/{eid}/proposal", headers=OP)
+    t = r.json()["sim_time_s"]
+    wait_for(client, eid, lambda v: v["sim_time_s"] > t)  # no longer waiting for a confirmation
+    client.post(f"/api/executions/{eid}/abort", headers=OP)
+
+
 # -- IMC and robustness -----------------------------------------------------------------------
 def test_imc_route(client, planned):
     pid, plan = planned["plan_id"], planned["plan"]

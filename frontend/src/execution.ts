@@ -4,10 +4,11 @@
 // talks to the server and carries out the effects the store's reducer asks for.
 import { ApiError, api, wsUrl } from './api/client';
 import type { ExecutionMessage } from './api/messages';
-import type { DispatchRequest, ExecutionView, Mission, PlanDocument, Task } from './api/models';
+import type { DispatchRequest, ExecutionView, Mission, PlanDocument, ReplanPreview, Task } from './api/models';
 import { currentToken, tokenRejected } from './auth';
 import { type Effect, type FleetKind, applyMessage, applyView, newExec } from './lib/execstate';
 import { showPlan } from './planning';
+import { checkServer } from './server';
 import { store } from './state';
 import { reportError, toast } from './ui';
 
@@ -204,6 +205,7 @@ function connect(id: string): void {
   };
   sock.onclose = () => {
     if (ws === sock) ws = null;
+    void checkServer(); // a stream that closes under a running execution: is the server still there?
     const e = store.updateExec(id, (x) => ({ ...x, connected: false }));
     if (e && e.status === 'running') {
       reconnectTimer = window.setTimeout(() => {
@@ -259,7 +261,8 @@ function finish(id: string, status: string): void {
   const key = `${id}|${status}|${store.exec.planId}`;
   if (finished === key) return; // the stream and the poll both saw it
   finished = key;
-  toast(`Execution ${id} ${status}.`, status === 'done' ? 'ok' : 'warn');
+  const left = store.exec.tasksLeft;
+  toast(`Execution ${id} ${status}${left.length ? `: tasks not delivered: ${left.join(', ')}` : ''}.`, status === 'done' ? 'ok' : 'warn', left.length ? 9000 : 4500);
   void (async () => {
     try {
       const doc = await api.getExecution(id);
@@ -270,15 +273,19 @@ function finish(id: string, status: string): void {
   })();
 }
 
-/** Aborts the watched execution: every vehicle, or only `vehicles` (real fleets). */
+/** Stops the watched execution: every vehicle, or only `vehicles`. The server answers within a couple
+ * of seconds; what it has not had acknowledged yet it says (`stopping`), and the execution is over
+ * only when the server says so: until then its stop buttons stay. */
 export async function abort(vehicles?: string[]): Promise<void> {
   const exec = store.exec;
   if (!exec || exec.status !== 'running') return;
   try {
     const doc = await api.abort(exec.id, vehicles);
     store.applyExecView(exec.id, doc);
-    if (!vehicles || doc.status !== 'running') finish(exec.id, doc.status === 'running' ? 'aborted' : doc.status);
-    else toast(`Stop sent to ${vehicles.join(', ')}.`, 'warn');
+    const waiting = Object.keys(doc.stopping);
+    if (doc.status !== 'running') finish(exec.id, doc.status);
+    else if (waiting.length) toast(`Stop sent; not acknowledged yet by ${waiting.join(', ')}: the server goes on asking.`, 'warn', 7000);
+    else toast(`Stopped ${vehicles ? vehicles.join(', ') : 'every vehicle'}.`, 'warn');
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     reportError(e, 'Aborting');
@@ -306,7 +313,10 @@ export function replanTasks(): { remaining: Task[]; added: Task[]; delivered: st
   return { remaining, added, delivered };
 }
 
-export async function replan(engine: string, timeLimitS: number): Promise<PlanDocument | null> {
+/** A replan to confirm: planned from the fleet's state now for `vehicles` (default: the server's, not
+ * the stopped or failed ones), with the tasks still to deliver and the contacts drawn since; not
+ * switched to. Null when it could not be asked (read-only, an error already said). */
+export async function previewReplan(engine: string, timeLimitS: number, vehicles?: string[]): Promise<ReplanPreview | null> {
   const exec = store.exec;
   if (!exec) return null;
   if (store.readOnly) {
@@ -314,43 +324,79 @@ export async function replan(engine: string, timeLimitS: number): Promise<PlanDo
     return null;
   }
   const { remaining, added } = replanTasks();
-  const tasks = [...remaining, ...added];
-  const wasConnected = exec.connected;
   store.setBusy('replan', true);
   try {
-    const plan = await api.replan(exec.id, { engine, time_limit_s: timeLimitS, tasks });
-    if (plan.status !== 'solved') {
-      // a watching stream says so too (event replan_failed): one toast is enough
-      if (!wasConnected) toast(`Replan ${plan.status}: ${plan.diagnosis?.summary ?? plan.message ?? ''}`, 'warn', 7000);
-      return plan;
-    }
-    const resumed = exec.status !== 'running';
-    store.updateExec(exec.id, (e) => ({
-      ...e,
-      planId: plan.id,
-      planStart: plan.id in e.planStart ? e.planStart : { ...e.planStart, [plan.id]: e.simTime },
-      // the server resumes a finished or aborted execution on the new plan
-      status: 'running',
-    }));
-    if (resumed) {
-      connect(exec.id);
-      startPolling(exec.id);
-    }
-    try {
-      const sm = await api.getMission(plan.mission_id);
-      store.setMission(sm.mission, plan.mission_id, { saved: true, label: 'replan', keepUndo: false });
-      store.setPlan(plan, sm.mission);
-    } catch {
-      await showPlan(plan);
-    }
-    // a watching stream says so too (event replanned)
-    if (!wasConnected) toast(`Replanned: plan ${plan.id} (new mission ${plan.mission_id}), ${tasks.length} task(s), makespan ${Math.round(plan.makespan_s ?? 0)} s. The fleet continues on it.`, 'ok', 7000);
-    return plan;
+    return await api.previewReplan(exec.id, { engine, time_limit_s: timeLimitS, tasks: [...remaining, ...added], ...(vehicles ? { vehicles } : {}) });
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) tokenRejected();
     reportError(e, 'Replanning');
     return null;
   } finally {
     store.setBusy('replan', false);
+  }
+}
+
+/** Switches the execution to its proposal `plan` (the server checks it is still its latest and the
+ * fleet still as it was planned from: its refusal is thrown, for the dialog to say). */
+export async function adoptPlan(plan: PlanDocument): Promise<PlanDocument> {
+  const exec = store.exec;
+  if (!exec) throw new Error('no execution is watched');
+  const wasConnected = exec.connected;
+  const doc = await api.switchPlan(exec.id, plan.id);
+  const resumed = exec.status !== 'running';
+  store.updateExec(exec.id, (e) => ({
+    ...e,
+    planId: plan.id,
+    planStart: plan.id in e.planStart ? e.planStart : { ...e.planStart, [plan.id]: e.simTime },
+    // the server resumes a finished or aborted execution on the new plan
+    status: 'running',
+  }));
+  store.applyExecView(exec.id, doc);
+  if (resumed) {
+    finished = null;
+    connect(exec.id);
+    startPolling(exec.id);
+  }
+  try {
+    const sm = await api.getMission(plan.mission_id);
+    store.setMission(sm.mission, plan.mission_id, { saved: true, label: 'replan', keepUndo: false });
+    store.setPlan(plan, sm.mission);
+  } catch {
+    await showPlan(plan);
+  }
+  // a watching stream says so too (event replanned)
+  if (!wasConnected) toast(`Replanned: plan ${plan.id} (new mission ${plan.mission_id}), makespan ${Math.round(plan.makespan_s ?? 0)} s. The fleet continues on it.`, 'ok', 7000);
+  return plan;
+}
+
+/** The proposal is not wanted (the simulated fleet, waiting for it, goes on). */
+export async function dismissProposal(): Promise<void> {
+  const exec = store.exec;
+  if (!exec || store.readOnly) return;
+  try {
+    store.applyExecView(exec.id, await api.dismissProposal(exec.id));
+  } catch {
+    /* over, or the server gone: nothing waits for it */
+  }
+}
+
+/** Brings a stopped or failed vehicle home: its own plan to its depot, delivering what it holds. */
+export async function bringHome(vehicle: string): Promise<boolean> {
+  const exec = store.exec;
+  if (!exec) return false;
+  try {
+    const doc = await api.bringHome(exec.id, vehicle);
+    const resumed = exec.status !== 'running';
+    store.applyExecView(exec.id, doc);
+    if (resumed && doc.status === 'running') {
+      finished = null;
+      connect(exec.id);
+      startPolling(exec.id);
+    }
+    return true;
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 401) tokenRejected();
+    reportError(e, `Bringing ${vehicle} home`);
+    return false;
   }
 }

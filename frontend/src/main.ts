@@ -27,6 +27,7 @@ import { initVehiclesPanel } from './panels/vehicles';
 import { GanttTimeline } from './panels/timeline';
 import { initToolbar } from './panels/toolbar';
 import { refreshPlans } from './planning';
+import { watchServer } from './server';
 import { installShortcuts, toggleHelp } from './shortcuts';
 import { startSystemsPolling } from './systems';
 import { installTestHook, store } from './state';
@@ -152,7 +153,7 @@ function boot(): void {
   });
 
   void loadServerData();
-  watchServer();
+  watchServer($('#server-status'));
   startSystemsPolling();
 }
 
@@ -177,25 +178,6 @@ async function loadServerData(): Promise<void> {
   }
   await refreshMissionList();
   await resumeStored();
-}
-
-function watchServer(): void {
-  const el = $('#server-status');
-  const check = async () => {
-    try {
-      await api.health();
-      el.textContent = 'server ok';
-      el.className = 'server-status ok';
-      el.dataset.status = 'ok';
-    } catch (e) {
-      const down = !(e instanceof Error && 'status' in e && (e as { status: number }).status > 0);
-      el.textContent = down ? 'server unreachable' : 'server cannot plan';
-      el.className = 'server-status bad';
-      el.dataset.status = down ? 'down' : 'unhealthy';
-    }
-  };
-  void check();
-  window.setInterval(check, 15000);
 }
 
 function initResizer(map: L.Map, timeline: GanttTimeline): void {

@@ -40,7 +40,12 @@ export interface StoreEvents extends Record<string, unknown> {
   chart: ChartView | null;
   /** the shown plan became stale (true) or fresh again (false) */
   planStale: boolean;
+  /** whether the server answers (GET /api/health, the execution's WebSocket) */
+  server: ServerStatus;
 }
+
+/** ok; unhealthy: it answers but cannot plan; down: it does not answer (nothing sent can work) */
+export type ServerStatus = 'unknown' | 'ok' | 'unhealthy' | 'down';
 
 const BINDINGS_KEY = 'pierside.bindings';
 
@@ -107,6 +112,18 @@ class Store {
   systemsError: string | null = null;
   /** plan vehicle -> the system it is to be dispatched to (kept in this browser across reloads) */
   bindings: Readonly<Record<string, string>> = readBindings();
+  serverStatus: ServerStatus = 'unknown';
+
+  /** the server does not answer: what would be sent to it (dispatch, stop, replan) cannot work */
+  get serverDown(): boolean {
+    return this.serverStatus === 'down';
+  }
+
+  setServerStatus(status: ServerStatus): void {
+    if (status === this.serverStatus) return;
+    this.serverStatus = status;
+    this.events.emit('server', status);
+  }
 
   /** What changed since the shown plan was made, in words ([]: nothing, or no plan of this mission). */
   planChanges(): string[] {
@@ -398,6 +415,9 @@ export function installTestHook(): void {
     },
     get bindings(): Record<string, string> {
       return { ...store.bindings };
+    },
+    get serverStatus(): ServerStatus {
+      return store.serverStatus;
     },
   };
   Object.defineProperty(window, 'pierside', { value: Object.freeze(hook), configurable: false, writable: false });

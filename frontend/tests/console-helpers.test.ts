@@ -13,6 +13,10 @@ const msg: ReplanProposal = {
   current_predicted_end_s: 5800.5,
   gain_s: 400,
   message: 'a replan from 1800 s would end at 5400 s (the current plan is predicted to end at 5800 s)',
+  preview: false,
+  vehicles: ['auv-1'],
+  assignments: [],
+  left: [],
 };
 
 describe('replan proposals', () => {

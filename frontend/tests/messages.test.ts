@@ -23,11 +23,11 @@ type Key<M> = M extends { type: 'event' } ? `event:${EventMessage['kind']}` : M 
 const KINDS: Record<Key<ExecutionMessage>, true> = {
   state: true, 'event:start': true, 'event:end': true, 'event:abandoned': true, 'event:battery_empty': true,
   'event:replanned': true, 'event:replan_failed': true, 'event:preflight': true, 'event:stopped': true,
-  'event:emergency_abort': true, alert: true, proposal: true, done: true, vehicle: true,
+  'event:emergency_abort': true, 'event:home': true, alert: true, proposal: true, done: true, vehicle: true,
 };
 const NOTICES: Record<VehicleNoticeKind, true> = {
   dispatched: true, dispatch_failed: true, plan_completed: true, plan_failed: true, vehicle_error: true,
-  contact_lost: true, contact_regained: true, entity_missing: true,
+  contact_lost: true, contact_regained: true, entity_missing: true, onboard: true,
 };
 
 const keyOf = (m: ExecutionMessage): string => (m.type === 'event' ? `event:${m.kind}` : m.type);
@@ -68,7 +68,8 @@ describe('execution stream messages (captured from a real server)', () => {
     }
     const done = captured.execution.at(-1)!;
     expect(done.type).toBe('done');
-    expect(e.status).toBe('done');
+    expect(e.status).toBe((done as Extract<ExecutionMessage, { type: 'done' }>).status);
+    expect(e.tasksLeft).toEqual((done as Extract<ExecutionMessage, { type: 'done' }>).tasks_left);
     const replanned = first('event:replanned') as EventMessage;
     expect(e.planId).toBe(replanned.plan_id);
     expect(e.delivered).toEqual((done as Extract<ExecutionMessage, { type: 'done' }>).delivered_tasks);
@@ -122,6 +123,22 @@ describe('execution stream messages (captured from a real server)', () => {
     expect(r.exec.proposal?.plan_id).toBe(proposal.plan_id);
     expect(r.exec.proposal).not.toHaveProperty('type');
     expect(applyMessage(r.exec, proposal, 120).effects).toEqual([]);
+  });
+
+  it('keeps who failed and why, who is stopped or sent home, and the tasks an end leaves', () => {
+    const failed = applyMessage(fresh(), notice('plan_failed'), 120).exec;
+    expect(failed.failures).toEqual({ 'auv-1': notice('plan_failed').message });
+    expect(failed.stopped).toEqual(['auv-1']);
+    const stopped = first('event:stopped') as EventMessage;
+    const home = first('event:home') as EventMessage;
+    let e = applyMessage(fresh(), stopped, 120).exec;
+    expect(e.stopped).toEqual([stopped.vehicle]);
+    const sent = applyMessage(e, home, 120);
+    expect(sent.exec.stopped).toEqual([stopped.vehicle]); // on its way home: still no work by default
+    expect(sent.effects).toContainEqual({ kind: 'toast', level: 'ok', ms: 7000, text: home.message });
+    e = applyMessage(e, { ...(first('done') as Extract<ExecutionMessage, { type: 'done' }>), status: 'aborted', tasks_left: ['c-9'] }, 120).exec;
+    expect(e.status).toBe('aborted');
+    expect(e.tasksLeft).toEqual(['c-9']);
   });
 
   it('turns a vehicle link failure into an alert, a dispatch answer into a notice', () => {

@@ -39,10 +39,12 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def start_server(work: Path, env: dict[str, str] | None = None, timeout_s: float = 60.0) -> Iterator[str]:
+def start_server(work: Path, env: dict[str, str] | None = None, timeout_s: float = 60.0,
+                 procs: list[subprocess.Popen] | None = None) -> Iterator[str]:
     """The real server (`python -m pierside.api`, SQLite in work/data, the built console) on
     127.0.0.1 and a free port, answering /api/health; its base URL; stopped by its id at the end.
-    `env` adds settings (an IMC link, its peers)."""
+    `env` adds settings (an IMC link, its peers); `procs`, when given, gets its process (a test that
+    stops or kills the server itself)."""
     port = _free_port()
     data = work / "data"
     data.mkdir(parents=True, exist_ok=True)
@@ -60,6 +62,8 @@ def start_server(work: Path, env: dict[str, str] | None = None, timeout_s: float
     with open(log_path, "w") as log:
         proc = subprocess.Popen([sys.executable, "-m", "pierside.api"], env=full, stdout=log,
                                 stderr=subprocess.STDOUT, cwd=str(ROOT))
+        if procs is not None:
+            procs.append(proc)
         base = f"http://127.0.0.1:{port}/"
         try:
             deadline = time.monotonic() + timeout_s

@@ -132,6 +132,8 @@ def test_dispatch_watch_replan_with_a_phase2_contact_and_abort(console):
     old_mission = page.evaluate("window.pierside.missionId")
     page.fill("[data-testid=replan-time-limit]", "3")
     page.click("[data-testid=replan-button]")
+    # the confirmation names what each vehicle gets; nothing is switched to before it
+    page.click("[data-testid=replan-switch]", timeout=120_000)
     page.wait_for_selector("[data-testid=replan-plan]", timeout=120_000)
     new_mission = page.get_attribute("[data-testid=replan-plan]", "data-mission-id")
     assert new_mission and new_mission != old_mission

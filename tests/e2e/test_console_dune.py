@@ -3,9 +3,14 @@ udp 127.0.0.1:6009..6011, at x10) talking to a Pierside server whose IMC link is
 127.0.0.1:6301. In Chromium the operator sees the three systems in the Real vehicles panel, binds
 the plan's vehicles to them, confirms a dispatch that names every vehicle and the plan, follows the
 live tracks and the execution to "plan completed" with the discrepancy table filled from DUNE's
-telemetry; in a second run replans mid-way ("Replan from here": the vehicles switch to the new
-plan); in a third stops one vehicle while the others go on, then all. The mission is the Leixões phase-1 fleet with the short survey
-boxes of tests/test_dune_fleet.py (its areas lie too shallow in DUNE's bathymetry: docs/imc.md).
+telemetry; in a second run replans mid-way ("Replan from here",
+confirmed: the vehicles switch to the new plan); in a third stops one vehicle while the others
+go on, then all. A second test (issue 20) stops a vehicle holding data and replans behind the
+confirmation (the stopped vehicle gets nothing, its data is not collected again, the execution does
+not end `done` with it left on board), brings it home; then fails a vehicle's part (IMC Abort from
+another console: DUNE fails the plan), replans the others and brings the failed one home. The
+mission is the Leixões phase-1 fleet with the short survey boxes of tests/test_dune_fleet.py (its
+areas lie too shallow in DUNE's bathymetry: docs/imc.md).
 DUNE's early refusal ("Daemon: CPU usage is too high") is met as an operator would: Send again.
 Every DUNE and the server are stopped by their PID in the fixture. Loopback only."""
 
@@ -18,9 +23,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from dune_harness import start_vehicles, stop_vehicles
+from dune_harness import (
+    OVERLOAD,
+    TRANSIENT,
+    Overloaded,
+    Watch,
+    overload_retried,
+    start_vehicles,
+    stop_vehicles,
+)
 from requirements import require
-from test_dune_fleet import OVERLOAD, PHASE1, TRANSIENT, Overloaded, overload_retried, short_mission
+from test_dune_fleet import PHASE1, short_mission
 
 from e2e.conftest import Console, console_page, start_server
 
@@ -166,7 +179,7 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
                            ".some((v) => v.action === 'survey')", arg=second, polling=1000, timeout=180_000)
     page.fill("[data-testid=replan-time-limit]", "15")
     page.click("[data-testid=replan-button]")
-    page.wait_for_selector("[data-testid=replan-plan]", timeout=180_000)
+    _confirm_replan(c)
     new = page.evaluate(f"async (id) => (await ({view})(id)).plan_id", second)
     assert new != plan["id"] and page.evaluate("window.pierside.executionId") == second
     assert page.evaluate("window.pierside.plan.status") == "solved"
@@ -208,3 +221,165 @@ def test_the_console_runs_phase1_on_three_dune_replans_and_stops_them(page_on: C
     page.wait_for_function("() => window.pierside.executionStatus === 'aborted'", polling=1000, timeout=60_000)
     for name, _vid in VEHICLES.values():
         page.wait_for_selector(f"[data-testid=system-plan-{name}]:not(:has-text('EXECUTING'))", timeout=60_000)
+
+
+WATCH_PORT = 6149  # a console of the test's own that aborts a vehicle (nothing is sent to it)
+
+
+def _view(page, eid: str) -> dict:
+    return page.evaluate("(id) => fetch(`api/executions/${id}`).then((r) => r.json())", eid)
+
+
+def _until(cond, timeout_s: float, every_s: float = 1.0):
+    end = time.monotonic() + timeout_s
+    while True:
+        got = cond()
+        if got or time.monotonic() > end:
+            return got
+        time.sleep(every_s)
+
+
+def _confirm_replan(c: Console) -> str:
+    """Switch in the replan's confirmation; plan again when the server says the fleet moved on since
+    (real vehicles go on while the operator looks). The plan switched to."""
+    page = c.page
+    page.wait_for_selector("[data-testid=replan-dialog]", timeout=180_000)
+    for _ in range(4):
+        page.wait_for_selector("[data-testid=replan-switch]:not([disabled])", timeout=180_000)
+        chosen = page.get_attribute("[data-testid=replan-dialog]", "data-plan-id")
+        page.click("[data-testid=replan-switch]")
+        page.wait_for_function("() => !document.querySelector('[data-testid=replan-dialog]')"
+                               " || !document.querySelector('[data-testid=replan-error]').hidden", timeout=120_000)
+        if page.locator("[data-testid=replan-dialog]").count() == 0:
+            page.wait_for_selector(f"[data-testid=replan-plan][data-plan-id={chosen}]", timeout=60_000)
+            return chosen
+        said = page.inner_text("[data-testid=replan-error]")
+        print("the switch was refused, planning again:", said)
+        assert "moved on" in said or any(w in said for w in TRANSIENT), said
+        page.click("[data-testid=replan-again]")
+    raise AssertionError("the replan was refused every time")
+
+
+def _over(c: Console, eid: str, timeout_s: float = 400.0) -> dict:
+    c.page.wait_for_function("() => window.pierside.executionStatus !== 'running'", polling=1000,
+                             timeout=timeout_s * 1000)
+    ex = _view(c.page, eid)
+    if ex["status"] == "failed" and any(w in (ex.get("message") or "") for w in OVERLOAD):
+        raise Overloaded(ex["message"])
+    return ex
+
+
+def _home(c: Console, vehicle: str) -> None:
+    """Bring it home from the console, sending again while DUNE says it is too busy."""
+    page = c.page
+    for _ in range(6):
+        page.click(f"[data-testid=vehicle-home-{vehicle}]")
+        page.click("[data-testid=confirm-ok]")
+        try:
+            page.wait_for_function(f"() => window.pierside.executionStatus === 'running' && document.querySelector("
+                                   f"'[data-testid=attention-{vehicle}]') === null", timeout=30_000)
+            return
+        except Exception:  # noqa: BLE001 - refused (a toast says why): again, as an operator would
+            time.sleep(3)
+    raise AssertionError(f"{vehicle} could not be brought home")
+
+
+@pytest.mark.skipif(os.environ.get("PIERSIDE_DUNE_CONSOLE") != "1",
+                    reason="opt-in: PIERSIDE_DUNE_CONSOLE=1 runs the console on three DUNE (docs/imc.md)")
+@overload_retried
+def test_the_console_on_three_dune_replans_without_a_stopped_or_failed_vehicle_and_brings_it_home(
+        page_on: Console, tmp_path: Path):
+    require("dune")
+    require("chromium")
+    c = page_on
+    page = c.open().page
+    if page.is_visible("[data-testid=login-token]"):
+        c.login()
+    names = {vid: name for name, vid in VEHICLES.values()}
+    c.import_mission(tmp_path, short_mission())
+    plan = c.plan(time_limit=20)
+    assert plan["status"] == "solved"
+    _systems_ready(c)
+    for name, vid in VEHICLES.values():
+        page.select_option(f"[data-testid=bind-{vid}]", name)
+
+    # 1. a vehicle holding data is stopped; the replan gives it nothing and redoes nothing it holds
+    t0 = time.monotonic()
+    _dispatch(c, plan["id"])
+    page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
+    eid = page.evaluate("window.pierside.executionId")
+
+    def holding() -> str | None:
+        v = _view(page, eid)
+        if v["status"] != "running":  # over before any vehicle held data: why, at once
+            if v["status"] == "failed" and any(w in (v.get("message") or "") for w in OVERLOAD):
+                raise Overloaded(v["message"])
+            raise AssertionError(f"the execution ended {v['status']} before a vehicle held data: {v['message']}")
+        return next((k for k, t in v["held_tasks"].items() if t and v["vehicles"][k]["status"] == "active"
+                     and v["vehicles"][k]["action"] != "communicate"), None)
+
+    one = _until(holding, 300.0)
+    assert one, _view(page, eid)
+    page.click(f"[data-testid=vehicle-stop-{one}]")
+    page.click("[data-testid=confirm-ok]")
+    page.wait_for_selector(f"[data-testid=attention-{one}]", timeout=60_000)
+    page.wait_for_selector(f"[data-testid=system-plan-{names[one]}]:not(:has-text('EXECUTING'))", timeout=60_000)
+    held = sorted(_view(page, eid)["held_tasks"][one])
+    print(f"{one} stopped holding {held} at {time.monotonic() - t0:.0f} s")
+    page.fill("[data-testid=replan-time-limit]", "15")
+    page.click("[data-testid=attention-replan]")
+    page.wait_for_selector("[data-testid=replan-dialog]", timeout=180_000)
+    assert not page.is_checked(f"[data-testid=replan-take-{one}]")
+    assert page.inner_text(f"[data-testid=replan-gets-{one}]") == "nothing (takes no work)"
+    for t in held:
+        assert "bring it home" in page.inner_text(f"[data-testid=replan-left-{t}]")
+    new = _confirm_replan(c)
+    steps = page.evaluate("window.pierside.plan.steps")
+    assert one not in {s["vehicle"] for s in steps}
+    assert not [s for s in steps if s["action"] in ("survey", "sample") and s["task"] in held]
+    for vid in {s["vehicle"] for s in steps}:
+        page.wait_for_selector(f"[data-testid=system-plan-{names[vid]}]:has-text('{new}')", timeout=60_000)
+    ex = _over(c, eid)
+    assert ex["status"] == "aborted" and ex["progress"]["tasks_left"] == held, (ex["status"], ex["message"])
+    assert page.inner_text("[data-testid=execution-tasks-left]") == f"Tasks not delivered: {', '.join(held)}"
+    print(f"ended {ex['status']} ({ex['message']}) at {time.monotonic() - t0:.0f} s")
+    # brought home afterwards: the execution goes on for it, and its data is delivered at its depot
+    _home(c, one)
+    ex = _over(c, eid)
+    assert ex["status"] == "done" and ex["progress"]["tasks_left"] == [], (ex["status"], ex["message"])
+    assert set(held) <= set(ex["delivered_tasks"])
+    print(f"{one} home, execution {ex['status']} at {time.monotonic() - t0:.0f} s")
+
+    # 2. a part fails mid-plan (IMC Abort from another console): replan the others, bring it home
+    c.import_mission(tmp_path, short_mission())
+    again = c.plan(time_limit=20)
+    _systems_ready(c)
+    _dispatch(c, again["id"])
+    page.wait_for_function("() => window.pierside.executionStatus === 'running'", polling=1000)
+    eid = page.evaluate("window.pierside.executionId")
+    two = next(v for v in ("noptilus-3", "noptilus-1") if v in {s["vehicle"] for s in again["steps"]})
+    assert _until(lambda: _view(page, eid)["vehicles"][two]["action"] is not None, 120.0)
+    imc = next(s["imc_id"] for s in page.evaluate("window.pierside.systems") if s["name"] == names[two])
+    w = Watch(WATCH_PORT)
+    try:
+        w.abort(next(k for k, (_n, vid) in VEHICLES.items() if vid == two), imc)
+    finally:
+        w.close()
+    page.wait_for_selector(f"[data-testid=attention-{two}]:has-text('failed its part')", timeout=60_000)
+    print("the console says:", page.inner_text(f"[data-testid=attention-{two}]"))
+    assert page.is_visible("[data-testid=attention-replan]") and page.is_visible("[data-testid=attention-stop-all]")
+    page.click("[data-testid=attention-replan]")
+    page.wait_for_selector("[data-testid=replan-dialog]", timeout=180_000)
+    assert not page.is_checked(f"[data-testid=replan-take-{two}]")
+    assert page.inner_text(f"[data-testid=replan-status-{two}]") == "its part failed"
+    others = _confirm_replan(c)
+    assert two not in {s["vehicle"] for s in page.evaluate("window.pierside.plan.steps")}
+    _home(c, two)
+    home_plan = _view(page, eid)["plans"][-1]
+    assert home_plan["home"] and home_plan["vehicles"] == [two] and home_plan["plan_id"] != others
+    page.wait_for_selector(f"[data-testid=system-plan-{names[two]}]:has-text('{home_plan['plan_id']}')",
+                           timeout=60_000)
+    ex = _over(c, eid)
+    assert ex["status"] == "failed" and ex["message"].startswith(f"{two} ({names[two]}): "), ex["message"]
+    assert ex["vehicles"][two]["status"] == "done", "followed home to the end of its way"
+    print(f"part 2: {ex['status']} ({ex['message']}); the whole test {time.monotonic() - t0:.0f} s")

@@ -70,6 +70,8 @@ def test_a_drift_alert_comes_with_a_replan_proposal_to_compare(console, tmp_path
     # Replan now: plans afresh from the fleet's state (a new plan, not the proposal's)
     page.fill("[data-testid=replan-time-limit]", "3")
     page.click("[data-testid=proposal-replan]")
+    # the confirmation names what each vehicle gets; nothing is switched to before it
+    page.click("[data-testid=replan-switch]", timeout=120_000)
     page.wait_for_selector("[data-testid=replan-plan]", timeout=120_000)
     new_plan = page.get_attribute("[data-testid=replan-plan]", "data-plan-id")
     assert new_plan and new_plan not in (first["id"], proposal["plan_id"])

@@ -72,6 +72,8 @@ def test_walk_through_the_leixoes_trial(console, tmp_path):
     console.click_map(-80, 60)
     page.fill("[data-testid=replan-time-limit]", "3")
     page.click("[data-testid=replan-button]")
+    # the confirmation names what each vehicle gets; nothing is switched to before it
+    page.click("[data-testid=replan-switch]", timeout=120_000)
     page.wait_for_selector("[data-testid=replan-plan]", timeout=120_000)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(shots / "05-replan.png"))

@@ -9,7 +9,7 @@ Two implementations satisfy `Fleet`:
 
 The executive never asks which one it has: it calls `dispatch` once, then `advance` on every
 tick, reads `drain_events`, the views and the records, and calls `switch_plan` (replan) and
-`hold` (stop), `emergency_abort` (the emergency), and before dispatching real vehicles
+`hold` (stop: `stopping` says what is not acknowledged), `emergency_abort` (the emergency), and before dispatching real vehicles
 `preflight`. Times are fleet seconds since the execution started (plan time: a plan switched
 in at t starts its t = 0 there); for real vehicles those are each vehicle's own clock (the
 timestamps of its messages) since its dispatch, never our wall clock times a multiplier.
@@ -116,13 +116,21 @@ class Fleet(Protocol):
         The simulated fleet has none."""
         ...
 
-    async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        """Go on with a new plan from where every vehicle is (its t = 0 is now). ValueError, with
-        nothing changed, when the fleet cannot follow it; DispatchError when a vehicle refuses it."""
+    async def switch_plan(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+                          home: bool = False) -> None:
+        """Go on with a new plan from where every vehicle (or only `vehicles`: the others go on with
+        their parts) is; its t = 0 is now. `home`: one vehicle's way home, the fleet's plan and
+        mission stay the ones before. ValueError, with nothing changed, when the fleet cannot follow
+        it; DispatchError when a vehicle refuses it."""
         ...
 
     async def hold(self, vehicles: set[str] | None = None) -> None:
-        """Stop: the named vehicles (all when None) stop their plan where they are."""
+        """Stop: the named vehicles (all when None) stop their plan where they are (imc: every STOP
+        sent at once; their parts end in the records before the STOPs go)."""
+        ...
+
+    def stopping(self) -> dict[str, str]:
+        """Stops sent and not acknowledged yet, or never (vehicle -> words); {} on the simulator."""
         ...
 
     async def emergency_abort(self, vehicles: set[str] | None = None) -> dict[str, str]:

@@ -1,8 +1,9 @@
 """`ImcFleet`: an execution on vehicles running DUNE, followed from their IMC telemetry.
 
-Each plan vehicle is bound to an IMC system by name (`FleetOptions.bindings`). `dispatch` sends
-every busy vehicle its part of the plan (`imc_export.plan_specification`) as PlanControl START;
-from then on `advance` folds in what the link received:
+Each plan vehicle is bound to an IMC system by name (`FleetOptions.bindings`). `dispatch` puts on
+board every busy vehicle its operational limits, its part of the plan (`imc_export.plan_specification`)
+and a lost-comms plan, in its plan database, each read back (`imc_onboard`), then starts the part by
+its id (PlanControl START); from then on `advance` folds in what the link received:
 
 - PlanControlState `man_id` changes (the export's ids `NNN-s<step>-<role>` name the plan step):
   a step starts at its first maneuver and ends when a maneuver of another step starts or the
@@ -55,7 +56,7 @@ from ..core.geo import distance_m
 from ..models.execution import PreflightReport
 from ..models.mission import Mission
 from ..models.plan import PlanDocument
-from . import imc_export, ledger
+from . import imc_export, imc_onboard, ledger
 from . import maneuvers as mv
 from . import preflight as pf
 from .fleet import BindingError, DispatchError, FleetKind, FleetOptions
@@ -125,6 +126,7 @@ class ImcFleet:
         self._notices: list[dict[str, Any]] = []
         self._alerts: list[dict[str, Any]] = []
         self._failure: str | None = None
+        self._stopping: dict[str, str] = {}  # vehicle -> its STOP not acknowledged (yet)
         self._t = 0.0
         self._seq = link.last_seq
         self.bound: dict[str, _Bound] = {vid: _Bound(vehicle=vid, system=sysname)
@@ -136,14 +138,21 @@ class ImcFleet:
             self._check_bindings(plan, mission, allowed_plan_ids=set())
 
     # -- plans --------------------------------------------------------------------------------
-    def _load(self, plan: PlanDocument, mission: Mission) -> None:
+    def _load(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+              home: bool = False) -> None:
+        """Switch `plan` in for `vehicles` (all when None; the others go on with their parts). A
+        `home` plan is one vehicle's way home: the fleet's plan and mission stay the ones before."""
         no = len(self.plans)
         offset = self._t
         self.plans.append({"plan_id": plan.id, "mission_id": plan.mission_id, "offset_s": round(offset, 3),
-                           "timed": self.options.timed, "padding_s": self.options.padding_s})
-        self.plan, self.mission = plan, mission
+                           "timed": self.options.timed, "padding_s": self.options.padding_s,
+                           "vehicles": sorted(vehicles) if vehicles is not None else None, "home": home})
+        if not home:
+            self.plan, self.mission = plan, mission
         schedule = mv.padded_schedule(plan, self.options.padding_s) if self.options.timed else None
         for i, s in enumerate(plan.steps):
+            if vehicles is not None and s.vehicle not in vehicles:
+                continue
             start = schedule[i] if schedule is not None else float(s.start_s)
             self.records[(no, i)] = StepRecord(plan_no=no, plan_id=plan.id, step=i, vehicle=s.vehicle,
                                                action=s.action, task=s.task, planned_start_s=offset + start,
@@ -151,6 +160,8 @@ class ImcFleet:
             self._energy[(no, i)] = float(s.energy_wh)
         busy = {s.vehicle for s in plan.steps}
         for vid, b in self.bound.items():
+            if vehicles is not None and vid not in vehicles:
+                continue
             b.current, b.man_id, b.seen_executing, b.restored = None, "", False, False
             b.words, b.failing = "", None
             if vid in busy:
@@ -211,10 +222,12 @@ class ImcFleet:
             self.dispatch_wall = self.clock()
         await self._send_plan(self.plan, self.mission)
 
-    async def _send_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        """Every busy vehicle's START at once; all or nothing: when one refuses or does not answer,
-        every other one that took its part, or may have taken it late, is stopped again."""
-        busy = [self.bound[vid] for vid in sorted(b.vehicle for b in self.bound.values() if b.plan_id)]
+    async def _send_plan(self, plan: PlanDocument, mission: Mission, only: set[str] | None = None) -> None:
+        """Every busy vehicle's START at once (of `only`, when given: the others go on with their
+        parts); all or nothing: when one refuses or does not answer, every other one that took its
+        part, or may have taken it late, is stopped again."""
+        busy = [self.bound[vid] for vid in sorted(b.vehicle for b in self.bound.values()
+                                                  if b.plan_id and (only is None or b.vehicle in only))]
         for b in busy:
             await self._check_entities(b)
         # each vehicle's clock as its spec is built, from its own timestamps: its plan's t = 0 (a timed
@@ -222,8 +235,14 @@ class ImcFleet:
         # vehicle here, seconds on a loaded machine, while the loop folds in what the vehicles say
         systems = {b.vehicle: self.link.system_named(b.system) for b in busy}
         at: dict[str, float] = {}
+        onboard: dict[str, imc_onboard.Onboard] = {}
 
         def build() -> dict[str, Any]:
+            chart = imc_onboard.chart_of(mission)  # limits and lost-comms points first: the clocks read after
+            for b in busy:
+                s = systems[b.vehicle]
+                onboard[b.vehicle] = imc_onboard.prepare(plan, mission, b.vehicle, list(b.mans.values()),
+                                                         s.position if s is not None else None, chart)
             out = {}
             for b in busy:
                 s = systems[b.vehicle]
@@ -235,8 +254,11 @@ class ImcFleet:
             return out
 
         specs = await asyncio.to_thread(build)
-        results = await asyncio.gather(*(self.link.start_plan(b.system, specs[b.vehicle],
-                                                              deadline_s=self.dispatch_deadline_s) for b in busy))
+        await self._load_onboard(busy, specs, onboard)
+        # started from its plan database by id: the vehicle runs what it holds (and NEPTUS sees it there)
+        results = await asyncio.gather(*(self.link.start_plan_by_id(b.system, specs[b.vehicle].plan_id,
+                                                                    deadline_s=self.dispatch_deadline_s)
+                                         for b in busy))
         refused = [(b, res) for b, res in zip(busy, results, strict=True) if not res.ok]
         if not refused:
             for b, res in zip(busy, results, strict=True):
@@ -258,12 +280,36 @@ class ImcFleet:
         unstopped = [b.system for b, res in zip(to_stop, stops, strict=True) if not res.ok]
         for b in to_stop:
             b.status = "aborted"
-        ledger.stop_steps(self.records.values(), self._t, self._events)
+        sent = {b.vehicle for b in busy}
+        ledger.stop_steps([r for r in self.records.values() if r.vehicle in sent], self._t, self._events)
         b, res = refused[0]
         why = res.info
         if unstopped:
             why += f"; STOP was not acknowledged by {', '.join(unstopped)}: it may still run its part"
         raise DispatchError(b.vehicle, why, b.system)
+
+    async def _load_onboard(self, busy: list[_Bound], specs: dict[str, Any],
+                            onboard: dict[str, imc_onboard.Onboard]) -> None:
+        """Each vehicle's limits and plans put on board (`imc_onboard.load`), all at once, each said in
+        an `onboard` notice; one that fails is a DispatchError naming it and the step, before any
+        START (so nothing runs that would have to be stopped)."""
+        errors = await asyncio.gather(*(imc_onboard.load(self.link, b.system, specs[b.vehicle], onboard[b.vehicle])
+                                        for b in busy))
+        for b, err in zip(busy, errors, strict=True):
+            if err is None:
+                ob = onboard[b.vehicle]
+                self._notices.append({"kind": "onboard", "vehicle": b.vehicle, "system": b.system,
+                                      "message": imc_onboard.summary(ob, b.plan_id), "t_s": round(self._t, 3),
+                                      "onboard": imc_onboard.view(ob, b.plan_id)})
+        failed = [(b, err) for b, err in zip(busy, errors, strict=True) if err is not None]
+        if not failed:
+            return
+        for b, err in failed:
+            self._notice("dispatch_failed", b, err)
+        sent = {b.vehicle for b in busy}
+        ledger.stop_steps([r for r in self.records.values() if r.vehicle in sent], self._t, self._events)
+        b, err = failed[0]
+        raise DispatchError(b.vehicle, err, b.system)
 
     async def _check_entities(self, b: _Bound) -> None:
         labels = sorted({st.entity for m in b.mans.values() for st in (*m.start_settings, *m.end_settings)})
@@ -396,7 +442,7 @@ class ImcFleet:
         step = step_of(man_id)
         if step is None or step not in b.order:
             return
-        no = len(self.plans) - 1
+        no = ledger.part_of(self.plans, b.vehicle)  # its part: a way home is a plan of its own
         key = (no, step)
         b.man_id = man_id
         if b.current == key:
@@ -433,7 +479,7 @@ class ImcFleet:
     def _complete(self, b: _Bound, te: float) -> None:
         if b.status != "active":
             return
-        no = len(self.plans) - 1
+        no = ledger.part_of(self.plans, b.vehicle)
         cur_i = b.order.index(b.current[1]) if b.current is not None and b.current[1] in b.order else -1
         if b.current is not None:
             self._finish(b, b.current, te)
@@ -497,29 +543,59 @@ class ImcFleet:
                         and b.t0 is not None else None}
         return out
 
-    async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        """Stop the running plans, then dispatch the new one (new exported plan ids)."""
+    async def switch_plan(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+                          home: bool = False) -> None:
+        """Stop the running parts of `vehicles` (all when None; the others go on with theirs, their
+        telemetry followed throughout), then send them the new plan (new exported plan ids). A `home`
+        plan is one vehicle's way home: the fleet's plan stays the one before. Bindings that do not fit
+        raise BindingError before anything is sent; a refusal raises DispatchError and leaves the
+        vehicles it was for stopped."""
         old_ids = {b.plan_id for b in self.bound.values() if b.plan_id}
-        for b in self.bound.values():
-            if b.status == "active":
-                await self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
-        ledger.stop_steps(self.records.values(), self._t, self._events)
-        for b in self.bound.values():
-            if b.status == "active":
-                b.status = "idle"
-        self._load(plan, mission)
         self._check_bindings(plan, mission, allowed_plan_ids=old_ids)
-        await self._send_plan(plan, mission)
+        targets = [b for b in self.bound.values() if vehicles is None or b.vehicle in vehicles]
+        running = [b for b in targets if b.status == "active"]
+        for b in running:  # no longer followed on the old part: its STOP's outcome is not a failure
+            b.status = "idle"
+        names = {b.vehicle for b in targets}
+        ledger.stop_steps([r for r in self.records.values() if r.vehicle in names], self._t, self._events)
+        await asyncio.gather(*(self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S) for b in running))
+        self._load(plan, mission, vehicles, home)
+        try:
+            await self._send_plan(plan, mission, only=vehicles)
+        except DispatchError:
+            for b in targets:  # what refused runs nothing of this execution's: its part has ended
+                if b.status == "idle":
+                    b.status = "aborted"
+            raise
 
     async def hold(self, vehicles: set[str] | None = None) -> None:
-        for b in self.bound.values():
-            if (vehicles is None or b.vehicle in vehicles) and b.status == "active":
-                res = await self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
-                if not res.ok:
-                    self._notice("vehicle_error", b, f"STOP: {res.info}")
-                ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], self._t,
-                                  self._events)
-                b.current, b.status = None, "aborted"
+        """Stop: PlanControl STOP to the named vehicles (all when None), all at once. Their parts end
+        in the records before the STOPs go (nothing they say of that plan is followed after); `stopping`
+        says which have not acknowledged yet, and keeps one that never did."""
+        targets = [b for b in self.bound.values() if (vehicles is None or b.vehicle in vehicles)
+                   and b.status == "active"]
+        for b in targets:
+            ledger.stop_steps([r for r in self.records.values() if r.vehicle == b.vehicle], self._t, self._events)
+            b.current, b.status = None, "aborted"
+            self._stopping[b.vehicle] = f"STOP sent to {b.system}, not acknowledged yet"
+        results = await asyncio.gather(*(self.link.stop_plan(b.system, b.plan_id, deadline_s=STOP_DEADLINE_S)
+                                         for b in targets))
+        for b, res in zip(targets, results, strict=True):
+            if res.ok:
+                self._stopping.pop(b.vehicle, None)
+            else:
+                self._stopping[b.vehicle] = (f"STOP not acknowledged by {b.system} ({res.info}): it may still "
+                                             "run its part")
+                self._notice("vehicle_error", b, f"STOP: {res.info}")
+
+    def stopping(self) -> dict[str, str]:
+        """Stops not acknowledged (vehicle -> words); one seen out of EXECUTING since is stopped."""
+        for vid in list(self._stopping):
+            b = self.bound[vid]
+            s = self.link.systems.get(b.imc_id) if b.imc_id is not None else None
+            if s is not None and not (s.plan.state in ("EXECUTING", "INITIALIZING") and s.plan.plan_id == b.plan_id):
+                del self._stopping[vid]
+        return dict(self._stopping)
 
     async def emergency_abort(self, vehicles: set[str] | None = None) -> dict[str, str]:
         """The emergency: IMC `Abort` to each named bound vehicle (all when None), whatever its part's
@@ -678,7 +754,7 @@ class ImcFleet:
                 self._t = max(self._t, t)
                 if m["kind"] == "start":
                     self._start(b, key, t)
-                    if key[0] == len(self.plans) - 1:
+                    if key[0] == ledger.part_of(self.plans, b.vehicle):
                         b.current, b.seen_executing = key, True
                 elif m["kind"] == "end":
                     if rec.status == "pending":
@@ -709,8 +785,10 @@ class ImcFleet:
                           time_scale=float(imc.get("time_scale") or options.time_scale))
         fleet = cls(plans[0][0], plans[0][1], options, link, clock, check=False, **kw)
         for i, (plan, mission) in enumerate(plans[1:], start=1):
-            fleet._t = float(snapshot["plans"][i]["offset_s"])
-            fleet._load(plan, mission)
+            entry = snapshot["plans"][i]
+            fleet._t = float(entry["offset_s"])
+            given = entry.get("vehicles")
+            fleet._load(plan, mission, set(given) if given is not None else None, bool(entry.get("home")))
         fleet.plans = [dict(p) for p in snapshot["plans"]]
         fleet.records = {(r["plan_no"], r["step"]): StepRecord.from_dict(r) for r in snapshot["records"]}
         fleet.dispatch_wall = float(imc["dispatch_wall"])

@@ -17,9 +17,27 @@ if TYPE_CHECKING:  # only for the hints: simulator.py may import this module wit
     from .simulator import StepRecord
 
 
+def part_of(plans: list[dict[str, Any]], vehicle: str) -> int:
+    """The number of the plan whose part the vehicle runs now: the latest given to it (a plan with
+    `vehicles` was given to those only, the others went on with theirs; none: to every vehicle)."""
+    for no in range(len(plans) - 1, -1, -1):
+        given = plans[no].get("vehicles")
+        if given is None or vehicle in given:
+            return no
+    return 0
+
+
 def current_plan_records(records: dict[tuple[int, int], StepRecord], plans: list[dict[str, Any]]) -> list[StepRecord]:
-    no = len(plans) - 1
-    return [r for r in records.values() if r.plan_no == no]
+    """Every vehicle's records of the part it runs now (`part_of`)."""
+    parts: dict[str, int] = {}
+    out = []
+    for r in records.values():
+        no = parts.get(r.vehicle)
+        if no is None:
+            no = parts[r.vehicle] = part_of(plans, r.vehicle)
+        if r.plan_no == no:
+            out.append(r)
+    return out
 
 
 def progress(records: dict[tuple[int, int], StepRecord], plans: list[dict[str, Any]], delivered: set[str],

@@ -24,9 +24,14 @@ says null) and `lag_s` is 0. Everything it says is a `models.execution` message 
 - `event` `preflight` (the checklist it was dispatched on, who confirmed its warnings), `stopped`
   (the operator stopped a vehicle's plan), `emergency_abort` (the operator aborted it: IMC Abort);
 - `vehicle`: what a real vehicle's link said (dispatched, failed, contact lost, ...);
-- `done`: the execution ended (done, aborted, failed), with the discrepancy table. It ends when
-  every vehicle's part ended (completed, failed, stopped), whatever the others did: a failed part
-  does not stop the following of the others, and the execution is `failed` once they all ended.
+- `done`: the execution ended (done, aborted, failed), with the discrepancy table and the tasks
+  never delivered. It ends when every vehicle's part ended (completed, failed, stopped), whatever
+  the others did: a failed part does not stop the following of the others, and the execution is
+  `failed` once they all ended; `done` needs every task delivered (`_end_status`).
+
+A stop (`abort`) sends every STOP at once and answers within STOP_ANSWER_S; what is not
+acknowledged by then goes on in the background (the view's `stopping` names it) and a stop of
+every vehicle ends the execution once the STOPs are answered or their deadline passed.
 
 Persistence (`writer.ExecutionWriter`, off the event loop, in order): every message but `state`
 is stored with its `seq` about twice a second; a snapshot (the view, every step's record, the
@@ -42,7 +47,15 @@ fit) becomes `interrupted`. `shutdown` leaves a snapshot of every running execut
 
 Replanning (`replan`): the fleet's clock is paused while the planner runs (a simulated fleet
 waits where it is), the new mission is built from the fleet's state at that instant, and when a
-plan is found every vehicle switches to it; if none is found the old plan continues. Choices:
+plan is found the vehicles that take work switch to it (`takers`: by default not those the
+operator stopped, aborted or sent home, nor those whose part failed or whose battery is empty;
+the request's `vehicles` names them otherwise); the others keep what they do. If none is found
+the old plan continues. `replan_preview` plans the same without switching: the plan is the
+execution's proposal, naming what each vehicle gets, switched to by `adopt` once confirmed and
+only while the fleet is as it was planned from (`_basis`); the simulated fleet waits for it
+(PREVIEW_HOLD_S at most). `bring_home` gives a stopped or failed vehicle its own plan to its
+depot (`core.home`), the others untouched. An execution is `done` only when all its tasks (those
+of every plan it ran, `_Run.tasks`) were delivered (`_end_status`). Choices:
 
 - an action in progress is abandoned (a survey is redone whole, a sample again, a communicate
   again): the contract's plans start every vehicle at t = 0 and data counts only for a finished
@@ -50,10 +63,13 @@ plan is found every vehicle switches to it; if none is found the old plan contin
 - positions and batteries are the fleet's now (batteries rounded down to the mWh); a vehicle with
   an empty battery is marked unavailable;
 - tasks whose data was delivered are removed; tasks `tasks` replaces are the remaining ones;
-- data held but not delivered stays a task of the new mission, said in the contract's own terms:
-  a sample task pinned to its holder (`held_by`) at the holder's position, lasting a millisecond,
-  so the plan only carries the data home and communicates it; this holds even when `tasks`
-  replaces the remaining ones. Any checker of the contract's rules accepts such a plan.
+- data held but not delivered by a vehicle that takes work stays a task of the new mission, said
+  in the contract's own terms: a sample task pinned to its holder (`held_by`) at the holder's
+  position, lasting a millisecond, so the plan only carries the data home and communicates it;
+  this holds even when `tasks` replaces the remaining ones (a task there whose data is held is its
+  hand-over, not a task to do again). Any checker of the contract's rules accepts such a plan.
+  Data held by a vehicle that takes no work is left out (not collected again) and said so in the
+  proposal's `left`: bring that vehicle home to deliver it.
 """
 
 from __future__ import annotations
@@ -61,8 +77,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
-import re
 import time
 import uuid
 from collections.abc import Callable
@@ -73,7 +87,8 @@ from typing import Any, Protocol
 from pydantic import BaseModel
 
 from ..core.checker import chart_problems
-from ..core.planner import PlanOutcome
+from ..core.home import NoWayHome, home_plan
+from ..core.planner import PlanOutcome, new_plan_id
 from ..models.execution import (
     AlertMessage,
     DoneMessage,
@@ -88,10 +103,10 @@ from ..models.execution import (
     parse_message,
     wire,
 )
-from ..models.mission import Mission, Task
+from ..models.mission import Mission, SampleTask, Task
 from ..models.plan import PlanDocument
 from ..store.base import ExecutionRecord, Store
-from . import preflight, robustness
+from . import preflight, replanning, robustness
 from .fleet import Fleet, FleetOptions, FleetProvider
 from .simulator import DEFAULT_DT_S, discrepancy_table
 from .writer import ExecutionWriter
@@ -114,8 +129,11 @@ MIN_ALERT_DELAY_S = 1.0  # a vanishing threshold would make a delay an alert lev
 # a replan proposal per alert, at most this often in fleet time, planned this quickly
 PROPOSAL_EVERY_SIM_S = 600.0
 PROPOSAL_TIME_LIMIT_S = 3.0
-# a held task's hand-over: long enough to be a real step, short enough to cost nothing
-HELD_SAMPLE_S = 0.001
+# a stop answers within this (real s); STOPs not acknowledged by then go on in the background,
+# the view's `stopping` names them
+STOP_ANSWER_S = 2.0
+# the simulated fleet waits this long (real s) at most for the operator to confirm a preview
+PREVIEW_HOLD_S = 120.0
 
 
 class ConflictError(ValueError):
@@ -152,6 +170,14 @@ def topic(execution_id: str) -> str:
     return f"execution:{execution_id}"
 
 
+def _keep_task_docs(run: _Run, mission: Mission) -> None:
+    """Remember each task as first given (a held task's hand-over is not its document): a later
+    replan or a way home still knows the payload of data held since."""
+    for t in mission.tasks:
+        if t.id not in run.task_docs and not (isinstance(t, SampleTask) and t.held_by):
+            run.task_docs[t.id] = t.model_dump(mode="json", exclude_none=True)
+
+
 @dataclass
 class _Run:
     id: str
@@ -183,6 +209,12 @@ class _Run:
     preflight: dict[str, Any] | None = None  # imc: the checklist it was dispatched on
     failure_said: bool = False
     commanding: int = 0  # a stop or an abort under way: the loop does not end the execution meanwhile
+    tasks: set[str] = field(default_factory=set)  # the execution's tasks: what must be delivered for `done`
+    task_docs: dict[str, dict[str, Any]] = field(default_factory=dict)  # every task it had, as first given
+    stopped: set[str] = field(default_factory=set)  # stopped, aborted, failed or sent home: no work by default
+    operator_stopped: bool = False  # the operator stopped or aborted some vehicle's part
+    proposal_basis: dict[str, Any] | None = None  # what the proposal was planned from (see _basis)
+    preview_until: float | None = None  # sim: the clock waits for the operator's confirmation until then
 
 
 class ExecutionManager:
@@ -241,7 +273,8 @@ class ExecutionManager:
         done = DoneMessage(execution_id=rec.id, seq=seq, status="interrupted", sim_time_s=st.get("sim_time_s") or 0.0,
                            planned_makespan_s=st.get("planned_makespan_s"),
                            discrepancy=discrepancy_table(st.get("records") or []),
-                           delivered_tasks=st.get("delivered_tasks") or [], message=message)
+                           delivered_tasks=st.get("delivered_tasks") or [],
+                           tasks_left=(st.get("progress") or {}).get("tasks_left") or [], message=message)
         st.update(message=message, interrupted_at=_now(), seq=seq)
         st.pop("fleet_state", None)
         summary = dict(rec.summary or {})
@@ -270,7 +303,13 @@ class ExecutionManager:
                    created_at=rec.created_at, writer=ExecutionWriter(self.store, rec.id), seq=seq,
                    alert_level=dict(st.get("alert_level") or {}), alerts=list(st.get("alerts") or []),
                    replans=list(st.get("replans") or []), proposal=st.get("proposal"), message=st.get("message"),
-                   updated_at=rec.updated_at, preflight=st.get("preflight"))
+                   updated_at=rec.updated_at, preflight=st.get("preflight"),
+                   stopped=set(st.get("stopped") or []), operator_stopped=bool(st.get("operator_stopped")),
+                   proposal_basis=st.get("proposal_basis"))
+        for _plan, m in plans:
+            _keep_task_docs(run, m)
+        run.tasks = set(st["execution_tasks"]) if "execution_tasks" in st else (
+            {t.id for t in fleet.mission.tasks} | fleet.delivered())
         self.runs[run.id] = run
         run.task = asyncio.create_task(self._loop(run), name=f"execution-{run.id}")
         log.info("execution %s resumed at %.1f s (seq %d, %d later message(s) dropped)", run.id, fleet.t, seq,
@@ -333,7 +372,9 @@ class ExecutionManager:
         run = _Run(id=eid, plan_id=plan.id, original_plan_id=plan.id, mission_id=plan.mission_id, fleet=fleet,
                    options=options, alert_delay_s=float(alert_delay_s), created_at=t, updated_at=t,
                    writer=ExecutionWriter(self.store, eid),
-                   preflight=report.model_dump(mode="json") if report is not None else None)
+                   preflight=report.model_dump(mode="json") if report is not None else None,
+                   tasks={t.id for t in mission.tasks})
+        _keep_task_docs(run, mission)
         self.runs[eid] = run
         if report is not None:
             self._say(run, EventMessage(**self._next(run), kind="preflight", plan_id=plan.id, status=report.status,
@@ -357,7 +398,9 @@ class ExecutionManager:
                 if run.status != "running":
                     break
                 now = clock()
-                if run.paused:
+                if run.preview_until is not None and now >= run.preview_until:
+                    run.preview_until = None  # not confirmed in time: the simulated fleet goes on
+                if run.paused or run.preview_until is not None:
                     base_real, base_t = now, fleet.t
                 target = base_t + (now - base_real) * run.options.time_scale
                 fleet.advance(target, time.perf_counter() + STEP_BUDGET_S)
@@ -375,11 +418,7 @@ class ExecutionManager:
                     run.failure_said = True
                     run.message = f"{fleet.failure}; the other vehicles are followed to the end of their parts"
                 if fleet.done and not run.commanding:
-                    if fleet.failure is not None:
-                        run.message = fleet.failure
-                        self._finish(run, "failed")
-                    else:
-                        self._finish(run, "done")
+                    self._finish(run, self._end_status(run))
                     break
                 if fleet.t - last_state_t >= STATE_SIM_S and now - last_state_real >= STATE_REAL_S:
                     self._publish_state(run)
@@ -442,11 +481,45 @@ class ExecutionManager:
     def _state_message(self, run: _Run) -> StateMessage:
         fleet = run.fleet
         return StateMessage(execution_id=run.id, status=run.status, sim_time_s=round(fleet.t, 3),
-                            vehicles=fleet.vehicle_views(), progress=fleet.progress(), plan_id=run.plan_id,
+                            vehicles=fleet.vehicle_views(), progress=self._progress(run), plan_id=run.plan_id,
                             predicted_delay_s=run.prediction.get("predicted_delay_s"), replanning=run.replanning)
 
     def _publish_state(self, run: _Run) -> None:
         self.publisher.publish(topic(run.id), wire(self._state_message(run)))
+
+    def _tasks_left(self, run: _Run) -> list[str]:
+        return sorted(run.tasks - run.fleet.delivered())
+
+    def _progress(self, run: _Run) -> dict[str, Any]:
+        """The fleet's step counts, with the execution's tasks: those of every plan it ran, not only
+        the latest's (a replan's mission holds only what was left)."""
+        p = run.fleet.progress()
+        delivered = run.fleet.delivered()
+        p["tasks_total"] = len(run.tasks | delivered)
+        p["tasks_left"] = sorted(run.tasks - delivered)
+        return p
+
+    def _end_status(self, run: _Run) -> ExecutionStatus:
+        """How an execution whose parts all ended ends: `failed` when a part failed; `done` only with
+        every task's data delivered; with tasks left, `aborted` when the operator stopped a part,
+        else `failed` (a battery ran out). The message says which tasks are left, and why."""
+        fleet = run.fleet
+        left = self._tasks_left(run)
+        tail = f"; tasks not delivered: {', '.join(left)}" if left else ""
+        if fleet.failure is not None:
+            run.message = fleet.failure.rstrip("; ") + tail  # DUNE's words may end with their own ';'
+            return "failed"
+        if not left:
+            return "done"
+        views = fleet.vehicle_views()
+        stopped = sorted(v for v in run.stopped if v in views and views[v]["status"] != "done")
+        empty = sorted(v for v, x in views.items() if x["status"] == "battery_empty")
+        if run.operator_stopped:
+            run.message = (f"ended with {', '.join(stopped)} stopped by the operator" if stopped
+                           else "ended after the operator stopped a part") + tail
+            return "aborted"
+        run.message = (f"{', '.join(empty)}: battery empty" if empty else "the parts ended") + tail
+        return "failed"
 
     def _finish(self, run: _Run, status: ExecutionStatus) -> None:
         fleet = run.fleet
@@ -456,7 +529,8 @@ class ExecutionManager:
         done = DoneMessage(**self._next(run), status=status, sim_time_s=round(fleet.t, 3),
                            makespan_s=round(fleet.actual_makespan(), 3),
                            planned_makespan_s=round(fleet.planned_makespan(), 3), discrepancy=fleet.discrepancy(),
-                           delivered_tasks=sorted(fleet.delivered()), message=run.message)
+                           delivered_tasks=sorted(fleet.delivered()), tasks_left=self._tasks_left(run),
+                           message=run.message)
         self._publish_state(run)
         run.done_message = self._say(run, done)
         fresh = [r for k, r in fleet.records.items() if k not in run.learnt]
@@ -493,6 +567,8 @@ class ExecutionManager:
         alert, stored, but not switched to (the operator decides; `replan` plans afresh then)."""
         if run.proposing or run.replanning or run.status != "running" or not self.propose_on_alert:
             return
+        if run.proposal is not None and run.proposal.get("preview"):
+            return  # the operator's preview waits for a confirmation: it is not replaced under them
         last = run.proposal["at_s"] if run.proposal else None
         if last is not None and run.fleet.t - last < PROPOSAL_EVERY_SIM_S:
             return
@@ -504,23 +580,19 @@ class ExecutionManager:
     async def _propose(self, run: _Run) -> None:
         try:
             at = run.fleet.t
-            predicted = run.prediction.get("predicted_makespan_s")
-            mission = Mission.model_validate(self.replan_mission(run))
+            takers = self.takers(run)
+            doc, left = replanning.replan_doc(run.fleet, takers, run.stopped, run.task_docs)
+            mission = Mission.model_validate(doc)
+            basis = replanning.basis(run.fleet, run.stopped)
             self.planner.ensure_capacity(PROPOSAL_TIME_LIMIT_S)
             mission_id = await self._store_mission(mission)
             plan = (await self.planner.plan(mission, mission_id, "auto", PROPOSAL_TIME_LIMIT_S)).plan
             if plan.status != "solved" or plan.makespan_s is None:
                 return
-            end = at + plan.makespan_s
-            msg = ProposalMessage(
-                **self._next(run), at_s=round(at, 3), plan_id=plan.id, mission_id=mission_id,
-                makespan_s=plan.makespan_s, predicted_end_s=round(end, 3), current_predicted_end_s=predicted,
-                gain_s=round(predicted - end, 3) if predicted is not None else None,
-                message=(f"a replan from {at:.0f} s would end at {end:.0f} s"
-                         + (f" (the current plan is predicted to end at {predicted:.0f} s)"
-                            if predicted is not None else "")))
-            run.proposal = msg.model_dump(exclude={"type", "execution_id", "seq"})
-            self._say(run, msg)
+            if run.proposal is not None and run.proposal.get("preview"):
+                return  # the operator asked for a preview meanwhile: theirs stays
+            self._propose_plan(run, plan, mission, mission_id, at, takers, left, preview=False)
+            run.proposal_basis = basis
         except Exception as e:  # busy planner, a mission that cannot be built: no proposal, no harm
             log.info("no replan proposal for %s: %s", run.id, e)
         finally:
@@ -542,6 +614,9 @@ class ExecutionManager:
                                                     "steps", "lag_s", "replanning"}),
             "records": [r.to_dict() for r in fleet.records.values()],
             "seq": run.seq,
+            "execution_tasks": sorted(run.tasks),
+            "operator_stopped": run.operator_stopped,
+            "proposal_basis": run.proposal_basis,
             "alert_level": dict(run.alert_level),
             "prediction": {k: v for k, v in run.prediction.items() if k != "vehicles"},
         }
@@ -565,13 +640,14 @@ class ExecutionManager:
             vehicles=fleet.vehicle_views(), discrepancy=fleet.discrepancy(),
             time_scale=o.time_scale if fleet.kind == "sim" else None, seed=o.seed,
             sea=o.sea, timed=o.timed, padding_s=o.padding_s, alert_delay_s=run.alert_delay_s,
-            progress=fleet.progress(), delivered_tasks=sorted(fleet.delivered()),
+            progress=self._progress(run), delivered_tasks=sorted(fleet.delivered()),
             held_tasks={k: sorted(v) for k, v in fleet.held().items() if v},
             planned_makespan_s=round(fleet.planned_makespan(), 3),
             predicted_makespan_s=pred.get("predicted_makespan_s"), predicted_delay_s=pred.get("predicted_delay_s"),
             actual_makespan_s=round(fleet.actual_makespan(), 3) if run.status != "running" else None,
             plans=list(fleet.plans), replans=run.replans, replanning=run.replanning, alerts=run.alerts[-20:],
             lag_s=run.lag_s, message=run.message, proposal=run.proposal, preflight=run.preflight,
+            stopped=sorted(run.stopped), stopping=fleet.stopping(),
             clocks=fleet.clocks(), created_at=run.created_at,
             updated_at=run.updated_at, steps=[r.to_dict() for r in fleet.records.values()] if steps else None)
 
@@ -603,7 +679,7 @@ class ExecutionManager:
                                          sim_time_s=round(run.fleet.t, 3), sea=run.options.sea,
                                          time_scale=run.options.time_scale if run.fleet.kind == "sim" else None,
                                          seed=run.options.seed,
-                                         progress=run.fleet.progress(), created_at=run.created_at,
+                                         progress=self._progress(run), created_at=run.created_at,
                                          updated_at=run.updated_at)
                 for run in self.runs.values()}
 
@@ -691,26 +767,47 @@ class ExecutionManager:
             if v not in known:
                 raise UnknownVehicle(i, v)
         names = set(vehicles or known)
+        every = names == set(known)
         how = "PlanControl STOP" if run.fleet.kind == "imc" else "it stops where it is"
-        if names != set(known):
-            await self._commanding(run, run.fleet.hold(names))
-            self._emit_fleet(run)
-            self._stopped(run, names, "stopped", f"stopped by the operator ({how})")
-            self._snapshot(run)
-            return self.view(run)
-        running = {v for v, view in known.items() if view.get("status") in ("active", "idle")}
-        await self._commanding(run, run.fleet.hold(None))
+        said = names if not every else {v for v, view in known.items() if view.get("status") in ("active", "idle")}
+        run.stopped |= names  # a replan gives them no work unless the operator names them
+        run.operator_stopped = True
+        # every STOP goes at once; the answer comes once they are acknowledged or STOP_ANSWER_S passed
+        # (the rest is followed in the background, the view's `stopping` names what is not confirmed)
+        command = asyncio.ensure_future(self._commanding(run, run.fleet.hold(None if every else names)))
+        finished, _ = await asyncio.wait({command}, timeout=STOP_ANSWER_S)
         self._emit_fleet(run)
-        if run.status != "running":  # it ended meanwhile (its last part ended as it was stopped)
+        if every and run.status != "running":  # it ended meanwhile (its last part ended as it was stopped)
             return self.view(run)
-        self._stopped(run, running, "stopped", f"stopped by the operator ({how})")
-        run.message = "aborted by the operator; the fleet holds its last state"
+        self._stopped(run, said, "stopped", f"stopped by the operator ({how})")
+        if finished:
+            await self._stop_concluded(run, command, every)
+        else:
+            self._snapshot(run)
+            later = asyncio.create_task(self._stop_concluded(run, command, every))
+            self._background.add(later)
+            later.add_done_callback(self._background.discard)
+        return self.view(run)
+
+    async def _stop_concluded(self, run: _Run, command: asyncio.Future[Any], every: bool) -> None:
+        """What follows a stop once its STOPs were acknowledged or timed out: a stop of every vehicle
+        ends the execution `aborted`."""
+        try:
+            await command
+        except Exception:  # a link that failed under the stop: the parts are stopped in the records
+            log.exception("execution %s: stopping", run.id)
+        self._emit_fleet(run)
+        if not every or run.status != "running":
+            self._snapshot(run)
+            return
+        left = self._tasks_left(run)
+        run.message = ("aborted by the operator; the fleet holds its last state"
+                       + (f"; tasks not delivered: {', '.join(left)}" if left else ""))
         self._finish(run, "aborted")
         if run.task is not None and not run.task.done() and run.task is not asyncio.current_task():
             run.task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await run.task
-        return self.view(run)
 
     @staticmethod
     async def _commanding(run: _Run, command: Any) -> Any:
@@ -753,6 +850,8 @@ class ExecutionManager:
                 raise UnknownVehicle(i, v)
         names = set(vehicles or known)
         every = names == set(known)
+        run.stopped |= names
+        run.operator_stopped = True
         said = await self._commanding(run, run.fleet.emergency_abort(None if every else names))
         self._emit_fleet(run)
         self._stopped(run, sorted(said), "emergency_abort", {v: f"emergency abort by the operator: {w}"
@@ -775,41 +874,22 @@ class ExecutionManager:
         return await self.fleets.preflight(plan, mission, options)
 
     # -- replan ---------------------------------------------------------------------------------
-    def replan_mission(self, run: _Run, tasks: list[Task] | None = None) -> dict[str, Any]:
+    def takers(self, run: _Run, vehicles: list[str] | None = None) -> set[str]:
+        """Who a replan gives work to: `vehicles` when given (UnknownVehicle for one the execution
+        does not have), else every vehicle the operator did not stop, abort or send home and whose
+        part neither failed nor ran out of battery."""
+        views = run.fleet.vehicle_views()
+        if vehicles is not None:
+            for i, v in enumerate(vehicles):
+                if v not in views:
+                    raise UnknownVehicle(i, v)
+            return set(vehicles)
+        return {v for v, x in views.items() if v not in run.stopped and x["status"] not in replanning.OUT_OF_WORK}
+
+    def replan_mission(self, run: _Run, tasks: list[Task] | None = None,
+                       vehicles: list[str] | None = None) -> dict[str, Any]:
         """The mission document of the fleet's state now (see the module's docstring)."""
-        fleet = run.fleet
-        m = fleet.mission
-        doc = m.model_dump(mode="json", by_alias=True, exclude_none=True)
-        delivered = fleet.delivered()
-        held = fleet.held()
-        held_any = set().union(*held.values()) if held else set()
-        views = fleet.vehicle_views()
-        for v in doc["vehicles"]:
-            lon, lat = fleet.lonlat(v["id"])
-            battery = fleet.battery_wh(v["id"])
-            v["position"] = [round(lon, 8), round(lat, 8)]
-            v["battery_wh"] = max(0.0, math.floor(battery * 1000.0) / 1000.0)
-            if views[v["id"]]["status"] == "battery_empty" or battery <= 1e-3:
-                v["available"] = False
-        old = {t.id: t.model_dump(mode="json", exclude_none=True) for t in m.tasks}
-        positions = {v["id"]: v["position"] for v in doc["vehicles"]}
-        for vid, tids in held.items():
-            for tid in sorted(tids - delivered):
-                if tid in old:
-                    # on board already: an instantaneous hand-over where the holder is (SampleTask.held_by)
-                    old[tid] = {"id": tid, "type": "sample", "payload": old[tid]["payload"],
-                                "point": positions[vid], "duration_s": HELD_SAMPLE_S, "held_by": vid}
-        if tasks is None:
-            new_tasks = [d for tid, d in old.items() if tid not in delivered]
-        else:
-            new_tasks = [t.model_dump(mode="json", exclude_none=True) for t in tasks]
-            given = {t["id"] for t in new_tasks}
-            # data held on board must still be delivered, whatever replaces the remaining tasks
-            new_tasks += [old[tid] for tid in sorted(held_any - delivered) if tid in old and tid not in given]
-        doc["tasks"] = new_tasks
-        base = re.sub(r"\s*\(replan at \d+ s\)$", "", m.name)[:170]
-        doc["name"] = f"{base} (replan at {int(fleet.t)} s)"
-        return doc
+        return replanning.replan_doc(run.fleet, self.takers(run, vehicles), run.stopped, run.task_docs, tasks)[0]
 
     async def _store_mission(self, mission: Mission) -> str:
         mission_id = "m-" + uuid.uuid4().hex[:12]
@@ -818,20 +898,35 @@ class ExecutionManager:
         return mission_id
 
     async def replan(self, execution_id: str, engine: str = "auto", time_limit_s: float = 10.0,
-                     tasks: list[Task] | None = None) -> PlanOutcome:
-        """Plan again from the fleet's state; switch to the plan when solved. A mission the tasks
-        make invalid raises pydantic's ValidationError (the route's 422 naming `tasks`)."""
+                     tasks: list[Task] | None = None, vehicles: list[str] | None = None,
+                     switch: bool = True) -> PlanOutcome:
+        """Plan again from the fleet's state; switch to the plan when solved (unless `switch` is
+        False: then it is the execution's proposal, to be confirmed with `adopt`). `vehicles`: who
+        takes work (default `takers`). A mission the tasks make invalid raises pydantic's
+        ValidationError (the route's 422 naming `tasks`); UnknownVehicle for `vehicles`."""
+        return (await self.replan_preview(execution_id, engine, time_limit_s, tasks, vehicles, switch=switch))[0]
+
+    async def replan_preview(self, execution_id: str, engine: str = "auto", time_limit_s: float = 10.0,
+                             tasks: list[Task] | None = None, vehicles: list[str] | None = None, *,
+                             switch: bool = False) -> tuple[PlanOutcome, dict[str, Any] | None]:
+        """`replan`, and the proposal it made (None when it switched or found no plan): the plan, who
+        takes work and what each vehicle gets. While a preview waits, the simulated fleet's clock
+        waits too (at most PREVIEW_HOLD_S): what it was planned from still holds when confirmed."""
         run = await self._followed(execution_id, ": plan its mission again instead")
         if run.replanning:
             raise ConflictError(f"execution {execution_id} is already replanning")
+        takers = self.takers(run, vehicles)
         time_limit_s = min(float(time_limit_s), self.max_time_limit_s)
         run.paused = True
         run.replanning = True
+        run.preview_until = None
         self._emit_fleet(run)
         at = run.fleet.t
         status_before = run.status
         try:
-            mission = Mission.model_validate(self.replan_mission(run, tasks))
+            doc, left = replanning.replan_doc(run.fleet, takers, run.stopped, run.task_docs, tasks)
+            mission = Mission.model_validate(doc)
+            basis = replanning.basis(run.fleet, run.stopped)
             self.planner.ensure_capacity(time_limit_s)  # Busy before anything is stored
             mission_id = await self._store_mission(mission)
             try:
@@ -841,44 +936,182 @@ class ExecutionManager:
                     await asyncio.to_thread(self.store.delete_mission, mission_id)
                 raise
             plan = outcome.plan
+            if not switch:
+                proposal = None
+                if plan.status == "solved" and plan.makespan_s is not None:
+                    proposal = self._propose_plan(run, plan, mission, mission_id, at, takers, left, preview=True)
+                    run.proposal_basis = basis
+                    if run.fleet.kind == "sim" and run.status == "running":
+                        run.preview_until = self.clock() + PREVIEW_HOLD_S
+                self._snapshot(run)
+                return outcome, proposal
             entry = {"at_s": round(at, 3), "plan_id": plan.id, "mission_id": mission_id, "status": plan.status,
                      "engine": plan.engine, "makespan_s": plan.makespan_s, "tasks": len(mission.tasks),
-                     "switched": False,
+                     "switched": False, "vehicles": sorted(takers),
                      "fleet": {v.id: {"position": list(v.start), "battery_wh": v.battery_wh,
                                       "available": v.available} for v in mission.vehicles}}
             aborted_meanwhile = status_before == "running" and run.status == "aborted"
             refused = None
             if plan.status == "solved" and not aborted_meanwhile:
                 try:
-                    await self._switch(run, plan, mission, mission_id)
+                    await self._switch(run, plan, mission, mission_id, takers, left)
                     entry["switched"] = True
                 except ValueError as e:  # the fleet cannot follow it: the old plan goes on
                     refused = str(e)
-            run.replans.append(entry)
-            t = round(run.fleet.t, 3)
-            self._say(run, EventMessage(
-                **self._next(run), kind="replanned" if entry["switched"] else "replan_failed",
-                **{k: v for k, v in entry.items() if k != "fleet"}, sim_time_s=t, actual_s=t,
-                message=refused or plan.message or (f"switched to plan {plan.id}" if entry["switched"]
-                                                    else f"no new plan ({plan.status}); the old one goes on")))
-            self._snapshot(run)
-            return outcome
+            self._replanned(run, entry, refused or plan.message or (
+                f"switched to plan {plan.id}" if entry["switched"] else
+                f"no new plan ({plan.status}); the old one goes on"))
+            return outcome, None
         finally:
             run.paused = False
             run.replanning = False
 
-    async def _switch(self, run: _Run, plan: PlanDocument, mission: Mission, mission_id: str) -> None:
-        await run.fleet.switch_plan(plan, mission)
+    def _replanned(self, run: _Run, entry: dict[str, Any], message: str) -> None:
+        run.replans.append(entry)
+        t = round(run.fleet.t, 3)
+        self._say(run, EventMessage(
+            **self._next(run), kind="replanned" if entry["switched"] else "replan_failed",
+            **{k: v for k, v in entry.items() if k not in ("fleet", "vehicles")}, sim_time_s=t, actual_s=t,
+            message=message))
+        self._snapshot(run)
+
+    def _propose_plan(self, run: _Run, plan: PlanDocument, mission: Mission, mission_id: str, at: float,
+                      takers: set[str], left: list[dict[str, str]], *, preview: bool) -> dict[str, Any]:
+        """The plan as the execution's proposal (said as a `proposal` message), naming what each
+        vehicle gets."""
+        assert plan.makespan_s is not None
+        predicted = run.prediction.get("predicted_makespan_s")
+        end = at + plan.makespan_s
+        assignments = replanning.assignments(run.fleet, plan, mission, takers)
+        gets = replanning.gets_text(assignments, left)
+        msg = ProposalMessage(
+            **self._next(run), at_s=round(at, 3), plan_id=plan.id, mission_id=mission_id,
+            makespan_s=plan.makespan_s, predicted_end_s=round(end, 3), current_predicted_end_s=predicted,
+            gain_s=round(predicted - end, 3) if predicted is not None else None,
+            message=(f"a replan from {at:.0f} s would end at {end:.0f} s"
+                     + (f" (the current plan is predicted to end at {predicted:.0f} s)"
+                        if predicted is not None and not preview else "") + f": {gets}"),
+            preview=preview, vehicles=sorted(takers), assignments=assignments, left=left)
+        run.proposal = msg.model_dump(exclude={"type", "execution_id", "seq"})
+        self._say(run, msg)
+        return run.proposal
+
+    async def adopt(self, execution_id: str, plan_id: str) -> ExecutionView:
+        """Switch to the execution's proposal `plan_id` (a preview, or one made at an alert), to the
+        vehicles it names. ConflictError when it is not the latest proposal, or the fleet moved on
+        since it was planned (data delivered or gathered, a vehicle stopped or failed): preview again."""
+        run = await self._followed(execution_id, ": plan its mission again instead")
+        p = run.proposal
+        if p is None or p["plan_id"] != plan_id:
+            latest = f"its latest is {p['plan_id']}" if p is not None else "it has none"
+            raise ConflictError(f"plan {plan_id} is not execution {execution_id}'s latest proposal ({latest}): "
+                                "preview again")
+        if run.replanning:
+            raise ConflictError(f"execution {execution_id} is replanning")
+        now = replanning.basis(run.fleet, run.stopped)
+        then = run.proposal_basis
+        if then is not None and now != then:
+            what = [k for k in now if now[k] != then.get(k)]
+            raise ConflictError(f"the fleet moved on since plan {plan_id} was made at {p['at_s']:.0f} s (changed: "
+                                f"{', '.join(what)}): preview again")
+        plan, mission = await asyncio.to_thread(self.load_plan, plan_id)
+        takers = set(p.get("vehicles") or ()) or {v.id for v in mission.vehicles if v.available}
+        left = [dict(x) for x in p.get("left") or []]
+        entry = {"at_s": p["at_s"], "plan_id": plan.id, "mission_id": p["mission_id"], "status": plan.status,
+                 "engine": plan.engine, "makespan_s": plan.makespan_s, "tasks": len(mission.tasks), "switched": False,
+                 "vehicles": sorted(takers),
+                 "fleet": {v.id: {"position": list(v.start), "battery_wh": v.battery_wh, "available": v.available}
+                           for v in mission.vehicles}}
+        run.replanning = True
+        try:
+            await self._switch(run, plan, mission, p["mission_id"], takers, left)
+        except ValueError as e:
+            raise ConflictError(f"the fleet cannot follow plan {plan_id}: {e}") from None
+        finally:
+            run.replanning = False
+        entry["switched"] = True
+        run.proposal, run.proposal_basis, run.preview_until = None, None, None
+        self._replanned(run, entry, f"switched to plan {plan.id}, confirmed by the operator")
+        return self.view(run)
+
+    async def dismiss(self, execution_id: str) -> ExecutionView:
+        """Drop the execution's proposal (the simulated fleet waiting for it goes on)."""
+        run = await self._followed(execution_id, "")
+        run.proposal, run.proposal_basis, run.preview_until = None, None, None
+        self._snapshot(run)
+        return self.view(run)
+
+    async def _switch(self, run: _Run, plan: PlanDocument, mission: Mission, mission_id: str,
+                      takers: set[str] | None = None, left: list[dict[str, str]] | None = None) -> None:
+        everyone = set(run.fleet.vehicle_views())
+        given = None if takers is None or takers >= everyone else takers
+        await run.fleet.switch_plan(plan, mission, given)
         self._emit_fleet(run)
         run.plan_id = plan.id
         run.mission_id = mission_id
         run.alert_level.clear()
         run.prediction = {}
         run.message = None
+        run.stopped -= takers or everyone  # the operator chose them: they work again
+        _keep_task_docs(run, mission)
+        # the execution's tasks now: what was delivered, the new mission's, the data left on board
+        run.tasks = run.fleet.delivered() | {t.id for t in mission.tasks} | {x["task"] for x in left or []}
+        self._resume_loop(run)
+
+    def _resume_loop(self, run: _Run) -> None:
         if run.status != "running":  # an aborted execution goes on with the new plan
             run.status = "running"
             run.done_message = None
             run.task = asyncio.create_task(self._loop(run), name=f"execution-{run.id}")
+
+    # -- bring it home --------------------------------------------------------------------------
+    async def bring_home(self, execution_id: str, vehicle: str) -> ExecutionView:
+        """Send a stopped or failed vehicle its own plan to its depot (round the chart's keep-out
+        areas), delivering the data it holds there; the others go on with their parts, and the
+        execution follows it to the end of that plan. KeyError for a vehicle it does not have;
+        ConflictError when it still runs its part, has an empty battery, or the way home breaks the
+        mission's rules; DispatchError when the vehicle refuses it."""
+        run = await self._followed(execution_id, ": bring it home from its own console")
+        fleet = run.fleet
+        views = fleet.vehicle_views()
+        if vehicle not in views:
+            raise KeyError(f"no vehicle {vehicle!r} in execution {execution_id}")
+        status = views[vehicle]["status"]
+        if status == "active":
+            raise ConflictError(f"{vehicle} is running " + ("its way home already" if vehicle in run.stopped
+                                                           else "its part: stop it first"))
+        if status == "battery_empty" or fleet.battery_wh(vehicle) <= 1e-3:
+            raise ConflictError(f"{vehicle}'s battery is empty: it cannot be brought home")
+        if run.replanning:
+            raise ConflictError(f"execution {execution_id} is replanning")
+        doc, held = replanning.home_doc(fleet, vehicle, run.task_docs)
+        mission = Mission.model_validate(doc)
+        mission_id = await self._store_mission(mission)
+        try:
+            plan = await asyncio.to_thread(home_plan, mission, vehicle, new_plan_id(), mission_id)
+        except NoWayHome as e:
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread(self.store.delete_mission, mission_id)
+            raise ConflictError(str(e)) from None
+        await asyncio.to_thread(self.store.save_plan, plan.model_dump(mode="json", by_alias=True))
+        try:
+            await fleet.switch_plan(plan, mission, {vehicle}, home=True)
+        except ValueError as e:
+            raise ConflictError(f"{vehicle} cannot follow its way home: {e}") from None
+        finally:
+            self._emit_fleet(run)
+        run.stopped.add(vehicle)  # on its way home: a replan gives it no work unless named
+        t = round(fleet.t, 3)
+        home = plan.steps[-1].to if plan.steps else "its depot"
+        self._say(run, EventMessage(**self._next(run), kind="home", vehicle=vehicle, plan_id=plan.id,
+                                    mission_id=mission_id, makespan_s=plan.makespan_s, tasks=len(held),
+                                    actual_s=t, sim_time_s=t,
+                                    message=f"{vehicle} sent home to {home} (plan {plan.id}, "
+                                            f"{plan.makespan_s or 0:.0f} s)"
+                                            + (f", delivering {', '.join(held)}" if held else "")))
+        self._resume_loop(run)
+        self._snapshot(run)
+        return self.view(run)
 
     # -- robustness -----------------------------------------------------------------------------
     def evaluate(self, plan: PlanDocument, mission: Mission, runs: int = 50, seeds: list[int] | None = None,

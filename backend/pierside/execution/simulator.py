@@ -204,20 +204,29 @@ class FleetSimulator:
         self._load(plan, mission)
 
     # -- loading plans ----------------------------------------------------------------------
-    def _load(self, plan: PlanDocument, mission: Mission) -> None:
+    def _load(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+              home: bool = False) -> None:
+        """Switch `plan` in for `vehicles` (all when None; the others go on with their parts). A
+        `home` plan is one vehicle's way home: the fleet's plan and mission stay the ones before."""
         no = len(self.plans)
         offset = self.t
         self.plans.append({"plan_id": plan.id, "mission_id": plan.mission_id, "offset_s": round(offset, 3),
-                           "timed": self.timed, "padding_s": self.padding_s})
-        self.plan, self.mission = plan, mission
+                           "timed": self.timed, "padding_s": self.padding_s,
+                           "vehicles": sorted(vehicles) if vehicles is not None else None, "home": home})
+        if not home:
+            self.plan, self.mission = plan, mission
         catalogue = mission.catalogue()
         schedule = mv.padded_schedule(plan, self.padding_s) if self.timed else None
         for i, s in enumerate(plan.steps):
+            if vehicles is not None and s.vehicle not in vehicles:
+                continue
             start = schedule[i] if schedule is not None else float(s.start_s)
             self.records[(no, i)] = StepRecord(plan_no=no, plan_id=plan.id, step=i, vehicle=s.vehicle,
                                                action=s.action, task=s.task, planned_start_s=offset + start,
                                                planned_duration_s=float(s.duration_s))
         for vid, veh in self.vehicles.items():
+            if vehicles is not None and vid not in vehicles:
+                continue
             try:
                 mans = mv.vehicle_maneuvers(plan, mission, vid, timed=self.timed, padding_s=self.padding_s,
                                             popup_after_m=self.popup_after_m, schedule=schedule)
@@ -231,16 +240,28 @@ class FleetSimulator:
                 queue.append(_Man(m, (no, m.step), self.frame.to_xy(m.lonlat), pts, arrival, float(pw)))
             veh.queue, veh.mi, veh.phases, veh.pi = queue, 0, [], 0
             veh.payload_on = None
+            self._hand_overs(no, vid, {m.key for m in queue})
             if veh.status in ("idle", "active", "done", "aborted"):
                 veh.status = "active" if queue else "done"
 
-    def _switch(self, plan: PlanDocument, mission: Mission) -> None:
-        """Continue from where every vehicle is on a new plan (its t = 0 is now). A step in
-        progress is abandoned; steps not started are cancelled; a vehicle stopped by an abort
-        goes on with the new plan."""
+    def _hand_overs(self, no: int, vid: str, maneuvered: set[tuple[int, int]]) -> None:
+        """A replan's hand-over of data on board has no maneuver (`maneuvers`): done where the
+        vehicle is as its part starts."""
+        for key, rec in self.records.items():
+            if key[0] == no and rec.vehicle == vid and key not in maneuvered and rec.status == "pending":
+                rec.status, rec.actual_start_s, rec.actual_end_s = "running", self.t, self.t
+                self._event("start", rec)
+                rec.status = "done"
+                self._event("end", rec)
+
+    def _switch(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+                home: bool = False) -> None:
+        """Continue from where every vehicle (or only `vehicles`) is on a new plan (its t = 0 is
+        now). A step in progress is abandoned; steps not started are cancelled; a vehicle stopped by
+        an abort goes on with the new plan; the vehicles not named go on with their parts."""
         self._check_plan(plan, mission)
-        self._stop_steps(None)
-        self._load(plan, mission)
+        self._stop_steps(vehicles)
+        self._load(plan, mission, vehicles, home)
 
     def _check_plan(self, plan: PlanDocument, mission: Mission) -> None:
         """ValueError, before anything changes, when the fleet cannot follow `plan` (a vehicle it
@@ -287,14 +308,18 @@ class FleetSimulator:
     async def dispatch(self) -> None:
         return None
 
-    async def switch_plan(self, plan: PlanDocument, mission: Mission) -> None:
-        self._switch(plan, mission)
+    async def switch_plan(self, plan: PlanDocument, mission: Mission, vehicles: set[str] | None = None,
+                          home: bool = False) -> None:
+        self._switch(plan, mission, vehicles, home)
 
     async def hold(self, vehicles: set[str] | None = None) -> None:
         self.stop(vehicles)
 
     def drain_notices(self) -> list[dict[str, Any]]:
         return []
+
+    def stopping(self) -> dict[str, str]:
+        return {}  # a simulated vehicle stops at once
 
     def drain_alerts(self) -> list[dict[str, Any]]:
         return []  # a simulated vehicle never fails its part nor loses contact
@@ -699,7 +724,8 @@ class FleetSimulator:
         for entry, (plan, mission) in zip(switched[1:], rest, strict=True):
             # rebuilding each plan where it was switched in gives the maneuver queues they had
             sim.t, sim.timed, sim.padding_s = entry["offset_s"], entry["timed"], entry["padding_s"]
-            sim._load(plan, mission)
+            given = entry.get("vehicles")
+            sim._load(plan, mission, set(given) if given is not None else None, bool(entry.get("home")))
         sim.t, sim.timed, sim.padding_s = float(snap["t"]), bool(snap["timed"]), float(snap["padding_s"])
         sim.plans = [dict(p) for p in switched]
         sim.records = {}

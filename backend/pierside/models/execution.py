@@ -88,7 +88,9 @@ class Progress(_Model):
     steps_total: int
     fraction: float
     delivered_tasks: list[str] = Field(default_factory=list)
-    tasks_total: int
+    tasks_total: int = Field(description=("The execution's tasks: those of the plan it started with, the ones "
+                                          "replans added, not the ones a replan's `tasks` left out"))
+    tasks_left: list[str] = Field(default_factory=list, description="The execution's tasks not delivered yet")
 
 
 class Alert(_Model):
@@ -109,8 +111,32 @@ class Alert(_Model):
     message: str
 
 
+class ReplanAssignment(_Model):
+    """What one vehicle gets from a replan: the tasks it is to collect and the data it carries home."""
+
+    vehicle: str
+    takes_work: bool = Field(description="It is one of the vehicles the replan gives work to")
+    status: VehicleStatus | None = Field(None, description="Its part's status when it was planned")
+    tasks: list[str] = Field(default_factory=list, description="Tasks it surveys or samples in the new plan")
+    delivers: list[str] = Field(default_factory=list,
+                                description="Data already on board it carries home and communicates")
+    steps: int = 0
+    end_s: float | None = Field(None, description="When its part of the new plan ends, s of the new plan")
+
+
+class HeldLeft(_Model):
+    """A task whose data is on board a vehicle that takes no work: not collected again, not delivered
+    by this plan (bring that vehicle home to deliver it)."""
+
+    task: str
+    vehicle: str
+    message: str
+
+
 class Proposal(_Model):
-    """A replan planned from the fleet's state at an alert, stored but not switched to."""
+    """A replan stored but not switched to: planned at a drift alert, or asked for by the operator
+    (`preview`, POST /api/executions/{id}/replan/preview) to be confirmed with
+    POST /api/executions/{id}/switch. Who takes work and what each vehicle gets are named."""
 
     at_s: float
     plan_id: str
@@ -120,6 +146,10 @@ class Proposal(_Model):
     current_predicted_end_s: float | None = None
     gain_s: float | None = None
     message: str
+    preview: bool = Field(False, description="Asked for by the operator (a preview to confirm), not at an alert")
+    vehicles: list[str] = Field(default_factory=list, description="The vehicles it gives work to")
+    assignments: list[ReplanAssignment] = Field(default_factory=list, description="Per vehicle, what it gets")
+    left: list[HeldLeft] = Field(default_factory=list, description="Data held by vehicles that take no work")
 
 
 class FleetAtReplan(_Model):
@@ -140,6 +170,7 @@ class ReplanEntry(_Model):
     tasks: int
     switched: bool
     fleet: dict[str, FleetAtReplan] = Field(default_factory=dict)
+    vehicles: list[str] | None = Field(None, description="The vehicles it gave work to (null: before this was kept)")
 
 
 class PlanSwitch(_Model):
@@ -150,6 +181,10 @@ class PlanSwitch(_Model):
     offset_s: float
     timed: bool = False
     padding_s: float = 0.0
+    vehicles: list[str] | None = Field(None, description=("The vehicles it was given to (null: all); the others "
+                                                           "went on with the parts they had"))
+    home: bool = Field(False, description=("A vehicle's way home (POST .../vehicles/{vehicle}/home): the "
+                                           "execution's plan stays the one before"))
 
 
 # -- pre-flight (real vehicles) ----------------------------------------------------------------------
@@ -241,6 +276,12 @@ class ExecutionView(_Model):
     lag_s: float = Field(0.0, description="How far the fleet's clock is behind the wall clock, real s")
     message: str | None = None
     proposal: Proposal | None = None
+    stopped: list[str] = Field(default_factory=list, description=(
+        "Vehicles the operator stopped or whose part failed: a replan gives them no work unless its "
+        "`vehicles` names them"))
+    stopping: dict[str, str] = Field(default_factory=dict, description=(
+        "Stops sent and not acknowledged yet, or never acknowledged (vehicle -> what is known): such a "
+        "vehicle may still run its part"))
     preflight: PreflightReport | None = Field(None, description="imc: the pre-flight check it was dispatched on")
     clocks: dict[str, VehicleClock] = Field(default_factory=dict,
                                             description="imc: each plan vehicle's clock, which times its part")
@@ -283,14 +324,15 @@ class StateMessage(_Message):
 
 
 EventKind = Literal["start", "end", "abandoned", "replanned", "replan_failed", "battery_empty", "preflight",
-                    "stopped", "emergency_abort"]
+                    "stopped", "emergency_abort", "home"]
 
 
 class EventMessage(_Message):
     """A step started, ended or was abandoned; a replan switched (or not); a battery ran out; the
     pre-flight check the execution was dispatched on (with who confirmed its warnings); the operator
     stopped a vehicle's plan (`stopped`: PlanControl STOP) or aborted it (`emergency_abort`: IMC
-    Abort, the vehicle stops and surfaces)."""
+    Abort, the vehicle stops and surfaces); a stopped or failed vehicle was sent home (`home`: its
+    own plan to its depot, delivering the data it holds)."""
 
     type: Literal["event"] = "event"
     kind: EventKind
@@ -337,15 +379,64 @@ class DoneMessage(_Message):
     planned_makespan_s: float | None = None
     discrepancy: list[DiscrepancyRow] = Field(default_factory=list)
     delivered_tasks: list[str] = Field(default_factory=list)
+    tasks_left: list[str] = Field(default_factory=list, description="The execution's tasks never delivered")
     message: str | None = None
 
 
 VehicleNoticeKind = Literal["dispatched", "dispatch_failed", "plan_completed", "plan_failed", "vehicle_error",
-                            "contact_lost", "contact_regained", "entity_missing"]
+                            "contact_lost", "contact_regained", "entity_missing", "onboard"]
+
+
+class OnboardArea(_Model):
+    """DUNE's operating area: a rectangle centred at (lat, lon), `length_m` along `orientation_deg`
+    (0: north-south), `width_m` across it."""
+
+    lat: float
+    lon: float
+    orientation_deg: float
+    width_m: float
+    length_m: float
+
+
+class OnboardLimits(_Model):
+    """A vehicle's operational limits (IMC OperationalLimits); null: that limit is not set."""
+
+    max_depth_m: float | None = None
+    min_altitude_m: float | None = None
+    max_altitude_m: float | None = None
+    min_speed_mps: float | None = None
+    max_speed_mps: float | None = None
+    max_vrate_mps: float | None = None
+    area: OnboardArea | None = None
+
+
+class VehicleOnboard(_Model):
+    """What a real vehicle holds on board before its part starts (docs/dune.md, "Limits on board and
+    the plan database"): its operational limits, as derived from its part and the chart, as sent, and
+    as the vehicle read them back; its part and the lost-comms plan in its plan database (PlanDB),
+    each read back equal to what was sent."""
+
+    plan_id: str = Field(description="Its part, stored in its plan database and started from there by id")
+    plan_md5: str | None = Field(None, description="The md5 the vehicle computed of the part it stored")
+    limits_derived: OnboardLimits = Field(description="From its part of the plan and the mission's chart")
+    limits_sent: OnboardLimits | None = Field(None, description=(
+        "The derived ones, and where none was derived (max altitude, min speed, ...) what it had"))
+    limits_read_back: OnboardLimits | None = Field(None, description="What the vehicle says it holds now")
+    limits_before: OnboardLimits | None = Field(None, description="What it held before")
+    lost_comms_plan_id: str | None = Field(None, description=(
+        "lost_comms when stored: the plan its lost-comms supervisor starts after a failed plan and no "
+        "console's Heartbeat for its timeout"))
+    lost_comms_md5: str | None = None
+    lost_comms_point: tuple[float, float] | None = Field(None, description=(
+        "[lon, lat] where lost_comms takes it, at the surface, to keep station"))
+    lost_comms_supervisor: bool | None = Field(None, description=(
+        "Its EntityList names the lost-comms supervisor (null: the EntityList was not heard)"))
+    notes: list[str] = Field(default_factory=list, description="Where each limit comes from, what was done")
 
 
 class VehicleMessage(_Message):
-    """What a real vehicle's link said (fleet imc), for the operator."""
+    """What a real vehicle's link said (fleet imc), for the operator; `onboard` (kind onboard, one per
+    vehicle at each dispatch) is what it holds on board before its part starts."""
 
     type: Literal["vehicle"] = "vehicle"
     kind: VehicleNoticeKind
@@ -353,6 +444,7 @@ class VehicleMessage(_Message):
     system: str | None = None
     message: str
     t_s: float
+    onboard: VehicleOnboard | None = None
 
 
 ExecutionMessage = Annotated[

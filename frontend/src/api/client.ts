@@ -23,6 +23,8 @@ import type {
   PddlTexts,
   PlanDocument,
   PlanSummary,
+  ReplanPreview,
+  ReplanPreviewRequest,
   ReplanRequest,
   Solving,
   StoredMission,
@@ -146,7 +148,7 @@ async function requestBlob(path: string): Promise<Blob> {
 const enc = encodeURIComponent;
 
 export const api = {
-  health: () => request<Health>('GET', 'api/health'),
+  health: (signal?: AbortSignal) => request<Health>('GET', 'api/health', { signal }),
   whoami: (token: string | null) => request<WhoAmI>('GET', 'api/auth/whoami', { token }),
   payloads: () => request<Catalogue>('GET', 'api/payloads'),
   engines: () => request<EngineList>('GET', 'api/engines'),
@@ -200,6 +202,16 @@ export const api = {
     request<ExecutionView>('POST', `api/executions/${enc(id)}/abort`, vehicles ? { body: { vehicles } } : {}),
   replan: (id: string, body: ReplanRequest) =>
     request<PlanDocument>('POST', `api/executions/${enc(id)}/replan`, { body }),
+  /** a replan to confirm: the plan and what each vehicle gets, not switched to */
+  previewReplan: (id: string, body: ReplanPreviewRequest) =>
+    request<ReplanPreview>('POST', `api/executions/${enc(id)}/replan/preview`, { body }),
+  /** switch to the execution's latest proposal (409 when the fleet moved on since it was planned) */
+  switchPlan: (id: string, planId: string) =>
+    request<ExecutionView>('POST', `api/executions/${enc(id)}/switch`, { body: { plan_id: planId } }),
+  dismissProposal: (id: string) => request<ExecutionView>('DELETE', `api/executions/${enc(id)}/proposal`),
+  /** a stopped or failed vehicle's own plan to its depot, delivering what it holds */
+  bringHome: (id: string, vehicle: string) =>
+    request<ExecutionView>('POST', `api/executions/${enc(id)}/vehicles/${enc(vehicle)}/home`),
   systems: () => request<SystemView[]>('GET', 'api/systems'),
 };
 

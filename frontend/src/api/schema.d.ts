@@ -466,10 +466,101 @@ export interface paths {
         /**
          * Replan Execution
          * @description Plan again from the fleet's state now; the execution switches to the new plan when solved (real
-         *     vehicles are sent it). The answer is the new plan document; its `mission_id` is a new mission
-         *     holding that state.
+         *     vehicles are sent it), for the vehicles that take work (`vehicles`; by default not the ones the
+         *     operator stopped nor those whose part failed); the others keep what they do. Data delivered or on
+         *     board is not collected again. The answer is the new plan document; its `mission_id` is a new
+         *     mission holding that state. With `switch: false` it is only the execution's proposal:
+         *     `POST .../switch` confirms it (`POST .../replan/preview` answers what each vehicle gets).
          */
         post: operations["replan_execution_api_executions__execution_id__replan_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/executions/{execution_id}/replan/preview": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Preview Replan
+         * @description A replan to confirm: planned as `POST .../replan` would, kept as the execution's proposal and not
+         *     switched to. The answer names who takes work and, per vehicle, the tasks it gets and the data it
+         *     carries home, and the data left on board vehicles that take no work. The simulated fleet waits for
+         *     the confirmation (at most two minutes); real vehicles go on meanwhile. Confirm with
+         *     `POST /api/executions/{id}/switch {plan_id}`.
+         */
+        post: operations["preview_replan_api_executions__execution_id__replan_preview_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/executions/{execution_id}/switch": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Switch Execution
+         * @description Switch to the execution's latest proposal (a preview, or one made at an alert) for the vehicles it
+         *     names, once it is checked to be still what the fleet is: no data delivered or gathered since it was
+         *     planned, no vehicle stopped or failed since.
+         */
+        post: operations["switch_execution_api_executions__execution_id__switch_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/executions/{execution_id}/proposal": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        post?: never;
+        /**
+         * Dismiss Proposal
+         * @description Drop the execution's proposal (a preview not confirmed: the simulated fleet goes on).
+         */
+        delete: operations["dismiss_proposal_api_executions__execution_id__proposal_delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/executions/{execution_id}/vehicles/{vehicle}/home": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Bring Home
+         * @description Bring a stopped or failed vehicle home: its own plan from where it is to its depot, round the
+         *     chart's keep-out areas, delivering there the data it holds; the other vehicles go on with their parts
+         *     and the execution follows it to the end of that plan (a `home` event says it was sent).
+         */
+        post: operations["bring_home_api_executions__execution_id__vehicles__vehicle__home_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -942,6 +1033,11 @@ export interface components {
             discrepancy: components["schemas"]["DiscrepancyRow"][];
             /** Delivered Tasks */
             delivered_tasks: string[];
+            /**
+             * Tasks Left
+             * @description The execution's tasks never delivered
+             */
+            tasks_left: string[];
             /** Message */
             message: string | null;
         };
@@ -1002,7 +1098,8 @@ export interface components {
          * @description A step started, ended or was abandoned; a replan switched (or not); a battery ran out; the
          *     pre-flight check the execution was dispatched on (with who confirmed its warnings); the operator
          *     stopped a vehicle's plan (`stopped`: PlanControl STOP) or aborted it (`emergency_abort`: IMC
-         *     Abort, the vehicle stops and surfaces).
+         *     Abort, the vehicle stops and surfaces); a stopped or failed vehicle was sent home (`home`: its
+         *     own plan to its depot, delivering the data it holds).
          */
         EventMessage: {
             /** Execution Id */
@@ -1021,7 +1118,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "start" | "end" | "abandoned" | "replanned" | "replan_failed" | "battery_empty" | "preflight" | "stopped" | "emergency_abort";
+            kind: "start" | "end" | "abandoned" | "replanned" | "replan_failed" | "battery_empty" | "preflight" | "stopped" | "emergency_abort" | "home";
             /** Vehicle */
             vehicle: string | null;
             /** Action */
@@ -1264,6 +1361,18 @@ export interface components {
             /** Message */
             message: string | null;
             proposal: components["schemas"]["Proposal"] | null;
+            /**
+             * Stopped
+             * @description Vehicles the operator stopped or whose part failed: a replan gives them no work unless its `vehicles` names them
+             */
+            stopped: string[];
+            /**
+             * Stopping
+             * @description Stops sent and not acknowledged yet, or never acknowledged (vehicle -> what is known): such a vehicle may still run its part
+             */
+            stopping: {
+                [key: string]: string;
+            };
             /** @description imc: the pre-flight check it was dispatched on */
             preflight: components["schemas"]["PreflightReport"] | null;
             /**
@@ -1345,6 +1454,19 @@ export interface components {
             planner_load: {
                 [key: string]: number;
             };
+        };
+        /**
+         * HeldLeft
+         * @description A task whose data is on board a vehicle that takes no work: not collected again, not delivered
+         *     by this plan (bring that vehicle home to deliver it).
+         */
+        HeldLeft: {
+            /** Task */
+            task: string;
+            /** Vehicle */
+            vehicle: string;
+            /** Message */
+            message: string;
         };
         /** ImcGps */
         ImcGps: {
@@ -1570,6 +1692,42 @@ export interface components {
                 number,
                 number
             ][][][];
+        };
+        /**
+         * OnboardArea
+         * @description DUNE's operating area: a rectangle centred at (lat, lon), `length_m` along `orientation_deg`
+         *     (0: north-south), `width_m` across it.
+         */
+        OnboardArea: {
+            /** Lat */
+            lat: number;
+            /** Lon */
+            lon: number;
+            /** Orientation Deg */
+            orientation_deg: number;
+            /** Width M */
+            width_m: number;
+            /** Length M */
+            length_m: number;
+        };
+        /**
+         * OnboardLimits
+         * @description A vehicle's operational limits (IMC OperationalLimits); null: that limit is not set.
+         */
+        OnboardLimits: {
+            /** Max Depth M */
+            max_depth_m: number | null;
+            /** Min Altitude M */
+            min_altitude_m: number | null;
+            /** Max Altitude M */
+            max_altitude_m: number | null;
+            /** Min Speed Mps */
+            min_speed_mps: number | null;
+            /** Max Speed Mps */
+            max_speed_mps: number | null;
+            /** Max Vrate Mps */
+            max_vrate_mps: number | null;
+            area: components["schemas"]["OnboardArea"] | null;
         };
         /** PayloadSpec */
         PayloadSpec: {
@@ -1808,6 +1966,17 @@ export interface components {
              * @default 0
              */
             padding_s: number;
+            /**
+             * Vehicles
+             * @description The vehicles it was given to (null: all); the others went on with the parts they had
+             */
+            vehicles: string[] | null;
+            /**
+             * Home
+             * @description A vehicle's way home (POST .../vehicles/{vehicle}/home): the execution's plan stays the one before
+             * @default false
+             */
+            home: boolean;
         };
         /** PolygonGeometry */
         PolygonGeometry: {
@@ -1832,7 +2001,7 @@ export interface components {
         PreflightItem: {
             /**
              * Item
-             * @description heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running (PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: the payload entities the part switches are in its EntityList; position: near the part's start; clock: its message timestamps near our clock
+             * @description heard: last datagram within a few seconds; op_mode: VehicleState SERVICE; plan: no plan running (PlanControlState); gps: a valid GpsFix; fuel: FuelLevel covers the part and a reserve; entities: the payload entities the part switches are in its EntityList; position: near the part's start; clock: its message timestamps near our clock; chart: the part's paths against the mission's chart (keep-out areas, the water against its min_depth_m; not_reported where depth is not known)
              * @enum {string}
              */
             item: "heard" | "op_mode" | "plan" | "gps" | "fuel" | "entities" | "position" | "clock" | "chart";
@@ -1938,12 +2107,22 @@ export interface components {
             fraction: number;
             /** Delivered Tasks */
             delivered_tasks: string[];
-            /** Tasks Total */
+            /**
+             * Tasks Total
+             * @description The execution's tasks: those of the plan it started with, the ones replans added, not the ones a replan's `tasks` left out
+             */
             tasks_total: number;
+            /**
+             * Tasks Left
+             * @description The execution's tasks not delivered yet
+             */
+            tasks_left: string[];
         };
         /**
          * Proposal
-         * @description A replan planned from the fleet's state at an alert, stored but not switched to.
+         * @description A replan stored but not switched to: planned at a drift alert, or asked for by the operator
+         *     (`preview`, POST /api/executions/{id}/replan/preview) to be confirmed with
+         *     POST /api/executions/{id}/switch. Who takes work and what each vehicle gets are named.
          */
         Proposal: {
             /** At S */
@@ -1962,6 +2141,27 @@ export interface components {
             gain_s: number | null;
             /** Message */
             message: string;
+            /**
+             * Preview
+             * @description Asked for by the operator (a preview to confirm), not at an alert
+             * @default false
+             */
+            preview: boolean;
+            /**
+             * Vehicles
+             * @description The vehicles it gives work to
+             */
+            vehicles: string[];
+            /**
+             * Assignments
+             * @description Per vehicle, what it gets
+             */
+            assignments: components["schemas"]["ReplanAssignment"][];
+            /**
+             * Left
+             * @description Data held by vehicles that take no work
+             */
+            left: components["schemas"]["HeldLeft"][];
         };
         /** ProposalMessage */
         ProposalMessage: {
@@ -1988,6 +2188,27 @@ export interface components {
             gain_s: number | null;
             /** Message */
             message: string;
+            /**
+             * Preview
+             * @description Asked for by the operator (a preview to confirm), not at an alert
+             * @default false
+             */
+            preview: boolean;
+            /**
+             * Vehicles
+             * @description The vehicles it gives work to
+             */
+            vehicles: string[];
+            /**
+             * Assignments
+             * @description Per vehicle, what it gets
+             */
+            assignments: components["schemas"]["ReplanAssignment"][];
+            /**
+             * Left
+             * @description Data held by vehicles that take no work
+             */
+            left: components["schemas"]["HeldLeft"][];
             /**
              * @description discriminator enum property added by openapi-typescript
              * @enum {string}
@@ -2030,6 +2251,44 @@ export interface components {
             verified: boolean;
         };
         /**
+         * ReplanAssignment
+         * @description What one vehicle gets from a replan: the tasks it is to collect and the data it carries home.
+         */
+        ReplanAssignment: {
+            /** Vehicle */
+            vehicle: string;
+            /**
+             * Takes Work
+             * @description It is one of the vehicles the replan gives work to
+             */
+            takes_work: boolean;
+            /**
+             * Status
+             * @description Its part's status when it was planned
+             */
+            status: ("idle" | "active" | "done" | "battery_empty" | "aborted" | "failed") | null;
+            /**
+             * Tasks
+             * @description Tasks it surveys or samples in the new plan
+             */
+            tasks: string[];
+            /**
+             * Delivers
+             * @description Data already on board it carries home and communicates
+             */
+            delivers: string[];
+            /**
+             * Steps
+             * @default 0
+             */
+            steps: number;
+            /**
+             * End S
+             * @description When its part of the new plan ends, s of the new plan
+             */
+            end_s: number | null;
+        };
+        /**
          * ReplanEntry
          * @description One replan: when, the plan it gave, and whether the execution switched to it.
          */
@@ -2054,6 +2313,45 @@ export interface components {
             fleet: {
                 [key: string]: components["schemas"]["FleetAtReplan"];
             };
+            /**
+             * Vehicles
+             * @description The vehicles it gave work to (null: before this was kept)
+             */
+            vehicles: string[] | null;
+        };
+        /**
+         * ReplanPreview
+         * @description A replan planned and not switched to: the plan, and the proposal naming what each vehicle gets
+         *     (null when no plan was found: see the plan's status and diagnosis).
+         */
+        ReplanPreview: {
+            plan: components["schemas"]["PlanDocument"];
+            proposal?: components["schemas"]["Proposal"] | null;
+        };
+        /** ReplanPreviewRequest */
+        ReplanPreviewRequest: {
+            /**
+             * Engine
+             * @description `auto` or a name from GET /api/engines
+             * @default auto
+             */
+            engine: string;
+            /**
+             * Time Limit S
+             * @description The engine's time limit, s
+             * @default 10
+             */
+            time_limit_s: number;
+            /**
+             * Tasks
+             * @description When given, replaces the remaining tasks (new contacts). Together with the data held on board they make the new mission: its rules apply (unique ids, payloads some vehicle carries); a mission they break is refused with 422 naming `tasks`. A task whose data was delivered or is on board is not collected again (held data is handed over by its holder)
+             */
+            tasks?: (components["schemas"]["SurveyTask"] | components["schemas"]["SampleTask"])[] | null;
+            /**
+             * Vehicles
+             * @description The vehicles that take work. Default: every vehicle the operator did not stop, abort or send home and whose part neither failed nor ran out of battery. Naming a stopped one gives it work again. The others keep what they do; data they hold is left out (bring them home to deliver it)
+             */
+            vehicles?: string[] | null;
         };
         /** ReplanRequest */
         ReplanRequest: {
@@ -2071,9 +2369,20 @@ export interface components {
             time_limit_s: number;
             /**
              * Tasks
-             * @description When given, replaces the remaining tasks (new contacts). Together with the data held on board they make the new mission: its rules apply (unique ids, payloads some vehicle carries); a mission they break is refused with 422 naming `tasks`
+             * @description When given, replaces the remaining tasks (new contacts). Together with the data held on board they make the new mission: its rules apply (unique ids, payloads some vehicle carries); a mission they break is refused with 422 naming `tasks`. A task whose data was delivered or is on board is not collected again (held data is handed over by its holder)
              */
             tasks?: (components["schemas"]["SurveyTask"] | components["schemas"]["SampleTask"])[] | null;
+            /**
+             * Vehicles
+             * @description The vehicles that take work. Default: every vehicle the operator did not stop, abort or send home and whose part neither failed nor ran out of battery. Naming a stopped one gives it work again. The others keep what they do; data they hold is left out (bring them home to deliver it)
+             */
+            vehicles?: string[] | null;
+            /**
+             * Switch
+             * @description false: plan and keep it as the execution's proposal, not switched to (the answer is the plan; the proposal, with what each vehicle gets, is in GET /api/executions/{id}); confirm it with POST /api/executions/{id}/switch
+             * @default true
+             */
+            switch: boolean;
         };
         /** SampleTask */
         SampleTask: {
@@ -2255,6 +2564,14 @@ export interface components {
             payload: string;
             area: components["schemas"]["PolygonGeometry"];
         };
+        /** SwitchRequest */
+        SwitchRequest: {
+            /**
+             * Plan Id
+             * @description The execution's latest proposal's plan_id
+             */
+            plan_id: string;
+        };
         /** ValidationError */
         ValidationError: {
             /** Location */
@@ -2365,7 +2682,8 @@ export interface components {
         };
         /**
          * VehicleMessage
-         * @description What a real vehicle's link said (fleet imc), for the operator.
+         * @description What a real vehicle's link said (fleet imc), for the operator; `onboard` (kind onboard, one per
+         *     vehicle at each dispatch) is what it holds on board before its part starts.
          */
         VehicleMessage: {
             /** Execution Id */
@@ -2384,7 +2702,7 @@ export interface components {
              * Kind
              * @enum {string}
              */
-            kind: "dispatched" | "dispatch_failed" | "plan_completed" | "plan_failed" | "vehicle_error" | "contact_lost" | "contact_regained" | "entity_missing";
+            kind: "dispatched" | "dispatch_failed" | "plan_completed" | "plan_failed" | "vehicle_error" | "contact_lost" | "contact_regained" | "entity_missing" | "onboard";
             /** Vehicle */
             vehicle: string;
             /** System */
@@ -2393,6 +2711,59 @@ export interface components {
             message: string;
             /** T S */
             t_s: number;
+            onboard: components["schemas"]["VehicleOnboard"] | null;
+        };
+        /**
+         * VehicleOnboard
+         * @description What a real vehicle holds on board before its part starts (docs/dune.md, "Limits on board and
+         *     the plan database"): its operational limits, as derived from its part and the chart, as sent, and
+         *     as the vehicle read them back; its part and the lost-comms plan in its plan database (PlanDB),
+         *     each read back equal to what was sent.
+         */
+        VehicleOnboard: {
+            /**
+             * Plan Id
+             * @description Its part, stored in its plan database and started from there by id
+             */
+            plan_id: string;
+            /**
+             * Plan Md5
+             * @description The md5 the vehicle computed of the part it stored
+             */
+            plan_md5: string | null;
+            /** @description From its part of the plan and the mission's chart */
+            limits_derived: components["schemas"]["OnboardLimits"];
+            /** @description The derived ones, and where none was derived (max altitude, min speed, ...) what it had */
+            limits_sent: components["schemas"]["OnboardLimits"] | null;
+            /** @description What the vehicle says it holds now */
+            limits_read_back: components["schemas"]["OnboardLimits"] | null;
+            /** @description What it held before */
+            limits_before: components["schemas"]["OnboardLimits"] | null;
+            /**
+             * Lost Comms Plan Id
+             * @description lost_comms when stored: the plan its lost-comms supervisor starts after a failed plan and no console's Heartbeat for its timeout
+             */
+            lost_comms_plan_id: string | null;
+            /** Lost Comms Md5 */
+            lost_comms_md5: string | null;
+            /**
+             * Lost Comms Point
+             * @description [lon, lat] where lost_comms takes it, at the surface, to keep station
+             */
+            lost_comms_point: [
+                number,
+                number
+            ] | null;
+            /**
+             * Lost Comms Supervisor
+             * @description Its EntityList names the lost-comms supervisor (null: the EntityList was not heard)
+             */
+            lost_comms_supervisor: boolean | null;
+            /**
+             * Notes
+             * @description Where each limit comes from, what was done
+             */
+            notes: string[];
         };
         /**
          * VehicleView
@@ -3657,14 +4028,14 @@ export interface operations {
                 };
                 content?: never;
             };
-            /** @description no longer followed, or already replanning */
+            /** @description no longer followed, already replanning, or a vehicle refused the new plan */
             409: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content?: never;
             };
-            /** @description invalid body, or `tasks` that make an invalid mission */
+            /** @description invalid body, `tasks` that make an invalid mission, or a vehicle it does not have */
             422: {
                 headers: {
                     [name: string]: unknown;
@@ -3677,6 +4048,228 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+        };
+    };
+    preview_replan_api_executions__execution_id__replan_preview_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                execution_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["ReplanPreviewRequest"] | null;
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReplanPreview"];
+                };
+            };
+            /** @description no or wrong operator token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no such execution */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no longer followed, already replanning, or a vehicle refused the new plan */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description invalid body, `tasks` that make an invalid mission, or a vehicle it does not have */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description planner busy; see Retry-After */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    switch_execution_api_executions__execution_id__switch_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                execution_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SwitchRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ExecutionView"];
+                };
+            };
+            /** @description no or wrong operator token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no such execution */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description not its latest proposal, or the fleet moved on since it was planned (preview again), or a vehicle refused it */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    dismiss_proposal_api_executions__execution_id__proposal_delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                execution_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ExecutionView"];
+                };
+            };
+            /** @description no or wrong operator token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no such execution */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no longer followed */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    bring_home_api_executions__execution_id__vehicles__vehicle__home_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                execution_id: string;
+                vehicle: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ExecutionView"];
+                };
+            };
+            /** @description no or wrong operator token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no such execution, or no such vehicle in it */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description no longer followed; the vehicle runs its part (stop it first) or its way home already; its battery is empty; the way home breaks the mission's rules (in the checker's words); the vehicle refused it */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
             };
         };
     };

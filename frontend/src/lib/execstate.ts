@@ -38,6 +38,16 @@ export interface ExecState {
   readonly notices: readonly VehicleMessage[];
   /** client drift alerts already raised (vehicle|action|task|kind|planned), so each is raised once */
   readonly alerted: readonly string[];
+  /** vehicles the operator stopped or aborted, whose part failed, or sent home: no work by default */
+  readonly stopped: readonly string[];
+  /** stops not acknowledged (yet) by the vehicle: vehicle -> the server's words */
+  readonly stopping: Readonly<Record<string, string>>;
+  /** data on board, not delivered: vehicle -> tasks */
+  readonly held: Readonly<Record<string, readonly string[]>>;
+  /** the execution's tasks not delivered (all of them, not only the current plan's) */
+  readonly tasksLeft: readonly string[];
+  /** a vehicle whose part failed -> why, in its words */
+  readonly failures: Readonly<Record<string, string>>;
 }
 
 export type ToastKind = 'info' | 'ok' | 'warn' | 'error';
@@ -60,7 +70,8 @@ export interface Applied {
 export function newExec(id: string, planId: string, fleet: FleetKind = 'sim'): ExecState {
   return {
     id, fleet, planId, status: 'running', simTime: 0, vehicles: {}, events: [], discrepancy: [], alerts: [], planStart: { [planId]: 0 },
-    delivered: [], connected: false, proposal: null, notices: [], alerted: [],
+    delivered: [], connected: false, proposal: null, notices: [], alerted: [], stopped: [], stopping: {}, held: {},
+    tasksLeft: [], failures: {},
   };
 }
 
@@ -121,6 +132,7 @@ const NOTICE_LEVEL: Record<VehicleMessage['kind'], ToastKind> = {
   contact_lost: 'warn',
   contact_regained: 'info',
   entity_missing: 'warn',
+  onboard: 'info',
 };
 
 /** A message this console was not built for: the `never` makes a new server type a type error. */
@@ -136,6 +148,7 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
   switch (msg.type) {
     case 'state':
       next = { ...exec, simTime: Number.isFinite(msg.sim_time_s) ? msg.sim_time_s : exec.simTime, vehicles: msg.vehicles ?? exec.vehicles };
+      if (msg.progress) next = { ...next, tasksLeft: msg.progress.tasks_left };
       if (msg.plan_id) next = switchTo(next, msg.plan_id, next.simTime, effects);
       break;
     case 'event':
@@ -164,10 +177,18 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
           effects.push({ kind: 'toast', text: `Pre-flight: ${msg.message ?? 'checked'}`, level: 'ok', ms: 6000 });
           break;
         case 'stopped':
-          next = addAlert(exec, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: stopped by the operator${msg.message ? ` (${msg.message})` : ''}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
+          next = { ...exec, stopped: union(exec.stopped, msg.vehicle ? [msg.vehicle] : null) };
+          // the server's words say who stopped it and how ("stopped by the operator (PlanControl STOP)")
+          next = addAlert(next, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: ${msg.message?.startsWith('stopped') ? msg.message : `stopped by the operator${msg.message ? ` (${msg.message})` : ''}`}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
           break;
         case 'emergency_abort':
-          next = addAlert(exec, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: EMERGENCY ABORT (stops and surfaces)${msg.message ? `: ${msg.message}` : ''}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
+          next = { ...exec, stopped: union(exec.stopped, msg.vehicle ? [msg.vehicle] : null) };
+          next = addAlert(next, { at_s: msg.actual_s, message: `${msg.vehicle ?? 'a vehicle'}: EMERGENCY ABORT (stops and surfaces)${msg.message ? `: ${msg.message}` : ''}`, delay_s: null, source: 'server', vehicle: msg.vehicle }, effects);
+          break;
+        case 'home':
+          // a stopped or failed vehicle sent its own plan to its depot (the others go on with theirs)
+          next = { ...exec, stopped: union(exec.stopped, msg.vehicle ? [msg.vehicle] : null) };
+          effects.push({ kind: 'toast', text: msg.message ?? `${msg.vehicle} sent home`, level: 'ok', ms: 7000 });
           break;
         default:
           // an event kind this console was not built for: a new server kind fails typecheck here
@@ -189,12 +210,14 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
         simTime: Number.isFinite(msg.sim_time_s) ? Math.max(exec.simTime, msg.sim_time_s) : exec.simTime,
         discrepancy: msg.discrepancy ?? exec.discrepancy,
         delivered: union(exec.delivered, msg.delivered_tasks),
+        tasksLeft: msg.tasks_left,
       };
       if (msg.message) effects.push({ kind: 'toast', text: msg.message, level: 'info', ms: 6000 });
       effects.push({ kind: 'finished', status: msg.status });
       break;
     case 'vehicle':
       next = { ...exec, notices: [msg, ...exec.notices].slice(0, 100) };
+      if (msg.kind === 'plan_failed') next = { ...next, failures: { ...next.failures, [msg.vehicle]: msg.message }, stopped: union(next.stopped, [msg.vehicle]) };
       effects.push({ kind: 'toast', text: `${msg.vehicle} (${msg.system}): ${msg.message}`, level: NOTICE_LEVEL[msg.kind], ms: 6000 });
       if (NOTICE_LEVEL[msg.kind] !== 'ok' && NOTICE_LEVEL[msg.kind] !== 'info')
         next = addAlert(next, { at_s: exec.simTime, message: `${msg.vehicle} (${msg.system}): ${msg.message}`, delay_s: null, source: 'vehicle', vehicle: msg.vehicle }, effects);
@@ -203,6 +226,17 @@ export function applyMessage(exec: ExecState, msg: ExecutionMessage, thresholdS:
       return { exec, effects, known: unknownMessage(msg) };
   }
   return { exec: next, effects, known: true };
+}
+
+/** The failed parts a document tells of, in the vehicles' words (their alerts at the failure). */
+function failuresOf(doc: ExecutionView): Record<string, string> {
+  const out: Record<string, string> = {};
+  for (const [v, view] of Object.entries(doc.vehicles)) {
+    if (view.status !== 'failed') continue;
+    const said = doc.alerts.filter((a) => a.vehicle === v && a.threshold_s === 0).pop();
+    out[v] = said ? said.message : 'its part failed';
+  }
+  return out;
 }
 
 /** Folds an execution document (GET /api/executions/{id}) into the state. */
@@ -216,6 +250,11 @@ export function applyView(exec: ExecState, doc: ExecutionView, effects: Effect[]
     vehicles: Object.keys(doc.vehicles).length ? doc.vehicles : exec.vehicles,
     discrepancy: doc.discrepancy,
     delivered: union(exec.delivered, Array.isArray(doc.delivered_tasks) ? (doc.delivered_tasks as string[]) : null),
+    stopped: doc.stopped,
+    stopping: doc.stopping,
+    held: doc.held_tasks,
+    tasksLeft: doc.progress ? doc.progress.tasks_left : exec.tasksLeft,
+    failures: { ...failuresOf(doc), ...exec.failures },
   };
   next = switchTo(next, doc.plan_id, next.simTime, effects);
   return withProposal(next, (doc.proposal as ReplanProposal | null | undefined) ?? null, effects);

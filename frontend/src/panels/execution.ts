@@ -1,13 +1,14 @@
 // Execution panel: dispatch (time scale, sea state, seed), live status, vehicles, alerts with a
 // drift threshold, the discrepancy table, abort, and "replan from here" with phase-2 contacts.
 import type { SeaState } from '../api/models';
-import { abort, detach, dispatch, hideProposal, replan, replanTasks, showProposal, watch } from '../execution';
+import { abort, bringHome, detach, dispatch, hideProposal, replanTasks, showProposal, watch } from '../execution';
 import { fmtClock, fmtNum } from '../lib/format';
 import { proposalStale, proposalText } from '../lib/proposal';
 import { store } from '../state';
 import { api } from '../api/client';
-import { clear, h, reportError, section, setOperatorControls, toast } from '../ui';
+import { clear, confirmDialog, h, reportError, section, setOperatorControls, toast } from '../ui';
 import { engineSelect } from './engines';
+import { replanWithConfirmation } from './replandialog';
 
 export interface ExecDeps {
   drawContact: () => void;
@@ -22,6 +23,11 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   const seed = h('input', { type: 'number', class: 'op', step: 1, value: 1, 'data-testid': 'dispatch-seed', 'aria-label': 'Seed' }) as HTMLInputElement;
   const dispatchBtn = h('button', { class: 'btn btn-primary btn-big op', type: 'button', 'data-testid': 'dispatch-button' }, 'Dispatch');
   const status = h('div', { class: 'exec-status', 'data-testid': 'execution-status', 'data-status': 'idle' }, 'Not executing.');
+  const tasksLeftLine = h('p', { class: 'exec-left', 'data-testid': 'execution-tasks-left', hidden: true });
+  const stoppingLine = h('p', { class: 'flag flag-warn', 'data-testid': 'execution-stopping', hidden: true });
+  // the vehicles that need the operator (a failed part, a stop) and what can be done for them
+  const attention = h('div', { class: 'attention', 'data-testid': 'vehicle-attention', role: 'alert', hidden: true });
+  const actions = h('div', { class: 'vehicle-actions', 'data-testid': 'vehicle-actions' });
   const abortBtn = h('button', { class: 'btn btn-danger op', type: 'button', 'data-testid': 'abort-button' }, 'Abort');
   const detachBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'detach-button', title: 'Stop watching this execution' }, 'Close');
   const followBtn = h('button', { class: 'btn btn-small', type: 'button', 'data-testid': 'follow-vehicles' }, 'Show fleet');
@@ -54,8 +60,12 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
       h('div', { class: 'row' }, h('label', {}, 'Time scale ×', scale), h('label', {}, 'Sea', sea), h('label', {}, 'Seed', seed)),
       dispatchBtn,
       status,
+      tasksLeftLine,
+      stoppingLine,
       h('div', { class: 'btn-row' }, abortBtn, followBtn, h('label', { class: 'toggle' }, trails, 'trails'), detachBtn),
+      attention,
       vehiclesBox,
+      actions,
       h('h3', {}, 'Alerts'),
       h('label', { class: 'inline' }, 'Alert when an action drifts more than (s)', threshold),
       alertsBox,
@@ -106,9 +116,9 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     if (v > 0) store.setDriftThreshold(v);
   });
   addContact.addEventListener('click', () => deps.drawContact());
-  const doReplan = async () => {
+  const doReplan = async (vehicles?: string[]) => {
     const lim = Number(replanLimit.value);
-    const plan = await replan(replanEngine.value || 'auto', lim > 0 ? lim : 10);
+    const plan = await replanWithConfirmation({ engine: replanEngine.value || 'auto', timeLimitS: lim > 0 ? lim : 10, vehicles });
     clear(replanResult);
     if (plan)
       replanResult.append(
@@ -117,6 +127,74 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   };
   replanBtn.addEventListener('click', () => void doReplan());
   proposalReplan.addEventListener('click', () => void doReplan());
+
+  const stopOne = async (v: string) => {
+    const e = store.exec;
+    if (e && (await confirmDialog(`Stop ${v} (execution ${e.id})? The other vehicles go on. A replan then gives it no work unless you tick it.`, 'Stop', true))) void abort([v]);
+  };
+  const stopAll = async () => {
+    const e = store.exec;
+    if (e && (await confirmDialog(`Stop every vehicle of execution ${e.id}?`, 'Stop all', true))) void abort();
+  };
+
+  /** Who needs the operator, and what can be done: a failed part (which vehicle, why), a stopped one
+   * (the data it holds), with "bring it home", "replan the others" and "stop all"; per vehicle a
+   * stop while it runs its part. Rebuilt only when that changes (buttons stay put under the pointer). */
+  let attentionKey = '';
+  const renderAttention = () => {
+    const e = store.exec;
+    const running = !!e && e.status === 'running';
+    const views = e ? e.vehicles : {};
+    const needing = e ? Object.keys(views).sort().filter((v) => views[v].status === 'failed' || (e.stopped.includes(v) && views[v].status !== 'active')) : [];
+    const key = JSON.stringify([e?.id, e?.status, Object.entries(views).map(([v, x]) => [v, x.status]), e?.stopped, e?.failures, e?.held, e?.tasksLeft, store.readOnly]);
+    if (key === attentionKey) return syncAttention();
+    attentionKey = key;
+    clear(attention);
+    clear(actions);
+    if (!e) {
+      attention.hidden = true;
+      return;
+    }
+    const button = (label: string, testid: string, on: () => void, cls = 'btn btn-small op') => {
+      const b = h('button', { class: cls, type: 'button', 'data-testid': testid }, label);
+      b.addEventListener('click', on);
+      return b;
+    };
+    if (running) {
+      for (const v of Object.keys(views).sort()) {
+        if (views[v].status === 'active' && !e.stopped.includes(v)) actions.append(button(`Stop ${v}`, `vehicle-stop-${v}`, () => void stopOne(v), 'btn btn-small btn-danger op'));
+      }
+    }
+    attention.hidden = !needing.length || (!running && !e.tasksLeft.length);
+    if (attention.hidden) return;
+    attention.className = `attention${needing.some((v) => views[v].status === 'failed') ? '' : ' stopped-only'}`;
+    for (const v of needing) {
+      const failed = views[v].status === 'failed';
+      const held = e.held[v] ?? [];
+      const words = failed ? `${v} failed its part: ${e.failures[v] ?? 'see the alerts'}` : `${v} was stopped by the operator`;
+      const home = button(`Bring ${v} home`, `vehicle-home-${v}`, async () => {
+        if (await confirmDialog(`Send ${v} its own plan to its depot${held.length ? `, delivering ${held.join(', ')} there` : ''}? The other vehicles go on with their parts.`, 'Bring it home')) {
+          if (await bringHome(v)) toast(`${v} is on its way home.`, 'ok');
+        }
+      });
+      if (views[v].status === 'battery_empty') home.dataset.blocked = '1';
+      attention.append(h('div', { 'data-testid': `attention-${v}` },
+        h('p', {}, h('b', {}, failed ? '⚠ ' : '■ '), words, held.length ? ` · holds ${held.join(', ')} (not delivered)` : ''),
+        h('div', { class: 'btn-row' }, home)));
+    }
+    attention.append(h('div', { class: 'btn-row' },
+      button('Replan the others', 'attention-replan', () => void doReplan(), 'btn btn-small btn-primary op'),
+      running ? button('Stop all', 'attention-stop-all', () => void stopAll(), 'btn btn-small btn-danger op') : null));
+    syncAttention();
+  };
+  /** The buttons above on or off (read-only, the server not answering) without rebuilding them. */
+  const syncAttention = () => {
+    const usable = !store.readOnly && !store.serverDown;
+    for (const b of [...attention.querySelectorAll('button'), ...actions.querySelectorAll('button')]) {
+      b.disabled = !usable || b.dataset.blocked === '1';
+      b.title = usable ? '' : store.serverDown ? 'the server does not answer' : 'read-only: log in with the operator token';
+    }
+  };
   proposalShow.addEventListener('click', async () => {
     const p = store.exec?.proposal;
     if (!p) return;
@@ -162,13 +240,21 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
       status.textContent = 'Not executing.';
       status.dataset.status = 'idle';
       status.className = 'exec-status';
+      tasksLeftLine.hidden = stoppingLine.hidden = true;
       clear(vehiclesBox);
+      renderAttention();
       return;
     }
     status.dataset.status = e.status;
     status.dataset.executionId = e.id;
     status.className = `exec-status exec-${e.status}`;
     status.textContent = `${e.status.toUpperCase()} · sim ${fmtClock(e.simTime)} · execution ${e.id} · plan ${e.planId}${e.status === 'running' && !e.connected ? ' · reconnecting…' : ''}`;
+    tasksLeftLine.hidden = e.status === 'running' || !e.tasksLeft.length;
+    tasksLeftLine.textContent = `Tasks not delivered: ${e.tasksLeft.join(', ')}`;
+    const waiting = Object.entries(e.stopping);
+    stoppingLine.hidden = !waiting.length;
+    stoppingLine.textContent = waiting.map(([v, w]) => `${v}: ${w}`).join(' · ');
+    renderAttention();
     clear(vehiclesBox);
     const rows = Object.entries(e.vehicles);
     if (rows.length)
@@ -243,10 +329,14 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
     setOperatorControls(host, !store.readOnly);
     const e = store.exec;
     const running = !!e && e.status === 'running';
-    dispatchBtn.disabled = store.readOnly || !store.plan || store.plan.status !== 'solved' || running;
-    abortBtn.disabled = store.readOnly || !running;
-    replanBtn.disabled = store.readOnly || !e;
-    proposalReplan.disabled = store.readOnly || !e;
+    // what needs the server is off while it does not answer (the badge says so)
+    const down = store.serverDown;
+    dispatchBtn.disabled = store.readOnly || down || !store.plan || store.plan.status !== 'solved' || running;
+    abortBtn.disabled = store.readOnly || down || !running;
+    replanBtn.disabled = store.readOnly || down || !e;
+    proposalReplan.disabled = store.readOnly || down || !e;
+    if (down) for (const b of [dispatchBtn, abortBtn, replanBtn]) b.title = 'the server does not answer';
+    syncAttention();
     addContact.disabled = store.readOnly || !e;
     detachBtn.disabled = !e;
   };
@@ -270,9 +360,17 @@ export function initExecutionPanel(host: HTMLElement, deps: ExecDeps): void {
   store.events.on('mission', () => renderReplan());
   store.events.on('plan', syncControls);
   store.events.on('role', syncControls);
+  store.events.on('server', () => {
+    syncControls();
+    renderAttention();
+  });
   store.events.on('busy', (b) => {
     if (b.what === 'replan') replanBtn.textContent = b.on ? 'Replanning…' : 'Replan from here';
     if (b.what === 'replan') proposalReplan.textContent = b.on ? 'Replanning…' : 'Replan now';
+    if (b.what === 'replan') {
+      const lb = attention.querySelector<HTMLButtonElement>('[data-testid=attention-replan]');
+      if (lb) lb.textContent = b.on ? 'Replanning…' : 'Replan the others';
+    }
     if (b.what === 'replan' && b.on) {
       replanBtn.disabled = true;
       proposalReplan.disabled = true;

@@ -137,7 +137,7 @@ export function initVehiclesPanel(host: HTMLElement): void {
   const renderStop = () => {
     const e = store.exec;
     const live = !!e && e.fleet === 'imc' && e.status === 'running';
-    const key = live ? JSON.stringify([e.id, Object.keys(e.vehicles).sort(), store.readOnly]) : '';
+    const key = live ? JSON.stringify([e.id, Object.keys(e.vehicles).sort(), store.readOnly, store.serverDown]) : '';
     if (key === stopKey) return;
     stopKey = key;
     clear(stopBox);
@@ -154,14 +154,16 @@ export function initVehiclesPanel(host: HTMLElement): void {
       if (await confirmDialog(`Stop every vehicle of execution ${e.id}?`, 'Stop all', true)) void abort();
     });
     stopBox.append(all);
-    setOperatorControls(stopBox, !store.readOnly);
+    // a stop cannot reach the vehicles while the server does not answer: said, and off until it is back
+    setOperatorControls(stopBox, !store.readOnly && !store.serverDown);
+    if (store.serverDown) for (const b of stopBox.querySelectorAll('button')) b.title = 'the server does not answer';
   };
 
   const sync = () => {
     setOperatorControls(host.querySelector('#panel-vehicles') ?? host, !store.readOnly);
     const running = !!store.exec && store.exec.status === 'running';
-    sendBtn.disabled = store.readOnly || running || !planVehicles().length;
-    retryBtn.disabled = store.readOnly || running;
+    sendBtn.disabled = store.readOnly || store.serverDown || running || !planVehicles().length;
+    retryBtn.disabled = store.readOnly || store.serverDown || running;
   };
 
   const send = async () => {
@@ -244,6 +246,10 @@ export function initVehiclesPanel(host: HTMLElement): void {
     renderSaid();
   });
   store.events.on('role', () => {
+    renderStop();
+    sync();
+  });
+  store.events.on('server', () => {
     renderStop();
     sync();
   });

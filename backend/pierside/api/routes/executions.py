@@ -30,6 +30,7 @@ from ...models.execution import (
     ExecutionView,
     FleetName,
     PreflightReport,
+    Proposal,
 )
 from ...models.mission import Identifier, Mission, Task
 from ...models.plan import PlanDocument
@@ -85,7 +86,7 @@ class EmergencyAbortRequest(BaseModel):
         description="Abort these plan vehicles only (default: all, ending the execution)")
 
 
-class ReplanRequest(BaseModel):
+class ReplanPreviewRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     engine: str = Field("auto", min_length=1, max_length=64, description="`auto` or a name from GET /api/engines")
     time_limit_s: float = Field(10.0, gt=0, le=300, description="The engine's time limit, s")
@@ -93,7 +94,34 @@ class ReplanRequest(BaseModel):
         None, max_length=MAX_TASKS,
         description=("When given, replaces the remaining tasks (new contacts). Together with the data held on "
                      "board they make the new mission: its rules apply (unique ids, payloads some vehicle "
-                     "carries); a mission they break is refused with 422 naming `tasks`"))
+                     "carries); a mission they break is refused with 422 naming `tasks`. A task whose data was "
+                     "delivered or is on board is not collected again (held data is handed over by its holder)"))
+    vehicles: list[Identifier] | None = Field(
+        None, min_length=1, max_length=64,
+        description=("The vehicles that take work. Default: every vehicle the operator did not stop, abort or "
+                     "send home and whose part neither failed nor ran out of battery. Naming a stopped one "
+                     "gives it work again. The others keep what they do; data they hold is left out (bring "
+                     "them home to deliver it)"))
+
+
+class ReplanRequest(ReplanPreviewRequest):
+    switch: bool = Field(True, description=(
+        "false: plan and keep it as the execution's proposal, not switched to (the answer is the plan; "
+        "the proposal, with what each vehicle gets, is in GET /api/executions/{id}); confirm it with "
+        "POST /api/executions/{id}/switch"))
+
+
+class ReplanPreview(BaseModel):
+    """A replan planned and not switched to: the plan, and the proposal naming what each vehicle gets
+    (null when no plan was found: see the plan's status and diagnosis)."""
+
+    plan: PlanDocument
+    proposal: Proposal | None = None
+
+
+class SwitchRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    plan_id: str = Field(min_length=1, max_length=64, description="The execution's latest proposal's plan_id")
 
 
 class Evaluation(BaseModel):
@@ -160,6 +188,7 @@ _EXECUTION_LINKS = {
         ("AbortExecution", "/api/executions/{execution_id}/abort", "post"),
         ("EmergencyAbortExecution", "/api/executions/{execution_id}/emergency-abort", "post"),
         ("ReplanExecution", "/api/executions/{execution_id}/replan", "post"),
+        ("PreviewReplan", "/api/executions/{execution_id}/replan/preview", "post"),
     )
 }
 
@@ -311,35 +340,118 @@ async def _stopping(call: Awaitable[ExecutionView]) -> ExecutionView:
         raise _body_422("vehicles", str(e), e.index) from None
 
 
-@router.post("/api/executions/{execution_id}/replan", status_code=status.HTTP_201_CREATED,
-             response_model=PlanDocument, response_model_by_alias=True, dependencies=[Operator],
-             responses={401: {"description": "no or wrong operator token"},
-                        404: {"description": "no such execution"},
-                        409: {"description": "no longer followed, or already replanning"},
-                        422: {"description": "invalid body, or `tasks` that make an invalid mission"},
-                        503: {"description": "planner busy; see Retry-After"}})
-async def replan_execution(execution_id: ExecutionId, mgr: _MGR, body: ReplanRequest | None = None
-                           ) -> PlanDocument | JSONResponse:
-    """Plan again from the fleet's state now; the execution switches to the new plan when solved (real
-    vehicles are sent it). The answer is the new plan document; its `mission_id` is a new mission
-    holding that state."""
-    body = body or ReplanRequest()
+_REPLAN_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: {"description": "no or wrong operator token"},
+    404: {"description": "no such execution"},
+    409: {"description": "no longer followed, already replanning, or a vehicle refused the new plan"},
+    422: {"description": "invalid body, `tasks` that make an invalid mission, or a vehicle it does not have"},
+    503: {"description": "planner busy; see Retry-After"}}
+
+
+async def _replanning(mgr: ExecutionManager, execution_id: str, body: ReplanPreviewRequest,
+                      switch: bool) -> tuple[PlanDocument, dict[str, Any] | None] | JSONResponse:
     if not await mgr.exists(execution_id):
         raise HTTPException(404, detail=f"no execution {execution_id!r}")
     engine = await asyncio.to_thread(engine_or_422, body.engine)
     try:
-        out = await mgr.replan(execution_id, engine=engine, time_limit_s=body.time_limit_s, tasks=body.tasks)
+        out, proposal = await mgr.replan_preview(execution_id, engine=engine, time_limit_s=body.time_limit_s,
+                                                 tasks=body.tasks, vehicles=body.vehicles, switch=switch)
     except Busy as e:
         return JSONResponse({"detail": str(e)}, status_code=503, headers={"Retry-After": str(e.retry_after_s)})
     except KeyError as e:
         raise HTTPException(404, detail=_msg(e)) from None
     except ConflictError as e:
         raise HTTPException(409, detail=str(e)) from None
+    except UnknownVehicle as e:
+        raise _body_422("vehicles", str(e), e.index) from None
     except ValidationError as e:
         raise _tasks_422(e) from None
     except DispatchError as e:
         raise HTTPException(409, detail=str(e)) from None
-    return out.plan
+    return out.plan, proposal
+
+
+@router.post("/api/executions/{execution_id}/replan", status_code=status.HTTP_201_CREATED,
+             response_model=PlanDocument, response_model_by_alias=True, dependencies=[Operator],
+             responses=_REPLAN_RESPONSES)
+async def replan_execution(execution_id: ExecutionId, mgr: _MGR, body: ReplanRequest | None = None
+                           ) -> PlanDocument | JSONResponse:
+    """Plan again from the fleet's state now; the execution switches to the new plan when solved (real
+    vehicles are sent it), for the vehicles that take work (`vehicles`; by default not the ones the
+    operator stopped nor those whose part failed); the others keep what they do. Data delivered or on
+    board is not collected again. The answer is the new plan document; its `mission_id` is a new
+    mission holding that state. With `switch: false` it is only the execution's proposal:
+    `POST .../switch` confirms it (`POST .../replan/preview` answers what each vehicle gets)."""
+    body = body or ReplanRequest()
+    got = await _replanning(mgr, execution_id, body, body.switch)
+    return got if isinstance(got, JSONResponse) else got[0]
+
+
+@router.post("/api/executions/{execution_id}/replan/preview", status_code=status.HTTP_201_CREATED,
+             response_model=ReplanPreview, response_model_by_alias=True, dependencies=[Operator],
+             responses=_REPLAN_RESPONSES)
+async def preview_replan(execution_id: ExecutionId, mgr: _MGR, body: ReplanPreviewRequest | None = None
+                         ) -> ReplanPreview | JSONResponse:
+    """A replan to confirm: planned as `POST .../replan` would, kept as the execution's proposal and not
+    switched to. The answer names who takes work and, per vehicle, the tasks it gets and the data it
+    carries home, and the data left on board vehicles that take no work. The simulated fleet waits for
+    the confirmation (at most two minutes); real vehicles go on meanwhile. Confirm with
+    `POST /api/executions/{id}/switch {plan_id}`."""
+    got = await _replanning(mgr, execution_id, body or ReplanPreviewRequest(), False)
+    if isinstance(got, JSONResponse):
+        return got
+    plan, proposal = got
+    return ReplanPreview(plan=plan, proposal=Proposal.model_validate(proposal) if proposal is not None else None)
+
+
+def _conflicts(e: BaseException) -> HTTPException:
+    if isinstance(e, KeyError):
+        return HTTPException(404, detail=_msg(e))
+    return HTTPException(409, detail=str(e))
+
+
+@router.post("/api/executions/{execution_id}/switch", response_model=ExecutionView, dependencies=[Operator],
+             responses={401: {"description": "no or wrong operator token"},
+                        404: {"description": "no such execution"},
+                        409: {"description": ("not its latest proposal, or the fleet moved on since it was "
+                                              "planned (preview again), or a vehicle refused it")}})
+async def switch_execution(execution_id: ExecutionId, mgr: _MGR, body: SwitchRequest) -> ExecutionView:
+    """Switch to the execution's latest proposal (a preview, or one made at an alert) for the vehicles it
+    names, once it is checked to be still what the fleet is: no data delivered or gathered since it was
+    planned, no vehicle stopped or failed since."""
+    try:
+        return await mgr.adopt(execution_id, body.plan_id)
+    except (KeyError, ConflictError, DispatchError) as e:
+        raise _conflicts(e) from None
+
+
+@router.delete("/api/executions/{execution_id}/proposal", response_model=ExecutionView, dependencies=[Operator],
+               responses={401: {"description": "no or wrong operator token"},
+                          404: {"description": "no such execution"}, 409: {"description": "no longer followed"}})
+async def dismiss_proposal(execution_id: ExecutionId, mgr: _MGR) -> ExecutionView:
+    """Drop the execution's proposal (a preview not confirmed: the simulated fleet goes on)."""
+    try:
+        return await mgr.dismiss(execution_id)
+    except (KeyError, ConflictError) as e:
+        raise _conflicts(e) from None
+
+
+@router.post("/api/executions/{execution_id}/vehicles/{vehicle}/home", response_model=ExecutionView,
+             dependencies=[Operator],
+             responses={401: {"description": "no or wrong operator token"},
+                        404: {"description": "no such execution, or no such vehicle in it"},
+                        409: {"description": ("no longer followed; the vehicle runs its part (stop it first) or "
+                                              "its way home already; its battery is empty; the way home breaks the "
+                                              "mission's rules (in the checker's words); the vehicle refused it")}})
+async def bring_home(execution_id: ExecutionId, vehicle: Annotated[str, Path(min_length=1, max_length=64)],
+                     mgr: _MGR) -> ExecutionView:
+    """Bring a stopped or failed vehicle home: its own plan from where it is to its depot, round the
+    chart's keep-out areas, delivering there the data it holds; the other vehicles go on with their parts
+    and the execution follows it to the end of that plan (a `home` event says it was sent)."""
+    try:
+        return await mgr.bring_home(execution_id, vehicle)
+    except (KeyError, ConflictError, DispatchError) as e:
+        raise _conflicts(e) from None
 
 
 @router.get("/api/plans/{plan_id}/vehicles/{vehicle}/imc", response_class=Response,
@@ -391,4 +503,4 @@ async def execution_ws(ws: WebSocket, execution_id: str) -> None:
         await ws.close(code=4404, reason="no such execution")
         return
     await stream_topic(ws, state.bus, topic(execution_id), first=lambda: mgr.opening(execution_id),
-                       last=lambda m: m["type"] == "done")
+                       last=lambda m: m["type"] == "done", once_per_seq=True)
